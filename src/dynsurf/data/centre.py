@@ -1,0 +1,32 @@
+"""Centring (paper Sec 3.1): the networks must not see global translation.
+
+Each frame is translated so its root is at the origin; the translation is kept as the root
+trajectory so playback can put the locomotion back."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def root_trajectory(vertices: np.ndarray, root_vertices: np.ndarray | None = None) -> np.ndarray:
+    """Per-frame root position `(T, 3)`: the centroid of all vertices, or of a chosen set."""
+    v = np.asarray(vertices)
+    if v.ndim != 3 or v.shape[-1] != 3:
+        raise ValueError(f"vertices must be (T, N, 3), got {v.shape}")
+    if root_vertices is not None:
+        idx = np.asarray(root_vertices, dtype=np.int64)
+        if idx.size == 0:
+            raise ValueError("root vertex set is empty")
+        if idx.min() < 0 or idx.max() >= v.shape[1]:
+            raise ValueError(f"root vertex index out of range 0..{v.shape[1] - 1}")
+        v = v[:, idx]
+    return v.astype(np.float64).mean(axis=1).astype(np.float32)
+
+
+def centre(
+    vertices: np.ndarray, root_vertices: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return `(centred vertices, root trajectory)` with `centred + root[:, None] == vertices`."""
+    root = root_trajectory(vertices, root_vertices)
+    centred = (np.asarray(vertices, dtype=np.float32) - root[:, None, :]).astype(np.float32)
+    return centred, root

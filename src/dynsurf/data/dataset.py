@@ -1,0 +1,410 @@
+"""The on-disk Dataset: one character's topology, many captured sequences.
+
+Layout (format version 1)::
+
+    DATASET/
+      dataset.json                       metadata, see DatasetMeta
+      faces.npy                          (F, 3) int32, shared by every sequence
+      sequences/<name>/vertices.npy      (T, N, 3) float32, centred (root removed)
+      sequences/<name>/root.npy          (T, 3) float32, the translation centring removed
+
+Vertices are memory-mapped on read, so a dataset far larger than RAM can be opened. Every
+write is atomic: a new dataset is built under a temporary name and renamed into place; an
+appended sequence is complete on disk before `dataset.json` (rewritten atomically) lists it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynsurf.atomic import atomic_dir, atomic_write_json
+from dynsurf.errors import FormatError, InputError, TopologyMismatchError
+
+FORMAT_NAME = "dynsurf.dataset"
+FORMAT_VERSION = 1
+UP_AXES = ("x", "y", "z")
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+
+
+def topology_hash(faces: np.ndarray, num_vertices: int) -> str:
+    """Identity of a mesh connectivity: same hash ⇔ same vertex count and same triangles."""
+    f = np.ascontiguousarray(np.asarray(faces, dtype=np.int32))
+    h = hashlib.sha256()
+    h.update(np.int64(num_vertices).tobytes())
+    h.update(f.tobytes())
+    return h.hexdigest()[:16]
+
+
+def check_sequence_name(name: str) -> str:
+    if not _NAME_RE.match(name):
+        raise InputError(
+            f"invalid sequence name {name!r}: use letters, digits, '_', '-', '.' "
+            "(starting with a letter or digit)"
+        )
+    return name
+
+
+@dataclass
+class SequenceMeta:
+    name: str
+    frames: int
+    source: str = ""
+    centred: bool = True
+    root: str = "centroid"  # "centroid", "vertices", or "none" (--no-centre)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class DatasetMeta:
+    name: str
+    fps: float
+    num_vertices: int
+    num_faces: int
+    topology_hash: str
+    units: str = "m"
+    up_axis: str = "y"
+    sequences: list[SequenceMeta] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        return {"format": FORMAT_NAME, "version": FORMAT_VERSION, **d}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any], path: Path) -> DatasetMeta:
+        if d.get("format") != FORMAT_NAME:
+            raise FormatError(f"{path}: not a dynsurf dataset (format={d.get('format')!r})")
+        if d.get("version") != FORMAT_VERSION:
+            raise FormatError(
+                f"{path}: dataset format version {d.get('version')} is not supported "
+                f"(this dynsurf reads version {FORMAT_VERSION})"
+            )
+        try:
+            seqs = [SequenceMeta(**s) for s in d["sequences"]]
+            return cls(
+                name=d["name"],
+                fps=float(d["fps"]),
+                num_vertices=int(d["num_vertices"]),
+                num_faces=int(d["num_faces"]),
+                topology_hash=d["topology_hash"],
+                units=d.get("units", "m"),
+                up_axis=d.get("up_axis", "y"),
+                sequences=seqs,
+                warnings=list(d.get("warnings", [])),
+                extra=dict(d.get("extra", {})),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise FormatError(f"{path}: malformed dataset.json ({e})") from e
+
+
+@dataclass
+class Sequence:
+    """One captured motion: centred vertices (memory-mapped) and the root trajectory."""
+
+    meta: SequenceMeta
+    vertices: np.ndarray  # (T, N, 3) float32, centred
+    root: np.ndarray  # (T, 3) float32
+
+    @property
+    def name(self) -> str:
+        return self.meta.name
+
+    def __len__(self) -> int:
+        return int(self.vertices.shape[0])
+
+    def captured(self) -> np.ndarray:
+        """Vertices as captured: the root trajectory re-applied."""
+        return np.asarray(self.vertices, dtype=np.float32) + self.root[:, None, :]
+
+
+def _validate_arrays(faces: np.ndarray, vertices: np.ndarray, root: np.ndarray, name: str) -> None:
+    if vertices.ndim != 3 or vertices.shape[2] != 3:
+        raise InputError(f"sequence {name!r}: vertices must be (T, N, 3), got {vertices.shape}")
+    if root.shape != (vertices.shape[0], 3):
+        raise InputError(
+            f"sequence {name!r}: root must be ({vertices.shape[0]}, 3), got {root.shape}"
+        )
+    if vertices.shape[0] < 2:
+        raise InputError(f"sequence {name!r}: needs at least 2 frames, has {vertices.shape[0]}")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise InputError(f"faces must be (F, 3), got {faces.shape}")
+
+
+class Dataset:
+    """An opened dataset directory. Use `Dataset.open` or `Dataset.build`."""
+
+    def __init__(self, path: Path, meta: DatasetMeta, faces: np.ndarray):
+        self.path = path
+        self.meta = meta
+        self.faces = faces
+
+    # ----------------------------------------------------------------- reading
+    @classmethod
+    def open(cls, path: str | Path) -> Dataset:
+        path = Path(path)
+        jpath = path / "dataset.json"
+        if not jpath.is_file():
+            raise FormatError(f"{path}: not a dynsurf dataset (no dataset.json)")
+        import json
+
+        try:
+            d = json.loads(jpath.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise FormatError(f"{jpath}: unreadable ({e})") from e
+        meta = DatasetMeta.from_json(d, jpath)
+        fpath = path / "faces.npy"
+        try:
+            faces = np.load(fpath)
+        except (OSError, ValueError) as e:
+            raise FormatError(f"{fpath}: unreadable ({e})") from e
+        if faces.shape != (meta.num_faces, 3):
+            raise FormatError(f"{fpath}: shape {faces.shape} != ({meta.num_faces}, 3)")
+        if topology_hash(faces, meta.num_vertices) != meta.topology_hash:
+            raise FormatError(f"{fpath}: faces do not match the topology hash in dataset.json")
+        return cls(path, meta, faces)
+
+    @property
+    def name(self) -> str:
+        return self.meta.name
+
+    @property
+    def fps(self) -> float:
+        return self.meta.fps
+
+    @property
+    def num_vertices(self) -> int:
+        return self.meta.num_vertices
+
+    @property
+    def topology_hash(self) -> str:
+        return self.meta.topology_hash
+
+    @property
+    def sequence_names(self) -> list[str]:
+        return [s.name for s in self.meta.sequences]
+
+    def __len__(self) -> int:
+        return len(self.meta.sequences)
+
+    def __iter__(self) -> Iterator[Sequence]:
+        for n in self.sequence_names:
+            yield self.sequence(n)
+
+    def _seq_dir(self, name: str) -> Path:
+        return self.path / "sequences" / name
+
+    def sequence_meta(self, name: str) -> SequenceMeta:
+        for s in self.meta.sequences:
+            if s.name == name:
+                return s
+        raise KeyError(
+            f"dataset {self.path} has no sequence {name!r} "
+            f"(it has: {', '.join(self.sequence_names)})"
+        )
+
+    def sequence(self, name: str, *, mmap: bool = True) -> Sequence:
+        meta = self.sequence_meta(name)
+        d = self._seq_dir(name)
+        try:
+            v = np.load(d / "vertices.npy", mmap_mode="r" if mmap else None)
+            r = np.load(d / "root.npy")
+        except (OSError, ValueError) as e:
+            raise FormatError(f"{d}: sequence {name!r} unreadable ({e})") from e
+        if v.shape != (meta.frames, self.num_vertices, 3) or r.shape != (meta.frames, 3):
+            raise FormatError(
+                f"{d}: sequence {name!r} has shape {v.shape}/{r.shape}, dataset.json says "
+                f"({meta.frames}, {self.num_vertices}, 3)"
+            )
+        return Sequence(meta, v, r)
+
+    @property
+    def total_frames(self) -> int:
+        return sum(s.frames for s in self.meta.sequences)
+
+    def frame_offsets(self) -> dict[str, int]:
+        """Index of each sequence's first frame when all sequences are concatenated in order."""
+        out, o = {}, 0
+        for s in self.meta.sequences:
+            out[s.name] = o
+            o += s.frames
+        return out
+
+    def size_on_disk(self) -> int:
+        return sum(p.stat().st_size for p in self.path.rglob("*") if p.is_file())
+
+    # ----------------------------------------------------------------- writing
+    @classmethod
+    @contextmanager
+    def build(
+        cls,
+        path: str | Path,
+        faces: np.ndarray,
+        num_vertices: int,
+        *,
+        name: str | None = None,
+        fps: float = 30.0,
+        units: str = "m",
+        up_axis: str = "y",
+        overwrite: bool = False,
+        extra: dict[str, Any] | None = None,
+    ) -> Iterator[Dataset]:
+        """Create a new dataset atomically: it appears at `path` only if the block succeeds."""
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise FileExistsError(f"{path} already exists (use --overwrite or --append)")
+        if fps <= 0:
+            raise InputError(f"fps must be positive, got {fps}")
+        if up_axis not in UP_AXES:
+            raise InputError(f"up axis must be one of {UP_AXES}, got {up_axis!r}")
+        faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int32))
+        if faces.ndim != 2 or faces.shape[1] != 3:
+            raise InputError(f"faces must be (F, 3), got {faces.shape}")
+        meta = DatasetMeta(
+            name=name or path.name,
+            fps=float(fps),
+            num_vertices=int(num_vertices),
+            num_faces=int(faces.shape[0]),
+            topology_hash=topology_hash(faces, num_vertices),
+            units=units,
+            up_axis=up_axis,
+            extra=dict(extra or {}),
+        )
+        with atomic_dir(path, overwrite=overwrite) as tmp:
+            np.save(tmp / "faces.npy", faces)
+            ds = cls(tmp, meta, faces)
+            ds._write_meta()
+            yield ds
+            ds._write_meta()
+        ds.path = path
+
+    def _write_meta(self) -> None:
+        atomic_write_json(self.path / "dataset.json", self.meta.to_json())
+
+    def check_topology(self, faces: np.ndarray, num_vertices: int, *, source: str = "") -> None:
+        """Refuse data whose connectivity differs from this dataset's."""
+        src = f"{source}: " if source else ""
+        if num_vertices != self.num_vertices:
+            raise TopologyMismatchError(
+                f"{src}has {num_vertices} vertices, dataset {self.name!r} has {self.num_vertices}"
+            )
+        if topology_hash(faces, num_vertices) != self.topology_hash:
+            raise TopologyMismatchError(
+                f"{src}face connectivity differs from dataset {self.name!r} "
+                f"(topology {topology_hash(faces, num_vertices)} != {self.topology_hash})"
+            )
+
+    def append_sequence(
+        self,
+        name: str,
+        vertices: np.ndarray,
+        root: np.ndarray | None = None,
+        *,
+        faces: np.ndarray | None = None,
+        source: str = "",
+        centred: bool = True,
+        root_mode: str = "centroid",
+        extra: dict[str, Any] | None = None,
+        replace: bool = False,
+    ) -> SequenceMeta:
+        """Add one sequence: the arrays land on disk before dataset.json lists them.
+
+        `vertices` are stored as given (already centred by the caller); `root` defaults to zeros.
+        Pass `faces` to have the connectivity checked against the dataset's."""
+        check_sequence_name(name)
+        if name in self.sequence_names and not replace:
+            raise InputError(f"dataset {self.name!r} already has a sequence named {name!r}")
+        vertices = np.ascontiguousarray(np.asarray(vertices, dtype=np.float32))
+        if root is None:
+            root = np.zeros((vertices.shape[0], 3), np.float32)
+        root = np.ascontiguousarray(np.asarray(root, dtype=np.float32))
+        _validate_arrays(self.faces, vertices, root, name)
+        if vertices.shape[1] != self.num_vertices:
+            raise TopologyMismatchError(
+                f"sequence {name!r} has {vertices.shape[1]} vertices, "
+                f"dataset {self.name!r} has {self.num_vertices}"
+            )
+        if faces is not None:
+            self.check_topology(faces, vertices.shape[1], source=f"sequence {name!r}")
+        if not np.isfinite(vertices).all():
+            t = int(np.nonzero(~np.isfinite(vertices).reshape(len(vertices), -1).all(1))[0][0])
+            raise InputError(f"sequence {name!r} has NaN/Inf coordinates", frame=t)
+        seqs = self.path / "sequences"
+        seqs.mkdir(exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".tmp", dir=seqs))
+        try:
+            np.save(tmp / "vertices.npy", vertices)
+            np.save(tmp / "root.npy", root)
+            final = seqs / name
+            if final.exists():
+                shutil.rmtree(final)
+            os.replace(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        sm = SequenceMeta(
+            name=name,
+            frames=int(vertices.shape[0]),
+            source=source,
+            centred=centred,
+            root=root_mode,
+            extra=dict(extra or {}),
+        )
+        self.meta.sequences = [s for s in self.meta.sequences if s.name != name] + [sm]
+        self._write_meta()
+        return sm
+
+    # ----------------------------------------------------------------- summary
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned box of the captured (root re-applied) positions over all frames."""
+        lo = np.full(3, np.inf)
+        hi = np.full(3, -np.inf)
+        for seq in self:
+            for a in range(0, len(seq), 256):
+                block = np.asarray(seq.vertices[a : a + 256]) + seq.root[a : a + 256, None]
+                lo = np.minimum(lo, block.min(axis=(0, 1)))
+                hi = np.maximum(hi, block.max(axis=(0, 1)))
+        return lo, hi
+
+    def info(self) -> dict[str, Any]:
+        """Summary used by `dynsurf info --json` (schema in docs/formats.md)."""
+        lo, hi = self.bounding_box()
+        return {
+            "kind": "dataset",
+            "path": str(self.path),
+            "format_version": FORMAT_VERSION,
+            "name": self.name,
+            "fps": self.fps,
+            "units": self.meta.units,
+            "up_axis": self.meta.up_axis,
+            "topology_hash": self.topology_hash,
+            "vertices": self.num_vertices,
+            "faces": int(self.faces.shape[0]),
+            "frames": self.total_frames,
+            "sequences": [
+                {"name": s.name, "frames": s.frames, "seconds": s.frames / self.fps,
+                 "source": s.source, "centred": s.centred}
+                for s in self.meta.sequences
+            ],
+            "bbox_min": lo.tolist(),
+            "bbox_max": hi.tolist(),
+            "bbox_diagonal": float(np.linalg.norm(hi - lo)),
+            "size_bytes": self.size_on_disk(),
+            "warnings": list(self.meta.warnings),
+        }
+
+
+def describe(path: str | Path) -> dict[str, Any]:
+    """`dynsurf info` for a dataset directory."""
+    return Dataset.open(path).info()
