@@ -8,10 +8,33 @@ are counted by the model that holds them, not by the codec."""
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+
+
+@dataclass
+class FitConfig:
+    """What `dynsurf train` passes to `Codec.fit`. Stop at `epochs` or `minutes`, whichever
+    comes first (both None: the codec's own default)."""
+
+    latent_dim: int = 128
+    epochs: int | None = None
+    minutes: float | None = None
+    seed: int = 0
+    device: str = "auto"  # "auto" = cuda when available, else cpu
+    batch_size: int | None = None
+    checkpoint: Path | None = None  # file to checkpoint to (and resume from with resume=True)
+    resume: bool = False
+    options: dict[str, Any] = field(default_factory=dict)  # codec-specific (--opt key=value)
+
+
+#: progress callback: receives {"epoch", "epochs", "elapsed_s", "train_error", "val_error"}
+#: (errors = mean per-vertex Euclidean distance in data units)
+ProgressFn = Callable[[dict[str, Any]], None]
 
 
 class Codec(ABC):
@@ -25,6 +48,20 @@ class Codec(ABC):
     @property
     @abstractmethod
     def num_vertices(self) -> int: ...
+
+    @classmethod
+    @abstractmethod
+    def fit(
+        cls,
+        train: np.ndarray,
+        val: np.ndarray | None,
+        faces: np.ndarray,
+        config: FitConfig,
+        progress: ProgressFn | None = None,
+    ) -> Codec:
+        """Learn a codec from centred training frames `(F, N, 3)`; `val` drives early stopping.
+        Must be deterministic for `config.seed`, and on KeyboardInterrupt return (or leave in
+        the checkpoint) the best model so far rather than nothing."""
 
     @abstractmethod
     def encode(self, frames: np.ndarray) -> np.ndarray:

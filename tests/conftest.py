@@ -1,0 +1,29 @@
+"""Shared fixtures. Real captured data lives in ../shared/data beside the repository."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """Directory of the real capture .npz files; their absence is an error, not a skip."""
+    if not (SHARED_DATA / "samba.npz").is_file():
+        raise RuntimeError(f"real test data not found at {SHARED_DATA} (see README: shared/data)")
+    return SHARED_DATA
+
+
+def load_capture(name: str, frames: slice | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (T,N,3) float32, faces (F,3) int32) of a real capture, optionally sliced."""
+    with np.load(SHARED_DATA / f"{name}.npz") as z:
+        v = z["vertices"]
+        f = z["faces"]
+    if frames is not None:
+        v = v[frames]
+    return np.ascontiguousarray(v, dtype=np.float32), f.astype(np.int32)
