@@ -1,0 +1,253 @@
+"""The Model directory: a fitted codec plus every frame's latent code.
+
+Layout (format "dynsurf.model", version 1)::
+
+    MODEL/
+      model.json     codec name + config, topology hash, dataset, fps, up axis, latent dim,
+                     sequences + frame counts, train/validation/holdout split, history, sizes
+      codec/         the codec's own files (codec.json + parameter .npz)
+      latents.npz    one (T, d) float32 array per sequence, key = sequence name
+      roots.npz      one (T, 3) float32 root trajectory per sequence
+      faces.npy      (F, 3) int32
+
+Writing is atomic (the directory appears only once complete); loading validates format and
+version. Later stages (graph, bundle) need only this directory, never the dataset."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynsurf.atomic import atomic_dir, atomic_write_json
+from dynsurf.codec.base import Codec
+from dynsurf.errors import FormatError, TopologyMismatchError
+
+MODEL_FORMAT = "dynsurf.model"
+MODEL_VERSION = 1
+
+
+@dataclass
+class Model:
+    path: Path
+    meta: dict[str, Any]
+    codec: Codec
+    latents: dict[str, np.ndarray]
+    roots: dict[str, np.ndarray]
+    faces: np.ndarray
+
+    @property
+    def topology_hash(self) -> str:
+        return str(self.meta["topology_hash"])
+
+    @property
+    def sequence_names(self) -> list[str]:
+        return [s["name"] for s in self.meta["sequences"]]
+
+    @property
+    def fps(self) -> float:
+        return float(self.meta["fps"])
+
+    @property
+    def up_axis(self) -> str:
+        return str(self.meta.get("up_axis", "y"))
+
+    @property
+    def units(self) -> str:
+        return str(self.meta.get("units", "m"))
+
+    @property
+    def latent_dim(self) -> int:
+        return int(self.meta["latent_dim"])
+
+    @property
+    def num_vertices(self) -> int:
+        return int(self.meta["num_vertices"])
+
+    @property
+    def codec_name(self) -> str:
+        return str(self.meta["codec"]["name"])
+
+    @property
+    def split(self) -> dict[str, Any]:
+        """{"validation": {seq: [frame indices]}, "holdout": [seq names]}"""
+        return self.meta.get("split", {"validation": {}, "holdout": []})
+
+    def frame_offsets(self) -> dict[str, int]:
+        """Global frame index of each sequence's first frame (dataset order)."""
+        out, o = {}, 0
+        for s in self.meta["sequences"]:
+            out[s["name"]] = o
+            o += int(s["frames"])
+        return out
+
+    def all_latents(self) -> np.ndarray:
+        """Every frame's latent, concatenated in global frame order `(total, d)`."""
+        return np.concatenate([self.latents[n] for n in self.sequence_names], axis=0)
+
+    def check_dataset(self, dataset: Any) -> None:
+        """Refuse a dataset whose mesh connectivity is not the one this model was trained on."""
+        if dataset.topology_hash != self.topology_hash or dataset.num_vertices != self.num_vertices:
+            raise TopologyMismatchError(
+                f"model {self.path} (topology {self.topology_hash}, {self.num_vertices} "
+                f"vertices, trained on {self.meta.get('dataset', {}).get('name')!r}) does not "
+                f"fit dataset {dataset.path} (topology {dataset.topology_hash}, "
+                f"{dataset.num_vertices} vertices)",
+                path=dataset.path,
+            )
+
+
+def save_model(
+    path: str | Path,
+    codec: Codec,
+    latents: dict[str, np.ndarray],
+    roots: dict[str, np.ndarray],
+    faces: np.ndarray,
+    meta: dict[str, Any],
+    *,
+    overwrite: bool = False,
+) -> Path:
+    """Write a model directory atomically. `meta` must hold the model.json fields other than
+    format/version/codec/sizes (see docs/formats.md); those are filled in here."""
+    path = Path(path)
+    names = [s["name"] for s in meta["sequences"]]
+    missing = [n for n in names if n not in latents or n not in roots]
+    if missing:
+        raise ValueError(f"latents/roots missing for sequences {missing}")
+    lat = {n: np.ascontiguousarray(latents[n], dtype=np.float32) for n in names}
+    rts = {n: np.ascontiguousarray(roots[n], dtype=np.float32) for n in names}
+    faces = np.ascontiguousarray(faces, dtype=np.int32)
+    sizes = {
+        "decoder_bytes": int(codec.nbytes()),
+        "latent_bytes": int(sum(a.nbytes for a in lat.values())),
+        "root_bytes": int(sum(a.nbytes for a in rts.values())),
+        "faces_bytes": int(faces.nbytes),
+    }
+    full = {
+        "format": MODEL_FORMAT,
+        "version": MODEL_VERSION,
+        "codec": {"name": codec.name, "config": codec.config()},
+        "latent_dim": int(codec.latent_dim),
+        "num_vertices": int(codec.num_vertices),
+        **meta,
+        "sizes": sizes,
+    }
+    with atomic_dir(path, overwrite=overwrite) as tmp:
+        (tmp / "codec").mkdir()
+        codec.save(tmp / "codec")
+        np.savez(tmp / "latents.npz", **lat)
+        np.savez(tmp / "roots.npz", **rts)
+        np.save(tmp / "faces.npy", faces)
+        full["sizes"]["codec_dir_bytes"] = int(
+            sum(p.stat().st_size for p in (tmp / "codec").rglob("*") if p.is_file())
+        )
+        atomic_write_json(tmp / "model.json", full)
+    return path
+
+
+def read_model_json(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    jpath = path / "model.json"
+    if not jpath.is_file():
+        raise FormatError(f"{path}: not a dynsurf model (no model.json)")
+    try:
+        d = json.loads(jpath.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise FormatError(f"{jpath}: unreadable ({e})") from e
+    if d.get("format") != MODEL_FORMAT:
+        raise FormatError(f"{jpath}: not a dynsurf model (format={d.get('format')!r})")
+    if d.get("version") != MODEL_VERSION:
+        raise FormatError(
+            f"{jpath}: model format version {d.get('version')} is not supported "
+            f"(this dynsurf reads version {MODEL_VERSION})"
+        )
+    for key in ("codec", "topology_hash", "sequences", "latent_dim", "num_vertices", "fps"):
+        if key not in d:
+            raise FormatError(f"{jpath}: malformed model.json (no {key!r})")
+    return d
+
+
+def _load_npz(path: Path, names: list[str], shape_tail: tuple[int, ...], frames: dict[str, int]):
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {n: np.asarray(z[n], dtype=np.float32) for n in names}
+    except KeyError as e:
+        raise FormatError(f"{path}: missing sequence {e}") from e
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise FormatError(f"{path}: unreadable ({e})") from e
+    for n, a in out.items():
+        if a.shape != (frames[n], *shape_tail):
+            raise FormatError(
+                f"{path}: sequence {n!r} has shape {a.shape}, expected {(frames[n], *shape_tail)}"
+            )
+    return out
+
+
+def load_model(path: str | Path) -> Model:
+    """Open a model directory (codec, latents, roots, faces), validating it."""
+    from dynsurf.codec.registry import get_codec_class
+
+    path = Path(path)
+    meta = read_model_json(path)
+    codec_cls = get_codec_class(meta["codec"]["name"])
+    codec = codec_cls.load(path / "codec")
+    names = [s["name"] for s in meta["sequences"]]
+    frames = {s["name"]: int(s["frames"]) for s in meta["sequences"]}
+    d = int(meta["latent_dim"])
+    if codec.latent_dim != d or codec.num_vertices != int(meta["num_vertices"]):
+        raise FormatError(
+            f"{path}: codec files (latent {codec.latent_dim}, {codec.num_vertices} vertices) "
+            f"disagree with model.json (latent {d}, {meta['num_vertices']} vertices)"
+        )
+    latents = _load_npz(path / "latents.npz", names, (d,), frames)
+    roots = _load_npz(path / "roots.npz", names, (3,), frames)
+    fpath = path / "faces.npy"
+    try:
+        faces = np.load(fpath).astype(np.int32)
+    except (OSError, ValueError) as e:
+        raise FormatError(f"{fpath}: unreadable ({e})") from e
+    return Model(path, meta, codec, latents, roots, faces)
+
+
+def _dir_bytes(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def describe(path: str | Path) -> dict[str, Any]:
+    """`dynsurf info MODEL`: codec, latent dim, sizes, training summary (no codec import)."""
+    path = Path(path)
+    m = read_model_json(path)
+    hist = m.get("training", {})
+    val = m.get("split", {}).get("validation", {})
+    return {
+        "kind": "model",
+        "path": str(path),
+        "format_version": m["version"],
+        "codec": m["codec"]["name"],
+        "codec_config": m["codec"].get("config", {}),
+        "latent_dim": m["latent_dim"],
+        "vertices": m["num_vertices"],
+        "topology_hash": m["topology_hash"],
+        "dataset": m.get("dataset", {}),
+        "fps": m["fps"],
+        "units": m.get("units", "m"),
+        "up_axis": m.get("up_axis", "y"),
+        "frames": sum(int(s["frames"]) for s in m["sequences"]),
+        "sequences": [{"name": s["name"], "frames": s["frames"]} for s in m["sequences"]],
+        "validation_frames": sum(len(v) for v in val.values()),
+        "holdout": m.get("split", {}).get("holdout", []),
+        "training": {
+            k: hist.get(k)
+            for k in (
+                "epochs", "elapsed_s", "best_epoch", "best_val_error", "final_train_error",
+                "stopped", "interrupted", "device", "seed",
+            )
+            if k in hist
+        },
+        "sizes": m.get("sizes", {}),
+        "size_on_disk_bytes": _dir_bytes(path),
+    }

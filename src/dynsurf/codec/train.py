@@ -1,0 +1,171 @@
+"""`dynsurf train` as a library call: split the dataset, fit a codec, encode every frame,
+write the model directory.
+
+Validation frames are sampled at random from the training sequences (as the paper does);
+`holdout` sequences are kept out of training entirely. After fitting, *all* frames of all
+sequences (validation and held-out included) are encoded, so the model holds a latent for
+every global frame index."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynsurf.codec.base import Codec, FitConfig, ProgressFn
+from dynsurf.codec.registry import get_codec_class
+from dynsurf.codec.store import save_model
+from dynsurf.data.dataset import Dataset
+from dynsurf.errors import InputError
+
+ENCODE_BLOCK = 256
+
+
+@dataclass
+class Split:
+    """Which frames train, which validate, which sequences are held out."""
+
+    validation: dict[str, list[int]] = field(default_factory=dict)
+    holdout: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"validation": {k: list(map(int, v)) for k, v in self.validation.items()},
+                "holdout": list(self.holdout)}
+
+    def train_indices(self, name: str, frames: int) -> np.ndarray:
+        if name in self.holdout:
+            return np.zeros(0, np.int64)
+        mask = np.ones(frames, bool)
+        mask[np.asarray(self.validation.get(name, []), np.int64)] = False
+        return np.nonzero(mask)[0]
+
+
+def make_split(
+    dataset: Dataset, val_fraction: float, holdout: list[str] | tuple[str, ...] = (), seed: int = 0
+) -> Split:
+    """Random validation frames (a `val_fraction` of each training sequence), seeded."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise InputError(f"--val-fraction must be in [0, 1), got {val_fraction}")
+    for h in holdout:
+        if h not in dataset.sequence_names:
+            raise InputError(
+                f"--holdout {h!r}: dataset has no such sequence "
+                f"(it has: {', '.join(dataset.sequence_names)})",
+                path=dataset.path,
+            )
+    train_seqs = [s for s in dataset.meta.sequences if s.name not in holdout]
+    if not train_seqs:
+        raise InputError("every sequence is held out: nothing left to train on")
+    rng = np.random.default_rng(seed)
+    val: dict[str, list[int]] = {}
+    for s in train_seqs:
+        n_val = int(round(val_fraction * s.frames))
+        n_val = min(n_val, s.frames - 1)
+        val[s.name] = sorted(rng.choice(s.frames, size=n_val, replace=False).tolist())
+    return Split(validation=val, holdout=list(holdout))
+
+
+def gather_frames(dataset: Dataset, split: Split) -> tuple[np.ndarray, np.ndarray]:
+    """(training frames, validation frames), centred `(F, N, 3)` float32, in dataset order."""
+    tr, va = [], []
+    for seq in dataset:
+        if seq.name in split.holdout:
+            continue
+        idx = split.train_indices(seq.name, len(seq))
+        tr.append(np.asarray(seq.vertices[idx], np.float32))
+        vi = np.asarray(split.validation.get(seq.name, []), np.int64)
+        if len(vi):
+            va.append(np.asarray(seq.vertices[vi], np.float32))
+    n = dataset.num_vertices
+    train = np.concatenate(tr) if tr else np.zeros((0, n, 3), np.float32)
+    val = np.concatenate(va) if va else np.zeros((0, n, 3), np.float32)
+    return train, val
+
+
+def encode_sequence(codec: Codec, vertices: np.ndarray) -> np.ndarray:
+    """Latents `(T, d)` float32 of one sequence, encoded in bounded blocks."""
+    out = [
+        np.asarray(codec.encode(np.asarray(vertices[a : a + ENCODE_BLOCK], np.float32)),
+                   np.float32)
+        for a in range(0, len(vertices), ENCODE_BLOCK)
+    ]
+    return np.concatenate(out, axis=0)
+
+
+def default_checkpoint(out: Path) -> Path:
+    """Checkpoint file beside the model directory (the model itself is written atomically)."""
+    return out.with_name(out.name + ".checkpoint.pt")
+
+
+def train_model(
+    dataset: Dataset | str | Path,
+    out: str | Path,
+    *,
+    codec_name: str,
+    config: FitConfig,
+    val_fraction: float = 0.2,
+    holdout: list[str] | tuple[str, ...] = (),
+    overwrite: bool = False,
+    progress: ProgressFn | None = None,
+) -> Path:
+    """Fit `codec_name` on `dataset` and write the model directory `out`; returns its path.
+
+    A KeyboardInterrupt during fitting still produces a model (the codec returns its best
+    weights so far; model.json records `training.interrupted`)."""
+    ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise InputError(f"{out} already exists (use --overwrite)", path=out)
+    codec_cls = get_codec_class(codec_name)
+    split = make_split(ds, val_fraction, holdout, config.seed)
+    train, val = gather_frames(ds, split)
+    if len(train) < 2:
+        raise InputError(f"only {len(train)} training frame(s) after the split", path=ds.path)
+    if config.checkpoint is None:
+        config.checkpoint = default_checkpoint(out)
+
+    history: list[dict[str, Any]] = []
+
+    def record(rec: dict[str, Any]) -> None:
+        history.append({k: rec.get(k) for k in
+                        ("epoch", "elapsed_s", "train_error", "val_error")})
+        if progress is not None:
+            progress(rec)
+
+    t0 = time.perf_counter()
+    codec = codec_cls.fit(train, val if len(val) else None, ds.faces, config, record)
+    elapsed = time.perf_counter() - t0
+    fit_info = dict(getattr(codec, "fit_info", {}) or {})
+
+    latents, roots = {}, {}
+    for seq in ds:
+        latents[seq.name] = encode_sequence(codec, seq.vertices)
+        roots[seq.name] = np.asarray(seq.root, np.float32)
+
+    vals = [h["val_error"] for h in history if h.get("val_error") is not None]
+    training = {
+        "epochs": history[-1]["epoch"] if history else 0,
+        "elapsed_s": round(elapsed, 3),
+        "train_frames": int(len(train)),
+        "validation_frames": int(len(val)),
+        "best_val_error": min(vals) if vals else None,
+        "final_train_error": history[-1]["train_error"] if history else None,
+        "seed": config.seed,
+        "options": dict(config.options),
+        "history": history,
+        **fit_info,
+    }
+    meta = {
+        "topology_hash": ds.topology_hash,
+        "dataset": {"name": ds.name, "path": str(Path(ds.path).resolve())},
+        "fps": ds.fps,
+        "units": ds.meta.units,
+        "up_axis": ds.meta.up_axis,
+        "sequences": [{"name": s.name, "frames": s.frames} for s in ds.meta.sequences],
+        "split": split.to_json(),
+        "training": training,
+    }
+    return save_model(out, codec, latents, roots, ds.faces, meta, overwrite=overwrite)

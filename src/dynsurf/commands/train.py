@@ -1,0 +1,120 @@
+"""`dynsurf train DATASET -o MODEL`: fit a codec and encode every frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from dynsurf.errors import InputError
+
+
+def parse_options(pairs: list[str]) -> dict[str, Any]:
+    """`key=value` strings -> dict, values read as int, float, bool or str."""
+    out: dict[str, Any] = {}
+    for p in pairs:
+        if "=" not in p:
+            raise InputError(f"--opt expects key=value, got {p!r}")
+        k, v = p.split("=", 1)
+        k, v = k.strip(), v.strip()
+        val: Any = v
+        if v.lower() in ("true", "false"):
+            val = v.lower() == "true"
+        else:
+            for conv in (int, float):
+                try:
+                    val = conv(v)
+                    break
+                except ValueError:
+                    pass
+        out[k] = val
+    return out
+
+
+def error_scale(units: str) -> tuple[float, str]:
+    """Display errors in millimetres when the data is in metres, else in data units."""
+    return (1000.0, "mm") if units == "m" else (1.0, units or "units")
+
+
+def register(app: typer.Typer) -> None:
+    from dynsurf.codec.registry import CODECS, DEFAULT_CODEC
+
+    @app.command("train")
+    def train(
+        dataset: Path = typer.Argument(..., help="Dataset directory (from `dynsurf import`)."),
+        output: Path = typer.Option(..., "-o", "--output", help="Model directory to write."),
+        codec: str = typer.Option(
+            DEFAULT_CODEC, "--codec", help=f"Codec: {', '.join(CODECS)}."
+        ),
+        latent: int = typer.Option(128, "--latent", help="Latent dimension (paper: 128)."),
+        minutes: float = typer.Option(None, "--minutes", help="Wall-clock training budget."),
+        epochs: int = typer.Option(None, "--epochs", help="Epoch budget."),
+        val_fraction: float = typer.Option(
+            0.2, "--val-fraction", help="Fraction of training frames sampled for validation."
+        ),
+        holdout: list[str] = typer.Option(
+            [], "--holdout", help="Keep this whole sequence out of training (repeatable)."
+        ),
+        seed: int = typer.Option(0, "--seed", help="Random seed (training is deterministic)."),
+        resume: bool = typer.Option(
+            False, "--resume", help="Continue from MODEL.checkpoint.pt of an earlier run."
+        ),
+        opt: list[str] = typer.Option(
+            [], "--opt", help="Codec option key=value (repeatable), see docs/codecs.md."
+        ),
+        device: str = typer.Option("auto", "--device", help="auto | cpu | cuda"),
+        batch_size: int = typer.Option(None, "--batch-size", help="Mini-batch size."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing model."),
+    ) -> None:
+        """Train a codec on a dataset and write a model (codec + latents of every frame)."""
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from dynsurf.codec.base import FitConfig
+        from dynsurf.codec.train import default_checkpoint, train_model
+        from dynsurf.data.dataset import Dataset
+
+        if device not in ("auto", "cpu", "cuda"):
+            raise InputError(f"--device must be auto, cpu or cuda, got {device!r}")
+        ds = Dataset.open(dataset)
+        scale, unit = error_scale(ds.meta.units)
+        cfg = FitConfig(
+            latent_dim=latent, epochs=epochs, minutes=minutes, seed=seed, device=device,
+            batch_size=batch_size, checkpoint=default_checkpoint(output), resume=resume,
+            options=parse_options(opt),
+        )
+        if resume and not cfg.checkpoint.is_file():
+            raise InputError(f"--resume: no checkpoint at {cfg.checkpoint}")
+
+        def fmt(e: float | None) -> str:
+            return "-" if e is None else f"{e * scale:.2f} {unit}"
+
+        with Progress(
+            TextColumn(f"[bold]{codec}[/]"), BarColumn(), TextColumn("{task.description}"),
+            TimeElapsedColumn(), transient=False,
+        ) as bar:
+            task = bar.add_task("starting", total=None)
+
+            def progress(rec: dict[str, Any]) -> None:
+                total = rec.get("epochs")
+                bar.update(
+                    task, completed=rec.get("epoch", 0), total=total,
+                    description=f"epoch {rec.get('epoch')}/{total or '?'}  "
+                    f"train {fmt(rec.get('train_error'))}  val {fmt(rec.get('val_error'))}",
+                )
+
+            path = train_model(
+                ds, output, codec_name=codec, config=cfg, val_fraction=val_fraction,
+                holdout=holdout, overwrite=overwrite, progress=progress,
+            )
+        from dynsurf.codec.store import describe
+
+        d = describe(path)
+        t = d["training"]
+        typer.echo(
+            f"wrote {path}: {d['codec']} latent {d['latent_dim']}, decoder "
+            f"{d['sizes'].get('decoder_bytes', 0) / 1e6:.2f} MB, latents "
+            f"{d['sizes'].get('latent_bytes', 0) / 1e6:.3f} MB, {t.get('epochs')} epochs in "
+            f"{t.get('elapsed_s')} s, best val {fmt(t.get('best_val_error'))}"
+            + ("  (interrupted: best weights so far)" if t.get("interrupted") else "")
+        )
