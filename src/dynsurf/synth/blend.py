@@ -1,0 +1,66 @@
+"""Blend frames of a transition or loop edge (paper Sec 4.6.2): linear interpolation of latent
+codes along the stored DTW warp, with weights rising smoothly from 0 to 1.
+
+Edge u -> v, blend frame t = 0 .. C_l-1:
+    s_t = u + warp_u[t]                  (source frame)
+    g_t = v - b_v + 1 + warp_v[t]        (target frame)
+    z_t = (1 - a_t) z[s_t] + a_t z[g_t]
+Frame 0 (a = 0) is the source frame u itself and the last frame (a = 1) is the target frame
+v, so the clip continues at v + 1 without a seam. The same weights blend the root velocities
+and heights, so the character's travel speed changes as smoothly as its shape."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """C1 ease 3x^2 - 2x^3 on [0, 1]: zero slope at both ends, so the blend starts and ends
+    without a kink in velocity."""
+    x = np.clip(np.asarray(x, np.float64), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def blend_weights(length: int) -> np.ndarray:
+    """a_t for t = 0 .. length-1: 0 at the first frame, 1 at the last, smooth in between."""
+    if length <= 1:
+        return np.ones(max(length, 0))
+    return smoothstep(np.arange(length) / (length - 1))
+
+
+@dataclass(frozen=True)
+class BlendPlan:
+    """Frame indices (global) and weights of one blend."""
+
+    source: np.ndarray  # (C_l,) global source frame s_t
+    target: np.ndarray  # (C_l,) global target frame g_t
+    weight: np.ndarray  # (C_l,) a_t
+
+    def __len__(self) -> int:
+        return len(self.weight)
+
+
+def plan_edge(edge: Any) -> BlendPlan:
+    """The blend frames of a transition/loop `edge` (src, dst, b_v, warp_u, warp_v)."""
+    wu = np.asarray(edge.warp_u, np.int64)
+    wv = np.asarray(edge.warp_v, np.int64)
+    if len(wu) != len(wv) or len(wu) == 0:
+        raise ValueError(
+            f"edge {edge.src}->{edge.dst}: warps of length {len(wu)}/{len(wv)} are unusable"
+        )
+    src = int(edge.src) + wu
+    tgt = int(edge.dst) - int(edge.b_v) + 1 + wv
+    return BlendPlan(src, tgt, blend_weights(len(wu)))
+
+
+def blend_latents(z: np.ndarray, plan: BlendPlan) -> np.ndarray:
+    """(C_l, d) blended latent codes from the global latent table `z` (total, d)."""
+    a = plan.weight[:, None].astype(np.float32)
+    return (1.0 - a) * z[plan.source] + a * z[plan.target]
+
+
+def lerp(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
+    return (1.0 - w) * np.asarray(a) + w * np.asarray(b)
