@@ -1,0 +1,283 @@
+"""Dense (fully connected) autoencoders of the paper, Sec 3.2 (AE) and Sec 3.3 (VAE).
+
+Encoder: 3N -> h0 -> h1 -> d (or 2d: mean and log-variance), LeakyReLU on the first two
+layers, linear output. Decoder: d -> h1 -> h0 -> 3N, LeakyReLU, LeakyReLU, tanh. The data
+is the mean shape removed and divided by `scale` = 1.1 x the largest absolute residual
+coordinate of the training frames, so targets lie in [-0.91, 0.91], inside tanh's range.
+
+Hidden widths are not given in the paper; (h0, h1) = (300, 128) is derived from its Table 2
+decoder sizes (docs/codecs.md: 4 bytes x (d·h1 + h1 + h1·h0 + h0 + h0·3N + 3N) gives Dan
+12.6 MB, Roxanne 9.2 MB, Thomas 18.3 MB, matching all three to 0.1 MB).
+
+Loss (Eq 4): mean over the batch and the vertices of the squared vertex distance, plus, for
+the VAE, KL(q(z|x) || N(0, I)) summed over the batch and latent dims divided by
+ω = batch size × number of vertices. Optimiser: SGD, momentum 0.9, lr 1e-3 (the paper's);
+`optimizer=adam` is a non-paper option that actually converges on CPU budgets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from dynsurf.codec.arrays import (
+    load_arrays,
+    load_codec_json,
+    parse_dtype,
+    save_arrays,
+    save_codec_json,
+)
+from dynsurf.codec.base import Codec, FitConfig, ProgressFn
+from dynsurf.codec.torch_fit import fit_torch_model
+from dynsurf.errors import FormatError, InputError
+
+DEFAULT_HIDDEN = (300, 128)
+SCALE_MARGIN = 1.1
+
+#: --opt keys the dense codecs understand, with their defaults
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "optimizer": "sgd",
+    "lr": 1e-3,
+    "momentum": 0.9,
+    "batch_size": 32,
+    "patience": 1000,
+    "hidden": "300,128",
+    "leaky": 0.01,
+    "dtype": "float32",
+    "checkpoint_every": 60.0,
+    "epochs": 10_000,
+}
+
+
+def parse_hidden(value: Any) -> tuple[int, int]:
+    parts = [p for p in str(value).replace("x", ",").split(",") if p.strip()]
+    try:
+        h = tuple(int(p) for p in parts)
+    except ValueError:
+        h = ()
+    if len(h) != 2 or min(h) < 1:
+        raise InputError(f"hidden must be two positive widths like 300,128, got {value!r}")
+    return h  # type: ignore[return-value]
+
+
+class DenseAutoencoder(nn.Module):
+    """The paper's three-layer encoder and decoder; `variational` doubles the encoder output."""
+
+    def __init__(self, num_coords: int, latent_dim: int, hidden: tuple[int, int],
+                 variational: bool, leaky: float = 0.01):
+        super().__init__()
+        h0, h1 = hidden
+        self.latent_dim = latent_dim
+        self.variational = variational
+        out = 2 * latent_dim if variational else latent_dim
+        self.encoder = nn.Sequential(
+            nn.Linear(num_coords, h0), nn.LeakyReLU(leaky),
+            nn.Linear(h0, h1), nn.LeakyReLU(leaky),
+            nn.Linear(h1, out),
+        )
+        self.decoder = nn.Sequential(
+            nn.Linear(latent_dim, h1), nn.LeakyReLU(leaky),
+            nn.Linear(h1, h0), nn.LeakyReLU(leaky),
+            nn.Linear(h0, num_coords), nn.Tanh(),
+        )
+
+    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        h = self.encoder(x)
+        if self.variational:
+            mu, logvar = h.chunk(2, dim=-1)
+            return mu, logvar
+        return h, None
+
+
+class DenseCodec(Codec):
+    """Shared implementation of `paper` (VAE) and `ae`; subclasses set `variational`."""
+
+    name: ClassVar[str] = "dense"
+    variational: ClassVar[bool] = True
+
+    def __init__(self, net: DenseAutoencoder, mean: np.ndarray, scale: float,
+                 options: dict[str, Any]):
+        self.net = net.cpu().eval()
+        self.mean = np.asarray(mean, np.float32).reshape(-1)
+        self.scale = float(scale)
+        self.options = dict(options)
+        self.fit_info: dict[str, Any] = {}
+        self._device = torch.device("cpu")
+        self._mean_t = torch.from_numpy(self.mean)
+
+    # ------------------------------------------------------------ properties
+    @property
+    def latent_dim(self) -> int:
+        return int(self.net.latent_dim)
+
+    @property
+    def num_vertices(self) -> int:
+        return int(self.mean.shape[0] // 3)
+
+    def to(self, device: str | torch.device) -> DenseCodec:
+        """Run encode/decode on `device` (e.g. "cuda" for a player)."""
+        self._device = torch.device(device)
+        self.net.to(self._device)
+        self._mean_t = self._mean_t.to(self._device)
+        return self
+
+    # ------------------------------------------------------------ fitting
+    @classmethod
+    def resolve_options(cls, config: FitConfig) -> dict[str, Any]:
+        unknown = set(config.options) - set(DEFAULT_OPTIONS)
+        if unknown:
+            raise InputError(
+                f"{cls.name}: unknown option(s) {', '.join(sorted(unknown))} "
+                f"(known: {', '.join(DEFAULT_OPTIONS)})"
+            )
+        o = {**DEFAULT_OPTIONS, **config.options}
+        if config.batch_size is not None:
+            o["batch_size"] = int(config.batch_size)
+        o["hidden"] = ",".join(map(str, parse_hidden(o["hidden"])))
+        o["dtype"] = parse_dtype(o["dtype"])
+        if str(o["optimizer"]) not in ("sgd", "adam"):
+            raise InputError(f"optimizer must be sgd or adam, got {o['optimizer']!r}")
+        return o
+
+    @classmethod
+    def fit(
+        cls,
+        train: np.ndarray,
+        val: np.ndarray | None,
+        faces: np.ndarray,
+        config: FitConfig,
+        progress: ProgressFn | None = None,
+    ) -> DenseCodec:
+        o = cls.resolve_options(config)
+        train = np.asarray(train, np.float32)
+        if train.ndim != 3 or train.shape[2] != 3 or len(train) < 1:
+            raise InputError(f"training frames must be (F, N, 3), got {train.shape}")
+        F, N, _ = train.shape
+        x = train.reshape(F, 3 * N)
+        mean = x.astype(np.float64).mean(axis=0).astype(np.float32)
+        scale = float(np.abs(x - mean).max()) * SCALE_MARGIN or 1.0
+        torch.manual_seed(config.seed)
+        net = DenseAutoencoder(3 * N, int(config.latent_dim), parse_hidden(o["hidden"]),
+                               cls.variational, float(o["leaky"]))
+        xt = torch.from_numpy((x - mean) / scale)
+        vt = None
+        if val is not None and len(val):
+            v = np.asarray(val, np.float32).reshape(len(val), 3 * N)
+            vt = torch.from_numpy((v - mean) / scale)
+        variational = cls.variational
+
+        def frame_error(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+            d = (pred - target).reshape(len(pred), N, 3)
+            return d.norm(dim=-1).mean(dim=1) * scale
+
+        def loss_fn(m: nn.Module, batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            mu, logvar = m.encode(batch)
+            z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar) if variational else mu
+            pred = m.decoder(z)
+            recon = ((pred - batch) ** 2).reshape(len(batch), N, 3).sum(-1).mean()
+            loss = recon
+            if variational:
+                kl = -0.5 * torch.sum(1 + logvar - mu.pow(2) - logvar.exp())
+                loss = recon + kl / (len(batch) * N)
+            return loss, frame_error(pred.detach(), batch)
+
+        def error_fn(m: nn.Module, batch: torch.Tensor) -> torch.Tensor:
+            mu, _ = m.encode(batch)
+            return frame_error(m.decoder(mu), batch)
+
+        result = fit_torch_model(
+            net, loss_fn, xt, vt, config, progress, error_fn=error_fn,
+            optimizer=str(o["optimizer"]), lr=float(o["lr"]), momentum=float(o["momentum"]),
+            batch_size=int(o["batch_size"]), default_epochs=int(o["epochs"]),
+            patience=None if int(o["patience"]) <= 0 else int(o["patience"]),
+            checkpoint_every_s=float(o["checkpoint_every"]),
+            fingerprint={"codec": cls.name, "latent": int(config.latent_dim),
+                         "hidden": o["hidden"], "optimizer": o["optimizer"],
+                         "lr": float(o["lr"]), "batch_size": int(o["batch_size"])},
+        )
+        codec = cls(net, mean, scale, o)
+        codec._round_decoder()
+        codec.fit_info = result.info()
+        return codec
+
+    def _round_decoder(self) -> None:
+        """Make the in-memory decoder exactly what `save` stores (float16 when asked)."""
+        if self.options.get("dtype") == "float16":
+            with torch.no_grad():
+                for p in self.net.decoder.parameters():
+                    p.copy_(p.half().float())
+
+    # ------------------------------------------------------------ encode / decode
+    @torch.no_grad()
+    def encode(self, frames: np.ndarray) -> np.ndarray:
+        f = np.asarray(frames, np.float32)
+        single = f.ndim == 2
+        x = torch.from_numpy(np.array(f.reshape(1 if single else len(f), -1))).to(self._device)
+        mu, _ = self.net.encode((x - self._mean_t) / self.scale)
+        z = mu.cpu().numpy().astype(np.float32)
+        return z[0] if single else z
+
+    @torch.no_grad()
+    def decode(self, latents: np.ndarray) -> np.ndarray:
+        z = np.asarray(latents, np.float32)
+        single = z.ndim == 1
+        zt = torch.from_numpy(np.atleast_2d(z)).to(self._device)
+        x = self.net.decoder(zt) * self.scale + self._mean_t
+        out = x.cpu().numpy().reshape(len(zt), -1, 3)
+        return out[0] if single else out
+
+    def decode_torch(self, latents: torch.Tensor) -> torch.Tensor:
+        """Batched decode staying on the codec's device `(B, d) -> (B, N, 3)` (for players)."""
+        x = self.net.decoder(latents.to(self._device)) * self.scale + self._mean_t
+        return x.reshape(len(latents), -1, 3)
+
+    # ------------------------------------------------------------ storage
+    def _stored_dtype(self) -> np.dtype:
+        return np.dtype(self.options.get("dtype", "float32"))
+
+    def _decoder_arrays(self) -> dict[str, np.ndarray]:
+        dt = self._stored_dtype()
+        arrays = {f"decoder.{k}": v.detach().cpu().numpy().astype(dt)
+                  for k, v in self.net.decoder.state_dict().items()}
+        arrays["mean"] = self.mean
+        arrays["scale"] = np.array([self.scale], np.float32)
+        return arrays
+
+    def nbytes(self) -> int:
+        return int(sum(a.nbytes for a in self._decoder_arrays().values()))
+
+    def encoder_nbytes(self) -> int:
+        return int(sum(v.numel() * 4 for v in self.net.encoder.state_dict().values()))
+
+    def save(self, directory: Path) -> None:
+        directory = Path(directory)
+        save_arrays(directory / "decoder.npz", self._decoder_arrays())
+        save_arrays(directory / "encoder.npz",
+                    {f"encoder.{k}": v.detach().cpu().numpy().astype(np.float32)
+                     for k, v in self.net.encoder.state_dict().items()})
+        save_codec_json(directory, self.name, self.config())
+
+    @classmethod
+    def load(cls, directory: Path) -> DenseCodec:
+        directory = Path(directory)
+        cfg = load_codec_json(directory, cls.name)
+        dec = load_arrays(directory / "decoder.npz")
+        enc = load_arrays(directory / "encoder.npz")
+        try:
+            mean, scale = dec.pop("mean"), float(dec.pop("scale")[0])
+            net = DenseAutoencoder(int(mean.shape[0]), int(cfg["latent_dim"]),
+                                   parse_hidden(cfg["hidden"]), cls.variational,
+                                   float(cfg.get("leaky", 0.01)))
+            state = {k: torch.from_numpy(v.astype(np.float32)) for k, v in {**dec, **enc}.items()}
+            net.load_state_dict(state)
+        except (KeyError, RuntimeError, ValueError) as e:
+            raise FormatError(f"{directory}: codec files do not match codec.json ({e})") from e
+        options = {k: cfg[k] for k in DEFAULT_OPTIONS if k in cfg}
+        return cls(net, mean, scale, options)
+
+    def config(self) -> dict[str, Any]:
+        return {"latent_dim": self.latent_dim, "variational": self.variational,
+                **{k: self.options[k] for k in DEFAULT_OPTIONS if k in self.options}}
