@@ -1,0 +1,115 @@
+"""The stored decoder of the dynsurf codec: a quantised skin with a linear latent.
+
+    bones(z) = X0 + sum_j z_j B_j          (4K x 3 affine bone parameters, linear in z)
+    v(z)     = M @ bones(z)                (M: sparse skin, J weights per vertex)
+
+so the whole decoder is *linear* in the latent: linear interpolation of latents is linear
+interpolation of meshes (no extrapolation artefacts), encoding is an exact least-squares
+projection, and at load time the structured basis is expanded once into a dense
+`(d, 3N)` float32 matrix so a frame decodes with one GEMV, as fast as PCA with the same `d`.
+
+What is stored (and counted by `nbytes`): rest pose as uint16 over its bounding box, bone
+indices uint8 (uint16 beyond 256 bones), J-1 weights per vertex as uint8 (1/255 steps, the
+last one implied by the sum), `B` float16, `X0` float32. Each stage after a quantisation is
+re-solved against the data so it absorbs the rounding."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynsurf.codec.ours_skin import Skin, solve_bones, update_rest
+
+_WEIGHT_LEVELS = 255
+_REST_LEVELS = 65535
+
+
+def quantise_weights(weight: np.ndarray) -> np.ndarray:
+    """Weights rounded to multiples of 1/255 that still sum to exactly one (largest remainder)."""
+    w = weight / np.maximum(weight.sum(axis=1, keepdims=True), 1e-30) * _WEIGHT_LEVELS
+    low = np.floor(w)
+    missing = np.rint(_WEIGHT_LEVELS - low.sum(axis=1)).astype(np.int64)
+    order = np.argsort(-(w - low), axis=1, kind="stable")
+    rows = np.arange(len(w))
+    for j in range(w.shape[1]):
+        low[rows, order[:, j]] += missing > j
+    return low.astype(np.uint8)
+
+
+@dataclass
+class StoredSkin:
+    """The per-vertex part of the decoder exactly as stored."""
+
+    rest_q: np.ndarray  # (N, 3) uint16
+    rest_lo: np.ndarray  # (3,) float32
+    rest_step: np.ndarray  # (3,) float32
+    index: np.ndarray  # (N, J) uint8 / uint16
+    weight_q: np.ndarray  # (N, J-1) uint8; the last weight is 255 - sum
+
+    @classmethod
+    def from_skin(cls, skin: Skin, weight_q: np.ndarray) -> StoredSkin:
+        lo = skin.rest.min(axis=0).astype(np.float32)
+        hi = skin.rest.max(axis=0).astype(np.float32)
+        step = np.maximum((hi - lo) / _REST_LEVELS, np.float32(1e-12)).astype(np.float32)
+        q = np.rint((skin.rest - lo) / step).clip(0, _REST_LEVELS).astype(np.uint16)
+        idx_dtype = np.uint8 if skin.num_bones <= 256 else np.uint16
+        return cls(q, lo, step, skin.index.astype(idx_dtype), weight_q[:, :-1].copy())
+
+    def to_skin(self, num_bones: int) -> Skin:
+        rest = self.rest_lo.astype(np.float64) + self.rest_q * self.rest_step.astype(np.float64)
+        last = _WEIGHT_LEVELS - self.weight_q.astype(np.int64).sum(axis=1, keepdims=True)
+        w = np.concatenate([self.weight_q.astype(np.int64), last], axis=1) / _WEIGHT_LEVELS
+        return Skin(rest, self.index.astype(np.int64), w, num_bones)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "rest_q": self.rest_q,
+            "rest_lo": self.rest_lo,
+            "rest_step": self.rest_step,
+            "bone_index": self.index,
+            "bone_weight_q": self.weight_q,
+        }
+
+
+def quantised_skin(skin: Skin, frames: np.ndarray) -> StoredSkin:
+    """Quantise weights, re-solve rest and bones for them, then quantise the rest pose."""
+    wq = quantise_weights(skin.weight)
+    skin_w = Skin(skin.rest, skin.index, wq.astype(np.float64) / _WEIGHT_LEVELS, skin.num_bones)
+    X = solve_bones(skin_w, frames)
+    rest = update_rest(skin_w, frames, X)
+    return StoredSkin.from_skin(Skin(rest, skin.index, skin_w.weight, skin.num_bones), wq)
+
+
+def weighted_pca(M, X: np.ndarray, max_dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear latent for per-frame bone parameters `X (F, 4K, 3)`, optimal in *vertex* error.
+
+    The vertex error of bone parameters is `||M (x - x*)||`, so PCA is done on `L^T x` with
+    `M^T M = L L^T` and the components are mapped back. Returns `(x0 (4K,3), basis (dmax,4K,3),
+    singular values (dmax,))`."""
+    F, K4, _ = X.shape
+    MtM = (M.T @ M).toarray()
+    MtM += 1e-9 * np.trace(MtM) / K4 * np.eye(K4)
+    L = np.linalg.cholesky(MtM)
+    Y = np.einsum("ji,tjc->tic", L, X).reshape(F, -1)
+    y0 = Y.mean(axis=0)
+    _, S, Vt = np.linalg.svd(Y - y0, full_matrices=False)
+    d = min(max_dim, len(S))
+    comps = Vt[:d]
+    # deterministic sign: largest-magnitude entry of each component positive
+    piv = np.argmax(np.abs(comps), axis=1)
+    comps = comps * np.sign(comps[np.arange(d), piv])[:, None]
+    LinvT = np.linalg.inv(L.T)
+    x0 = LinvT @ y0.reshape(K4, 3)
+    basis = np.einsum("ij,djc->dic", LinvT, comps.reshape(d, K4, 3))
+    return x0, basis, S[:d]
+
+
+def dense_basis(skin: Skin, x0: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Expand the structured decoder into `(mean (3N,), basis (d, 3N))` float32."""
+    M = skin.matrix()
+    mean = (M @ x0).reshape(-1)
+    d = len(basis)
+    flat = basis.transpose(1, 0, 2).reshape(M.shape[1], d * 3)  # (4K, d*3)
+    dense = (M @ flat).reshape(-1, d, 3).transpose(1, 0, 2).reshape(d, -1)
+    return mean.astype(np.float32), np.ascontiguousarray(dense, dtype=np.float32)
