@@ -1,0 +1,149 @@
+"""Error and size measures used by `dynsurf eval` and the benchmarks.
+
+Depends on no other dynsurf module. Conventions: frames are `(T, N, 3)` arrays, errors are in
+data units unless a name says `pct` (percent of a bounding-box diagonal)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+FLOAT32_BYTES = 4
+
+
+# ---------------------------------------------------------------- vertex errors
+def vertex_errors(reference: np.ndarray, reconstructed: np.ndarray) -> np.ndarray:
+    """Euclidean distance of each vertex to its counterpart, shape `(..., N)`."""
+    a = np.asarray(reference, np.float64)
+    b = np.asarray(reconstructed, np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"shapes differ: {a.shape} vs {b.shape}")
+    return np.linalg.norm(a - b, axis=-1)
+
+
+def bbox_diagonal(frames: np.ndarray) -> float:
+    """Length of the diagonal of the axis-aligned box around all vertices of all frames."""
+    f = np.asarray(frames).reshape(-1, 3)
+    return float(np.linalg.norm(f.max(axis=0).astype(np.float64) - f.min(axis=0)))
+
+
+def pct(value: float, diagonal: float) -> float:
+    return float(100.0 * value / diagonal) if diagonal > 0 else float("nan")
+
+
+# ---------------------------------------------------------------- KG error
+def kg_error(original: np.ndarray, reconstructed: np.ndarray) -> float:
+    """Karni & Gotsman error: 100·‖A − A′‖_F / ‖A − E(A)‖_F, E(A) = each frame's centroid.
+
+    Both norms are translation-invariant per frame, so centred or captured frames give the
+    same value. 0 for a perfect reconstruction."""
+    a = np.asarray(original, np.float64)
+    b = np.asarray(reconstructed, np.float64)
+    if a.shape != b.shape or a.ndim != 3:
+        raise ValueError(f"need two (T, N, 3) arrays of one shape, got {a.shape} / {b.shape}")
+    den = np.linalg.norm(a - a.mean(axis=1, keepdims=True))
+    return float(100.0 * np.linalg.norm(a - b) / den) if den > 0 else float("nan")
+
+
+# ---------------------------------------------------------------- point to surface
+def _triangle_distances(tri: np.ndarray, points: np.ndarray) -> np.ndarray:
+    from trimesh.triangles import closest_point
+
+    return np.linalg.norm(closest_point(tri, points) - points, axis=1)
+
+
+def point_to_surface(
+    points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, *, k: int = 16
+) -> np.ndarray:
+    """Exact distance from each point `(P, 3)` to the triangle surface `(vertices, faces)`.
+
+    Exact, not vertex-to-vertex. The triangle whose centroid is nearest gives an upper bound
+    d1; any triangle closer than d1 has its centroid within d1 + R (R = the largest
+    centroid-to-corner distance of the mesh); of the triangles with centroids in that ball,
+    those within d1 + their own reach are measured exactly with
+    `trimesh.triangles.closest_point` (Ericson's closest point on a triangle).
+    The ball is searched with k nearest centroids, doubling k where the ball holds more."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]  # (F, 3, 3)
+    cen = tri.mean(axis=1)
+    reach_each = np.linalg.norm(tri - cen[:, None], axis=-1).max(axis=1) * (1 + 1e-9) + 1e-12
+    reach = float(reach_each.max())
+    tree = cKDTree(cen)
+    _, first = tree.query(p)
+    best = _triangle_distances(tri[first], p)
+    todo = np.arange(len(p))
+    kk = min(k, len(cen))
+    while len(todo):
+        radius = best[todo] + reach
+        dist, idx = tree.query(p[todo], k=kk, distance_upper_bound=float(radius.max()))
+        dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
+        inside = dist <= radius[:, None]
+        # a triangle can only beat the bound if its own centroid reach allows it
+        safe_idx = np.where(inside, idx, 0)
+        hit = inside & (dist <= best[todo][:, None] + reach_each[safe_idx])
+        rows = np.nonzero(hit)[0]
+        cand = idx[hit]
+        d = _triangle_distances(tri[cand], p[todo[rows]])
+        np.minimum.at(best, todo[rows], d)
+        if kk >= len(cen):
+            break
+        full = inside[:, -1]  # the k-th neighbour is still inside the ball: look further
+        todo = todo[full]
+        kk = min(2 * kk, len(cen))
+    return best
+
+
+def hausdorff_one_sided(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> float:
+    """The paper's metric H_B(A) = sup_{a ∈ A} d(a, B): reconstructed vertices A to the
+    original surface B (point-to-surface, exact)."""
+    return float(point_to_surface(points, vertices, faces).max())
+
+
+# ---------------------------------------------------------------- sizes
+def raw_float32_bytes(frames: int, num_vertices: int) -> int:
+    """Bytes of the vertex positions as float32: frames × N × 3 × 4."""
+    return int(frames) * int(num_vertices) * 3 * FLOAT32_BYTES
+
+
+def _int_digits(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, np.int64)
+    return np.where(x == 0, 1, np.floor(np.log10(np.maximum(x, 1))).astype(np.int64) + 1)
+
+
+def _printf_f_length(x: np.ndarray) -> np.ndarray:
+    """len('%f' % x) for each value (6 decimals; a '-' for negatives, even '-0.000000')."""
+    x = np.asarray(x, np.float64)
+    whole = np.floor(np.round(np.abs(x), 6)).astype(np.int64)
+    return (np.signbit(x)).astype(np.int64) + _int_digits(whole) + 7
+
+
+def obj_face_bytes(faces: np.ndarray) -> int:
+    """Bytes of the 'f a b c' lines (1-based indices) of an OBJ file."""
+    f = np.asarray(faces, np.int64) + 1
+    return int(_int_digits(f).sum() + 5 * len(f))
+
+
+def obj_text_bytes(frames: np.ndarray, faces: np.ndarray) -> int:
+    """Exact size of one OBJ text file per frame with lines 'v %f %f %f' and 'f %d %d %d'
+    (the paper's "original" column stores such files), summed over the frames."""
+    fr = np.asarray(frames)
+    if fr.ndim == 2:
+        fr = fr[None]
+    total = 0
+    for a in range(0, len(fr), 64):
+        total += int(_printf_f_length(fr[a : a + 64]).sum()) + 5 * fr[a : a + 64].shape[0] * (
+            fr.shape[1]
+        )
+    return total + len(fr) * obj_face_bytes(faces)
+
+
+def obj_text(vertices: np.ndarray, faces: np.ndarray) -> str:
+    """The OBJ text of one frame (what `obj_text_bytes` counts)."""
+    vl = "".join(f"v {x:f} {y:f} {z:f}\n" for x, y, z in np.asarray(vertices, np.float64))
+    fl = "".join(f"f {a} {b} {c}\n" for a, b, c in np.asarray(faces, np.int64) + 1)
+    return vl + fl
+
+
+def ratio(reference_bytes: int, compressed_bytes: int) -> float:
+    """Compression ratio reference : compressed (e.g. 31.0 for 31:1)."""
+    return float(reference_bytes / compressed_bytes) if compressed_bytes > 0 else float("inf")
