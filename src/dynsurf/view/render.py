@@ -145,7 +145,8 @@ class Renderer:
         grid_spacing: float = 0.5,
     ) -> np.ndarray:
         """One image (H, W, 3) uint8. `vertices` in world coordinates (the character's up
-        axis); `camera` and `ground_height` in y-up render space (see `to_render_space`)."""
+        axis); `colour` (3,) for the whole mesh or (N, 3) per vertex; `camera` and
+        `ground_height` in y-up render space (see `to_render_space`)."""
         s = max(1, int(self.style.supersample))
         W, H = self.width * s, self.height * s
         v = self.to_render_space(vertices)
@@ -185,7 +186,9 @@ class Renderer:
             rim = (1.0 - np.clip((n * view).sum(axis=1), 0, 1)) ** 3 * 0.15
             a = self.style.ambient
             shade = a + (1 - a) * (0.85 * diff + 0.25 * fill)
-            col = np.asarray(colour, np.float64)[None, :] * shade[:, None]
+            base = np.asarray(colour, np.float64)
+            base = (base[tri] * b[:, :, None]).sum(axis=1) if base.ndim == 2 else base[None, :]
+            col = base * shade[:, None]
             col += (spec + rim)[:, None]
             img[m] = np.clip(col, 0, 1)
         if s > 1:

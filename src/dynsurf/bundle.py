@@ -1,0 +1,362 @@
+"""The Character bundle: the one deployable artifact that animates a character without the
+dataset (codec decoder + latents + faces + root trajectories + motion graph + metadata).
+
+Layout (format "dynsurf.character", version 1)::
+
+    CHARACTER/
+      character.json   motions, fps, up axis, units, sizes, codec, provenance, and the SHA-256
+                       and byte count of every payload file below
+      codec/           the codec's decoder files (no encoder: `save_decoder` when the codec
+                       has one, else its `save`)
+      latents.npz      one (T, d) float32 array per motion
+      roots.npz        one (T, 3) float32 root trajectory per motion
+      faces.npy        (F, 3) int32
+      graph/           the motion graph's files, as `dynsurf graph` wrote them
+
+Writing is atomic. Loading checks the format and version first, then every payload file's
+hash, so a truncated or tampered bundle is refused with the file named."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynsurf import __version__
+from dynsurf.atomic import atomic_dir, atomic_write_json
+from dynsurf.errors import FormatError, InputError, TopologyMismatchError
+
+CHARACTER_FORMAT = "dynsurf.character"
+CHARACTER_VERSION = 1
+MANIFEST = "character.json"
+
+#: which size bucket each payload belongs to (for `dynsurf info`)
+_ROLES = {"codec": "decoder", "latents.npz": "latents", "roots.npz": "roots",
+          "faces.npy": "faces", "graph": "graph"}
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _role(rel: str) -> str:
+    return _ROLES.get(rel.split("/", 1)[0], "other")
+
+
+def _dir_bytes(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+@dataclass
+class Character:
+    """A loaded bundle: everything the Player needs."""
+
+    path: Path
+    meta: dict[str, Any]
+    codec: Any  # dynsurf.codec.base.Codec
+    latents: dict[str, np.ndarray]
+    roots: dict[str, np.ndarray]
+    faces: np.ndarray
+    graph: Any  # dynsurf.graph.MotionGraph
+
+    @property
+    def motions(self) -> list[str]:
+        return [m["name"] for m in self.meta["motions"]]
+
+    @property
+    def fps(self) -> float:
+        return float(self.meta["fps"])
+
+    @property
+    def up_axis(self) -> str:
+        return str(self.meta["up_axis"])
+
+    @property
+    def units(self) -> str:
+        return str(self.meta.get("units", "m"))
+
+    @property
+    def num_vertices(self) -> int:
+        return int(self.meta["num_vertices"])
+
+    @property
+    def latent_dim(self) -> int:
+        return int(self.meta["latent_dim"])
+
+    @property
+    def topology_hash(self) -> str:
+        return str(self.meta["topology_hash"])
+
+    def frame_offsets(self) -> dict[str, int]:
+        return {m["name"]: int(m["offset"]) for m in self.meta["motions"]}
+
+    def frames(self, motion: str) -> int:
+        return int(self.latents[motion].shape[0])
+
+    def all_latents(self) -> np.ndarray:
+        """(total, d) latents in global node order."""
+        return np.concatenate([self.latents[m] for m in self.motions], axis=0)
+
+    def all_roots(self) -> np.ndarray:
+        return np.concatenate([self.roots[m] for m in self.motions], axis=0)
+
+
+# ---------------------------------------------------------------------------- writing
+def _graph_identity(graph_path: Path) -> dict[str, Any]:
+    try:
+        return json.loads((graph_path / "graph.json").read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise FormatError(f"{graph_path / 'graph.json'}: unreadable ({e})") from e
+
+
+def check_graph_matches(model: Any, graph: Any, graph_path: Path) -> None:
+    """Refuse a graph built from another model / topology: its motions, frame counts and (when
+    recorded) topology hash must be the model's."""
+    gj = _graph_identity(graph_path)
+    model_info = gj.get("model") if isinstance(gj.get("model"), dict) else {}
+    topo = gj.get("topology_hash") or model_info.get("topology_hash")
+    if topo and topo != model.topology_hash:
+        raise TopologyMismatchError(
+            f"graph {graph_path} was built for topology {topo}, model {model.path} has "
+            f"{model.topology_hash}: rebuild the graph from this model (`dynsurf graph`)",
+            path=graph_path,
+        )
+    names = list(graph.motions)
+    if names != list(model.sequence_names):
+        raise InputError(
+            f"graph motions {names} differ from model {model.path} sequences "
+            f"{model.sequence_names}: rebuild the graph from this model",
+            path=graph_path,
+        )
+    offsets = model.frame_offsets()
+    total = sum(len(model.latents[n]) for n in names)
+    if dict(graph.offsets) != offsets or int(graph.num_nodes) != total:
+        raise InputError(
+            f"graph has {graph.num_nodes} nodes (offsets {dict(graph.offsets)}), model "
+            f"{model.path} has {total} frames (offsets {offsets}): rebuild the graph",
+            path=graph_path,
+        )
+
+
+def _save_decoder(codec: Any, directory: Path) -> None:
+    """Write only what decoding needs when the codec can; otherwise its full save."""
+    if hasattr(codec, "save_decoder"):
+        codec.save_decoder(directory)
+    else:
+        codec.save(directory)
+
+
+def build_bundle(
+    model_path: str | Path, graph_path: str | Path, out: str | Path, *, overwrite: bool = False
+) -> Path:
+    """Write a Character bundle from a model and a motion graph built from that model."""
+    from dynsurf.codec.registry import get_codec_class
+    from dynsurf.codec.store import load_model
+    from dynsurf.graph import MotionGraph
+
+    model_path, graph_path, out = Path(model_path), Path(graph_path), Path(out)
+    if out.exists() and not overwrite:
+        raise InputError(f"{out} already exists (use --overwrite)", path=out)
+    model = load_model(model_path)
+    graph = MotionGraph.load(graph_path)
+    check_graph_matches(model, graph, graph_path)
+    names = list(model.sequence_names)
+    offsets = model.frame_offsets()
+    codec_cls = get_codec_class(model.codec_name)
+    with atomic_dir(out, overwrite=overwrite) as tmp:
+        (tmp / "codec").mkdir()
+        _save_decoder(model.codec, tmp / "codec")
+        np.savez(tmp / "latents.npz", **{n: model.latents[n].astype(np.float32) for n in names})
+        np.savez(tmp / "roots.npz", **{n: model.roots[n].astype(np.float32) for n in names})
+        np.save(tmp / "faces.npy", np.ascontiguousarray(model.faces, np.int32))
+        shutil.copytree(graph_path, tmp / "graph")
+        # the decoder as shipped must decode exactly like the model's codec
+        shipped = codec_cls.load(tmp / "codec")
+        probe = model.latents[names[0]][:2]
+        if not np.allclose(shipped.decode(probe), model.codec.decode(probe), atol=1e-5):
+            raise FormatError(
+                f"codec {model.codec_name!r}: the decoder files it saved do not reproduce its "
+                "decoding (save_decoder/load mismatch)"
+            )
+        files = {}
+        for p in sorted(q for q in tmp.rglob("*") if q.is_file()):
+            rel = p.relative_to(tmp).as_posix()
+            files[rel] = {"sha256": _sha256(p), "bytes": p.stat().st_size, "role": _role(rel)}
+        by_role: dict[str, int] = {}
+        for f in files.values():
+            by_role[f["role"]] = by_role.get(f["role"], 0) + f["bytes"]
+        model_codec_bytes = _dir_bytes(model_path / "codec")
+        sizes = {
+            "decoder_bytes": by_role.get("decoder", 0),
+            "decoder_parameter_bytes": int(model.codec.nbytes()),
+            "latent_bytes": by_role.get("latents", 0),
+            "graph_bytes": by_role.get("graph", 0),
+            "faces_bytes": by_role.get("faces", 0),
+            "root_bytes": by_role.get("roots", 0),
+            "encoder_bytes_excluded": max(0, model_codec_bytes - by_role.get("decoder", 0)),
+        }
+        sizes["total_bytes"] = sum(f["bytes"] for f in files.values())
+        mj = model.meta
+        manifest = {
+            "format": CHARACTER_FORMAT,
+            "version": CHARACTER_VERSION,
+            "written_by": f"dynsurf {__version__}",
+            "name": out.name,
+            "motions": [
+                {"name": n, "frames": int(len(model.latents[n])), "offset": int(offsets[n])}
+                for n in names
+            ],
+            "fps": float(model.fps),
+            "up_axis": model.up_axis,
+            "units": model.units,
+            "num_vertices": int(model.num_vertices),
+            "num_faces": int(len(model.faces)),
+            "topology_hash": model.topology_hash,
+            "latent_dim": int(model.latent_dim),
+            "codec": {"name": model.codec_name, "config": mj["codec"].get("config", {})},
+            "graph": {"nodes": int(graph.num_nodes), "fps": float(graph.fps)},
+            "source": {
+                "model": str(model_path.resolve()),
+                "graph": str(graph_path.resolve()),
+                "dataset": mj.get("dataset", {}),
+            },
+            "sizes": sizes,
+            "files": files,
+        }
+        atomic_write_json(tmp / MANIFEST, manifest)
+    return out
+
+
+# ---------------------------------------------------------------------------- reading
+def read_manifest(path: str | Path) -> dict[str, Any]:
+    """character.json, with format and version checked (nothing else loaded)."""
+    path = Path(path)
+    jpath = path / MANIFEST
+    if not jpath.is_file():
+        raise FormatError(f"{path}: not a dynsurf character bundle (no {MANIFEST})")
+    try:
+        d = json.loads(jpath.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise FormatError(f"{jpath}: unreadable ({e})") from e
+    if d.get("format") != CHARACTER_FORMAT:
+        raise FormatError(f"{jpath}: not a dynsurf character (format={d.get('format')!r})")
+    v = d.get("version")
+    if v != CHARACTER_VERSION:
+        by = d.get("written_by", "an unknown dynsurf")
+        hint = ("upgrade dynsurf to read it" if isinstance(v, int) and v > CHARACTER_VERSION
+                else "rebuild it with `dynsurf bundle`")
+        raise FormatError(
+            f"{jpath}: character format version {v!r} (written by {by}) is not supported: this "
+            f"dynsurf {__version__} reads version {CHARACTER_VERSION}; {hint}"
+        )
+    for key in ("motions", "fps", "up_axis", "codec", "files", "num_vertices", "latent_dim",
+                "topology_hash"):
+        if key not in d:
+            raise FormatError(f"{jpath}: malformed {MANIFEST} (no {key!r})")
+    return d
+
+
+def verify_files(path: Path, manifest: dict[str, Any]) -> None:
+    """Every payload file present with the recorded size and SHA-256."""
+    for rel, info in manifest["files"].items():
+        p = path / rel
+        if not p.is_file():
+            raise FormatError(f"{p}: missing from the character bundle")
+        if p.stat().st_size != info["bytes"]:
+            raise FormatError(
+                f"{p}: {p.stat().st_size} bytes, the bundle recorded {info['bytes']} "
+                "(truncated or modified)"
+            )
+        if _sha256(p) != info["sha256"]:
+            raise FormatError(f"{p}: SHA-256 does not match the bundle manifest (file corrupt "
+                              "or modified)")
+
+
+def _load_npz(path: Path, names: list[str], shapes: dict[str, tuple[int, ...]]):
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {n: np.asarray(z[n], np.float32) for n in names}
+    except KeyError as e:
+        raise FormatError(f"{path}: missing motion {e}") from e
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise FormatError(f"{path}: unreadable ({e})") from e
+    for n, a in out.items():
+        if a.shape != shapes[n]:
+            raise FormatError(f"{path}: motion {n!r} has shape {a.shape}, expected {shapes[n]}")
+    return out
+
+
+def load_character(path: str | Path, *, verify: bool = True) -> Character:
+    """Open a bundle: version check, integrity check (hashes), then codec, arrays and graph."""
+    from dynsurf.codec.registry import get_codec_class
+    from dynsurf.graph import MotionGraph
+
+    path = Path(path)
+    m = read_manifest(path)
+    if verify:
+        verify_files(path, m)
+    names = [x["name"] for x in m["motions"]]
+    frames = {x["name"]: int(x["frames"]) for x in m["motions"]}
+    d, n_v = int(m["latent_dim"]), int(m["num_vertices"])
+    codec = get_codec_class(m["codec"]["name"]).load(path / "codec")
+    if codec.latent_dim != d or codec.num_vertices != n_v:
+        raise FormatError(f"{path / 'codec'}: decoder (latent {codec.latent_dim}, "
+                          f"{codec.num_vertices} vertices) disagrees with {MANIFEST}")
+    latents = _load_npz(path / "latents.npz", names, {n: (frames[n], d) for n in names})
+    roots = _load_npz(path / "roots.npz", names, {n: (frames[n], 3) for n in names})
+    try:
+        faces = np.load(path / "faces.npy").astype(np.int32)
+    except (OSError, ValueError) as e:
+        raise FormatError(f"{path / 'faces.npy'}: unreadable ({e})") from e
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.size and faces.max() >= n_v:
+        raise FormatError(f"{path / 'faces.npy'}: not (F, 3) indices below {n_v}")
+    graph = MotionGraph.load(path / "graph")
+    if list(graph.motions) != names or int(graph.num_nodes) != sum(frames.values()):
+        raise FormatError(f"{path / 'graph'}: graph motions/nodes disagree with {MANIFEST}")
+    return Character(path, m, codec, latents, roots, faces, graph)
+
+
+def describe(path: str | Path) -> dict[str, Any]:
+    """`dynsurf info CHARACTER`: motions and the size broken down (no codec import)."""
+    path = Path(path)
+    m = read_manifest(path)
+    s = m.get("sizes", {})
+    return {
+        "kind": "character",
+        "path": str(path),
+        "format_version": m["version"],
+        "written_by": m.get("written_by"),
+        "codec": m["codec"]["name"],
+        "latent_dim": m["latent_dim"],
+        "vertices": m["num_vertices"],
+        "faces": m.get("num_faces"),
+        "topology_hash": m["topology_hash"],
+        "fps": m["fps"],
+        "up_axis": m["up_axis"],
+        "units": m.get("units", "m"),
+        "frames": sum(int(x["frames"]) for x in m["motions"]),
+        "motions": [{"name": x["name"], "frames": x["frames"],
+                     "seconds": round(int(x["frames"]) / float(m["fps"]), 3)}
+                    for x in m["motions"]],
+        "sizes": {
+            "decoder_bytes": s.get("decoder_bytes"),
+            "latent_bytes": s.get("latent_bytes"),
+            "graph_bytes": s.get("graph_bytes"),
+            "faces_bytes": s.get("faces_bytes"),
+            "root_bytes": s.get("root_bytes"),
+            "total_bytes": s.get("total_bytes"),
+            "decoder_parameter_bytes": s.get("decoder_parameter_bytes"),
+            "encoder_bytes_excluded": s.get("encoder_bytes_excluded"),
+        },
+        "size_on_disk_bytes": _dir_bytes(path),
+    }

@@ -1,0 +1,382 @@
+"""The Player (paper Sec 4.6): a real-time state machine that turns a Character bundle into a
+continuous stream of world-space meshes.
+
+Internally it runs at the character's capture rate, producing one *key* per captured frame
+step: a latent code, the root velocity and height that go with it, and its labels (motion,
+play/blend, weight). With no request the current motion plays on through its loop edge
+forever; a request routes through the graph's next-hop table (`next_edge`) and plays the
+transition's blend frames (`blend.py`). Output frames at any rate (e.g. 60 fps from 30 fps
+data) interpolate latent codes and root placement between consecutive keys, then decode.
+
+Latency: a request is obeyed by the very next key generated, i.e. within one captured frame;
+at the capture rate the next `step()` already moves towards the target."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dynsurf.errors import InputError
+from dynsurf.synth.blend import plan_edge
+from dynsurf.synth.path_follow import PathAction, PathFollower, Polyline
+from dynsurf.synth.root_motion import (
+    RootState,
+    fit_yaw,
+    root_velocities,
+    travel_heading,
+    up_index,
+    wrap_angle,
+)
+
+#: steering: fraction of the heading error corrected per captured frame, and max turn rate
+_STEER_GAIN = 0.15
+_MAX_TURN_RAD_PER_S = math.radians(120.0)
+
+
+@dataclass
+class PlayerFrame:
+    """One output frame."""
+
+    vertices: np.ndarray  # (N, 3) float32 world coordinates, root motion applied
+    motion: str  # current motion (the target while blending)
+    state: str  # "play" | "blend"
+    blend_weight: float  # 0 while playing; a_t in (0, 1] while blending
+    source_motion: str
+    target_motion: str
+    node: int  # graph node (global frame); while blending, the target frame g_t
+    time: float  # seconds since the start (output clock)
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # root, world
+    yaw: float = 0.0  # world heading offset about the up axis (radians)
+    edge_kind: str = "step"  # edge that produced this frame: step | loop | transition
+
+
+@dataclass
+class _Key:
+    """One captured-rate frame of the synthesised stream, already placed in the world."""
+
+    z: np.ndarray
+    node: int
+    state: str
+    weight: float
+    source_motion: str
+    target_motion: str
+    position: np.ndarray
+    yaw: float
+    edge_kind: str
+
+
+@dataclass
+class _BlendFrame:
+    z: np.ndarray
+    velocity: np.ndarray
+    height: float
+    dyaw: float
+    source: int
+    target: int
+    weight: float
+    kind: str
+
+
+class Player:
+    """Real-time synthesis from a Character (see docs/architecture.md for the contract)."""
+
+    def __init__(self, character: Any, fps: float | None = None, motion: str | None = None,
+                 heading_correction: bool = True):
+        self.character = character
+        self.graph = character.graph
+        self.fps = float(fps or character.fps)
+        if self.fps <= 0:
+            raise InputError(f"player fps must be positive, got {fps}")
+        self.source_fps = float(character.fps)
+        self.up_axis = character.up_axis
+        self._up = up_index(self.up_axis)
+        self.heading_correction = heading_correction
+        self._motions = list(character.motions)
+        self._offsets = dict(character.frame_offsets())
+        self._z = character.all_latents().astype(np.float32)
+        roots = character.all_roots().astype(np.float64)
+        # per-node velocity inside its own motion (no velocity across motion boundaries)
+        self._vel = np.concatenate(
+            [root_velocities(character.roots[m]) for m in self._motions], axis=0
+        )
+        self._height = roots[:, self._up].copy()
+        self._heading = {m: travel_heading(character.roots[m], self.up_axis) for m in self._motions}
+        self._travel = {
+            m: float(np.linalg.norm(np.diff(character.roots[m], axis=0)[:, [
+                i for i in range(3) if i != self._up]], axis=1).sum())
+            for m in self._motions
+        }
+        self._yaw_cache: dict[tuple[int, int], float] = {}
+        self._initial_motion = motion or self._motions[0]
+        self._check_motion(self._initial_motion)
+        self.reset()
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def motions(self) -> list[str]:
+        return list(self._motions)
+
+    @property
+    def current_motion(self) -> str:
+        return self._motion_of(self._node)
+
+    @property
+    def blending(self) -> bool:
+        return bool(self._queue)
+
+    @property
+    def requested_motion(self) -> str | None:
+        return self._target
+
+    @property
+    def position(self) -> np.ndarray:
+        return self._root.position.copy()
+
+    @property
+    def frames_in_motion(self) -> int:
+        """Captured frames played in the current motion since it was entered."""
+        return self._in_motion
+
+    @property
+    def path_done(self) -> bool:
+        return self._follower is not None and self._follower.done
+
+    @property
+    def following(self) -> bool:
+        return self._follower is not None and not self._follower.done
+
+    def reset(self, motion: str | None = None) -> None:
+        """Back to the first frame of `motion` (default: the initial one) at the origin."""
+        motion = motion or self._initial_motion
+        self._check_motion(motion)
+        self._node = self._offsets[motion]
+        self._root = RootState(self.up_axis)
+        self._root.position[self._up] = self._height[self._node]
+        self._queue: deque[_BlendFrame] = deque()
+        self._target: str | None = None
+        self._target_node: int | None = None
+        self._in_motion = 0
+        self._follower: PathFollower | None = None
+        self._follow_motion: str | None = None
+        self._action_motion: str | None = None
+        self._frame_index = 0
+        self._prev = self._make_key(self._z[self._node], self._node, "play", 0.0, motion,
+                                    motion, "step")
+        self._next: _Key | None = None
+        self._key_time = 0  # index of self._prev on the captured clock
+        self.transitions_taken = 0
+
+    def request(self, motion: str) -> None:
+        """Go to `motion` through the cheapest transition; it then loops there."""
+        self._check_motion(motion)
+        self._target_node = None
+        self._target = None if motion == self.current_motion and not self._queue else motion
+
+    def request_frame(self, node: int) -> None:
+        """Go to a given graph node: route into its motion, then play on until reaching it."""
+        if not 0 <= int(node) < self.graph.num_nodes:
+            raise InputError(f"node {node} is not in the graph (0 .. {self.graph.num_nodes - 1})")
+        self._target_node = int(node)
+        self._target = self._motion_of(int(node))
+
+    def follow(self, points_xy: np.ndarray, actions: Sequence[tuple[float, str]] = (),
+               motion: str | None = None, lookahead: float | None = None) -> None:
+        """Travel along a ground polyline (K, 2) in `motion` (default: the current one),
+        steering towards the path; each (fraction, motion) action is requested once the
+        character has covered that fraction of the path, then it resumes `motion`."""
+        motion = motion or self.current_motion
+        self._check_motion(motion)
+        stride = self._travel[motion] / max(1, self.character.frames(motion) - 1)
+        if self._heading[motion] is None or stride * self.source_fps < 1e-3 * self._scale():
+            raise InputError(
+                f"motion {motion!r} does not travel, so it cannot follow a path "
+                f"(travelling motions: {', '.join(self._locomotions()) or 'none'})"
+            )
+        acts = []
+        for frac, act in actions:
+            self._check_motion(act)
+            if not 0.0 <= float(frac) <= 1.0:
+                raise InputError(f"path action fraction must be in [0, 1], got {frac}")
+            acts.append(PathAction(float(frac), act))
+        speed = stride * self.source_fps  # units per second
+        path = Polyline(points_xy)
+        la = lookahead if lookahead is not None else max(0.6 * speed, 0.3 * self._scale())
+        self._follower = PathFollower(path, lookahead=la, end_tolerance=max(speed / 3, 0.5 * la),
+                                      actions=sorted(acts, key=lambda a: a.fraction))
+        self._follow_motion = motion
+        if self.current_motion != motion:
+            self.request(motion)
+
+    def step(self) -> PlayerFrame:
+        """Advance one output frame."""
+        t = self._frame_index / self.fps
+        tau = self._frame_index * self.source_fps / self.fps  # captured-clock position
+        self._frame_index += 1
+        while tau >= self._key_time + 1 - 1e-9:
+            self._advance_key()
+        frac = tau - self._key_time
+        a = self._prev
+        if frac <= 1e-9:
+            z, pos, yaw = a.z, a.position, a.yaw
+            label = a
+            weight = a.weight
+        else:
+            if self._next is None:
+                self._next = self._generate_key()
+            b = self._next
+            z = (1.0 - frac) * a.z + frac * b.z
+            pos = (1.0 - frac) * a.position + frac * b.position
+            yaw = a.yaw + frac * wrap_angle(b.yaw - a.yaw)
+            label = a if frac < 0.5 else b
+            wa = a.weight if a.state == "blend" and b.state == "blend" else 0.0
+            weight = (1.0 - frac) * wa + frac * b.weight if b.state == "blend" else label.weight
+        centred = self.character.codec.decode(np.asarray(z, np.float32))
+        root = RootState(self.up_axis, pos, yaw)
+        return PlayerFrame(
+            vertices=root.place(centred),
+            motion=label.target_motion if label.state == "blend" else label.source_motion,
+            state=label.state,
+            blend_weight=float(weight),
+            source_motion=label.source_motion,
+            target_motion=label.target_motion,
+            node=int(label.node),
+            time=float(t),
+            position=np.asarray(pos, float).copy(),
+            yaw=float(yaw),
+            edge_kind=label.edge_kind,
+        )
+
+    # ------------------------------------------------------------------ internals
+    def _scale(self) -> float:
+        return float(np.ptp(self._height)) + float(
+            np.abs(self.character.codec.decode(self._z[0])).max())
+
+    def _locomotions(self) -> list[str]:
+        out = []
+        for m in self._motions:
+            stride = self._travel[m] / max(1, self.character.frames(m) - 1)
+            if self._heading[m] is not None and stride * self.source_fps > 1e-3 * self._scale():
+                out.append(m)
+        return out
+
+    def _check_motion(self, motion: str) -> None:
+        if motion not in self._motions:
+            raise InputError(f"unknown motion {motion!r} (valid: {', '.join(self._motions)})")
+
+    def _motion_of(self, node: int) -> str:
+        return str(self.graph.motion_of(int(node)))
+
+    def _make_key(self, z: np.ndarray, node: int, state: str, weight: float, src: str, tgt: str,
+                  kind: str) -> _Key:
+        return _Key(np.asarray(z, np.float32), int(node), state, float(weight), src, tgt,
+                    self._root.position.copy(), self._root.yaw, kind)
+
+    def _advance_key(self) -> None:
+        if self._next is None:
+            self._next = self._generate_key()
+        self._prev, self._next = self._next, None
+        self._key_time += 1
+
+    def _heading_offset(self, edge: Any, plan: Any) -> float:
+        """Yaw that carries the source body's facing over to the target clip (see
+        root_motion.py), from rigid fits of aligned frame pairs of the blend."""
+        if not self.heading_correction:
+            return 0.0
+        key = (int(edge.src), int(edge.dst))
+        if key not in self._yaw_cache:
+            idx = sorted({0, len(plan) // 2, len(plan) - 1})
+            dec = self.character.codec.decode(
+                np.concatenate([self._z[plan.source[idx]], self._z[plan.target[idx]]])
+            )
+            k = len(idx)
+            angles = [fit_yaw(dec[i], dec[k + i], self.up_axis) for i in range(k)]
+            self._yaw_cache[key] = float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean()))
+        return self._yaw_cache[key]
+
+    def _choose_edge(self) -> Any:
+        n = self._node
+        here = self._motion_of(n)
+        if (self._target is not None and here == self._target and not self._queue
+                and (self._target_node is None or self._target_node == n)):
+            self._target = None
+            self._target_node = None
+        if self._target is not None and here != self._target:
+            edge = self.graph.next_edge(n, self._target)
+            if edge is not None:
+                return edge
+        return self.graph.next_frame(n)
+
+    def _queue_blend(self, edge: Any) -> None:
+        plan = plan_edge(edge)
+        delta = self._heading_offset(edge, plan)
+        w_prev = 0.0
+        src_m = self._motion_of(int(edge.src))
+        for t in range(1, len(plan)):
+            a = float(plan.weight[t])
+            s, g = int(plan.source[t]), int(plan.target[t])
+            self._queue.append(_BlendFrame(
+                z=(1.0 - a) * self._z[s] + a * self._z[g],
+                velocity=(1.0 - a) * self._vel[s] + a * self._vel[g],
+                height=(1.0 - a) * self._height[s] + a * self._height[g],
+                dyaw=(a - w_prev) * delta,
+                source=s, target=g, weight=a, kind=str(edge.kind),
+            ))
+            w_prev = a
+        self._blend_motions = (src_m, self._motion_of(int(edge.dst)))
+        self.transitions_taken += 1
+
+    def _steer(self) -> None:
+        """Follow mode: turn towards the path and fire its actions (outside blends)."""
+        f = self._follower
+        if f is None or f.done:
+            return
+        desired, fired = f.update(self._root.ground_xy())
+        for act in fired:
+            self._action_motion = act
+            self.request(act)
+        if self._queue:
+            return
+        theta = self._heading[self.current_motion]
+        if theta is None:
+            return
+        err = wrap_angle(desired - (self._root.yaw + theta))
+        limit = _MAX_TURN_RAD_PER_S / self.source_fps
+        self._root.turn(float(np.clip(_STEER_GAIN * err, -limit, limit)))
+
+    def _action_finished(self) -> bool:
+        """The path action's motion played once: at its last frame or a full clip's length."""
+        m = self._action_motion
+        if m is None or self.current_motion != m or self._queue:
+            return False
+        last = self._offsets[m] + self.character.frames(m) - 1
+        return self._node >= last or self._in_motion >= self.character.frames(m) - 1
+
+    def _generate_key(self) -> _Key:
+        if self._follower is not None:
+            self._steer()
+            if self._action_finished():
+                self._action_motion = None
+                self.request(self._follow_motion or self.current_motion)
+        if not self._queue:
+            edge = self._choose_edge()
+            if edge.kind == "step":
+                n = int(edge.dst)
+                self._in_motion += 1
+                self._node = n
+                self._root.advance(self._vel[n], self._height[n])
+                m = self._motion_of(n)
+                return self._make_key(self._z[n], n, "play", 0.0, m, m, "step")
+            self._queue_blend(edge)
+        b = self._queue.popleft()
+        self._root.turn(b.dyaw)
+        self._root.advance(b.velocity, b.height)
+        self._node = b.target
+        src_m, tgt_m = self._blend_motions
+        if not self._queue:
+            self._in_motion = 0
+        return self._make_key(b.z, b.target, "blend", b.weight, src_m, tgt_m, b.kind)
