@@ -289,6 +289,23 @@ class Dataset:
             ds._write_meta()
         ds.path = path
 
+    @classmethod
+    @contextmanager
+    def extend(cls, path: str | Path) -> Iterator[Dataset]:
+        """Change an existing dataset atomically (e.g. append sequences).
+
+        The block works on a hard-linked copy (no data is copied; new arrays are new files, and
+        dataset.json is replaced, never edited in place), which replaces the original only if
+        the block succeeds: on any error the dataset at `path` is left byte-identical."""
+        path = Path(path)
+        cls.open(path)  # refuse a missing or corrupt dataset before doing anything
+        with atomic_dir(path, overwrite=True) as tmp:
+            _link_tree(path, tmp)
+            ds = cls.open(tmp)
+            yield ds
+            ds._write_meta()
+        ds.path = path
+
     def _write_meta(self) -> None:
         atomic_write_json(self.path / "dataset.json", self.meta.to_json())
 
@@ -403,6 +420,24 @@ class Dataset:
             "size_bytes": self.size_on_disk(),
             "warnings": list(self.meta.warnings),
         }
+
+
+def _link_tree(src: Path, dst: Path) -> None:
+    """Recreate `src` under `dst` with hard links (copies where links are impossible),
+    skipping hidden leftovers of interrupted writes."""
+    for p in sorted(src.rglob("*")):
+        rel = p.relative_to(src)
+        if any(part.startswith(".") for part in rel.parts):
+            continue
+        target = dst / rel
+        if p.is_dir():
+            target.mkdir(parents=True, exist_ok=True)
+            continue
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.link(p, target)
+        except OSError:
+            shutil.copy2(p, target)
 
 
 def describe(path: str | Path) -> dict[str, Any]:

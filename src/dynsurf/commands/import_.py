@@ -1,0 +1,62 @@
+"""`dynsurf import INPUT... -o DATASET`: capture files to a Dataset (one sequence per input)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from tqdm import tqdm
+
+from dynsurf.data.importer import import_sequences, parse_root_vertices
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("import")
+    def import_(
+        inputs: list[Path] = typer.Argument(
+            ..., help="Each is one sequence: a folder of .obj/.ply frames, .npz, .pc2/.mdd "
+            "(with --template) or .usd/.usda/.usdc."),
+        output: Path = typer.Option(..., "-o", "--output", help="Dataset directory."),
+        name: list[str] = typer.Option(
+            None, "--name", help="Sequence name, once per input (default: input's stem)."),
+        fps: float = typer.Option(None, "--fps", help="Frame rate (default: from the file, "
+                                  "else 30)."),
+        template: Path = typer.Option(
+            None, "--template", help="Mesh (.obj/.ply) giving the faces of point caches."),
+        append: bool = typer.Option(False, "--append", help="Add sequences to an existing "
+                                    "dataset (same mesh)."),
+        units: str = typer.Option(None, "--units", help="Length unit of the data (default: "
+                                  "from the file, else m)."),
+        up_axis: str = typer.Option(None, "--up-axis", help="x, y or z (default: from the "
+                                    "file, else y)."),
+        no_centre: bool = typer.Option(False, "--no-centre", help="Keep positions as "
+                                       "captured (root trajectory zero)."),
+        root_vertices: str = typer.Option(
+            None, "--root-vertices", help="Root = centroid of these vertices: FILE or i,j,k "
+            "(default: all vertices)."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing "
+                                       "dataset."),
+        workers: int = typer.Option(None, "--workers", help="Processes reading mesh folders "
+                                    "(default: CPU count, at most 4)."),
+    ) -> None:
+        """Import captured sequences of one character into a dataset (all or nothing)."""
+        bar = tqdm(total=0, unit="frame", desc="import", dynamic_ncols=True, leave=False)
+
+        def on_total(n: int) -> None:
+            bar.reset(total=n)
+
+        def warn(msg: str) -> None:
+            tqdm.write(typer.style(f"warning: {msg}", fg=typer.colors.YELLOW), file=None)
+
+        try:
+            res = import_sequences(
+                inputs, output, names=name or None, fps=fps, template=template,
+                append=append, units=units, up_axis=up_axis, centre=not no_centre,
+                root_vertices=parse_root_vertices(root_vertices), overwrite=overwrite,
+                workers=workers, progress=bar.update, on_total=on_total, warn=warn)
+        finally:
+            bar.close()
+        frames = sum(n for _, n in res.sequences)
+        typer.echo(f"{'appended to' if append else 'wrote'} {res.path}: "
+                   f"{len(res.sequences)} sequence(s), {frames} frames"
+                   + (f", {len(res.warnings)} warning(s)" if res.warnings else ""))

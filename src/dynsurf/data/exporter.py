@@ -1,0 +1,72 @@
+"""Export dataset sequences to animated-mesh files (`dynsurf export`).
+
+Positions are written as captured (the root trajectory re-applied) unless `centred`. One
+sequence goes to OUT itself (a file, or a folder of per-frame meshes for obj/ply); several go
+to OUT/<sequence>.<ext> (or OUT/<sequence>/), the folder built aside and renamed when complete.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from dynsurf.atomic import atomic_dir
+from dynsurf.data.dataset import Dataset
+from dynsurf.data.formats import EXPORT_FORMATS, write_sequence
+from dynsurf.data.formats.base import Progress, no_progress
+from dynsurf.data.formats.usd import USD_SUFFIXES
+from dynsurf.errors import InputError
+
+
+def sequence_positions(ds: Dataset, name: str, *, centred: bool = False) -> np.ndarray:
+    seq = ds.sequence(name)
+    return np.asarray(seq.vertices, np.float32) if centred else seq.captured()
+
+
+def export_dataset(
+    dataset: str | Path | Dataset,
+    out: str | Path,
+    fmt: str,
+    *,
+    sequences: Sequence[str] | None = None,
+    centred: bool = False,
+    overwrite: bool = False,
+    template: bool = True,
+    progress: Progress = no_progress,
+) -> list[Path]:
+    """Write the chosen sequences (default: all) of a dataset; returns the paths written."""
+    ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
+    out = Path(out)
+    fmt = fmt.lower()
+    if fmt not in EXPORT_FORMATS:
+        raise InputError(f"unknown export format {fmt!r} (one of: {', '.join(EXPORT_FORMATS)})")
+    names = list(sequences) if sequences else ds.sequence_names
+    for n in names:
+        if n not in ds.sequence_names:
+            raise InputError(f"dataset {ds.path} has no sequence {n!r} "
+                             f"(it has: {', '.join(ds.sequence_names)})")
+    suffix = "" if fmt in ("obj", "ply") else EXPORT_FORMATS[fmt]
+    if len(names) == 1 and suffix:
+        allowed = USD_SUFFIXES if fmt == "usd" else (suffix,)
+        if not out.suffix:
+            out = out.with_suffix(suffix)
+        elif out.suffix.lower() not in allowed:
+            raise InputError(f"--format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
+                             path=out)
+    if out.exists() and not overwrite:
+        raise InputError(f"{out} already exists: use --overwrite to replace it")
+    common = dict(fps=ds.fps, up_axis=ds.meta.up_axis, units=ds.meta.units, template=template,
+                  progress=progress)
+    if len(names) == 1:
+        v = sequence_positions(ds, names[0], centred=centred)
+        return write_sequence(out, v, ds.faces, fmt, name=names[0], overwrite=overwrite,
+                              **common)
+    written: list[Path] = []
+    with atomic_dir(out, overwrite=overwrite) as tmp:
+        for n in names:
+            v = sequence_positions(ds, n, centred=centred)
+            paths = write_sequence(tmp / f"{n}{suffix}", v, ds.faces, fmt, name=n, **common)
+            written.extend(out / p.relative_to(tmp) for p in paths)
+    return written

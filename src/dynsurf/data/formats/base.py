@@ -1,0 +1,54 @@
+"""What every reader returns, and small helpers shared by the readers and writers."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+# called with the number of frames just read (drives one progress bar over all inputs)
+Progress = Callable[[int], None]
+
+
+def no_progress(_: int) -> None:
+    return None
+
+
+@dataclass
+class RawSequence:
+    """One input sequence as read from disk, before validation and centring."""
+
+    vertices: np.ndarray  # (T, N, 3) float32, as captured
+    faces: np.ndarray  # (F, 3) int64, 0-based
+    source: Path
+    frame_names: list[str]
+    frame_files: list[Path] | None = None  # per-frame files (mesh folders), for error messages
+    fps: float | None = None  # from the file, where the format records it
+    up_axis: str | None = None
+    units: str | None = None
+    notes: list[str] = field(default_factory=list)  # informational, e.g. "fan-triangulated"
+
+    def where(self, frame: int) -> tuple[Path, int | None]:
+        """(file, frame) to name in a message about `frame`: the frame's own file if it has one."""
+        if self.frame_files is not None:
+            return self.frame_files[frame], frame
+        return self.source, frame
+
+
+_DIGITS = re.compile(r"(\d+)")
+
+
+def natural_key(name: str) -> list[object]:
+    """Sort key with numbers compared as numbers: mesh_2 < mesh_10."""
+    return [int(p) if p.isdigit() else p.lower() for p in _DIGITS.split(name)]
+
+
+def default_frame_names(n: int) -> list[str]:
+    return [f"frame_{i:05d}" for i in range(n)]
+
+
+UNITS_PER_METRE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "dm": 0.1, "km": 1000.0, "in": 0.0254,
+                   "ft": 0.3048}

@@ -1,0 +1,177 @@
+"""A folder of per-frame meshes (`.obj` or `.ply`), frames in natural order (mesh_2 < mesh_10).
+
+Reading is the slow part of importing capture, so frames are parsed in a process pool when
+there are many; the first frame's connectivity is the reference and every other frame is
+checked against it (OBJ: by comparing its face-line bytes, parsing them only if they differ)."""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dynsurf.atomic import atomic_dir
+from dynsurf.data.formats.base import Progress, RawSequence, natural_key, no_progress
+from dynsurf.data.formats.meshes import MESH_SUFFIXES, format_mesh
+from dynsurf.data.formats.obj import format_obj, obj_face_text, read_obj
+from dynsurf.data.formats.ply import read_ply
+from dynsurf.errors import InputError, TopologyMismatchError
+
+CHUNK = 16  # frames per pool task
+MIN_FRAMES_FOR_POOL = 48
+
+
+def list_frames(folder: Path) -> list[Path]:
+    """The mesh files of a sequence folder, natural-sorted; one suffix per folder."""
+    folder = Path(folder)
+    try:
+        files = [p for p in folder.iterdir()
+                 if p.suffix.lower() in MESH_SUFFIXES and not p.name.startswith(".")
+                 and p.is_file()]
+    except OSError as e:
+        raise InputError(f"unreadable folder ({e.strerror or e})", path=folder) from None
+    if not files:
+        raise InputError(f"no {' or '.join(MESH_SUFFIXES)} files in folder", path=folder)
+    suffixes = {p.suffix.lower() for p in files}
+    if len(suffixes) > 1:
+        raise InputError(
+            f"folder mixes {' and '.join(sorted(suffixes))} files: keep one sequence of one "
+            "format per folder",
+            path=folder,
+        )
+    return sorted(files, key=lambda p: natural_key(p.name))
+
+
+@dataclass
+class _Ref:
+    faces: np.ndarray  # reference connectivity (first frame), int64
+    face_bytes: bytes | None  # OBJ face-line bytes of the first frame
+
+
+_REF: _Ref | None = None
+
+
+def _init_worker(ref: _Ref) -> None:
+    global _REF
+    _REF = ref
+
+
+def _read_frame(path: Path, ref: _Ref) -> tuple[np.ndarray, bool]:
+    """(vertices, same connectivity as the reference)."""
+    if path.suffix.lower() == ".obj":
+        fr = read_obj(path, want_faces=False)
+        if fr.face_bytes == ref.face_bytes:
+            return fr.vertices, True
+        fr = read_obj(path, want_faces=True)
+        return fr.vertices, bool(np.array_equal(fr.faces, ref.faces))
+    v, f = read_ply(path)
+    return v, bool(np.array_equal(f, ref.faces))
+
+
+# one frame's outcome: (vertices, same topology) or (None, error message)
+_Outcome = tuple[np.ndarray | None, bool | str]
+
+
+def _read_chunk(paths: list[Path]) -> list[_Outcome]:
+    assert _REF is not None
+    out: list[_Outcome] = []
+    for p in paths:
+        try:
+            out.append(_read_frame(p, _REF))
+        except InputError as e:
+            out.append((None, str(e)))
+            break  # later frames of the chunk are not needed: this one stops the import
+    return out
+
+
+def _first_face_difference(a: np.ndarray, b: np.ndarray) -> str:
+    if a.shape != b.shape:
+        return f"{len(a)} triangles vs {len(b)}"
+    i = int(np.flatnonzero((a != b).any(axis=1))[0])
+    return f"first differing triangle #{i}: {a[i].tolist()} vs {b[i].tolist()}"
+
+
+def read_mesh_folder(folder: Path, template: Path | None = None,
+                     progress: Progress = no_progress, *, workers: int | None = None
+                     ) -> RawSequence:
+    folder = Path(folder)
+    files = list_frames(folder)
+    first = files[0]
+    if first.suffix.lower() == ".obj":
+        fr = read_obj(first)
+        assert fr.faces is not None
+        ref = _Ref(fr.faces, fr.face_bytes)
+        v0 = fr.vertices
+    else:
+        v0, f0 = read_ply(first)
+        ref = _Ref(f0, None)
+    n = len(v0)
+    out = np.empty((len(files), n, 3), np.float32)
+    out[0] = v0
+    progress(1)
+
+    rest = files[1:]
+    chunks = [rest[i : i + CHUNK] for i in range(0, len(rest), CHUNK)]
+    workers = workers if workers is not None else min(4, os.cpu_count() or 1)
+    if workers > 1 and len(rest) >= MIN_FRAMES_FOR_POOL:
+        pool = ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(ref,))
+        results = pool.map(_read_chunk, chunks)
+    else:
+        pool = None
+        _init_worker(ref)
+        results = map(_read_chunk, chunks)
+    try:
+        t = 1
+        for chunk, res in zip(chunks, results, strict=False):
+            for path, (v, status) in zip(chunk, res, strict=False):
+                if v is None:
+                    raise InputError(str(status).removeprefix(f"{path}: "), path=path, frame=t)
+                if len(v) != n:
+                    raise TopologyMismatchError(
+                        f"has {len(v)} vertices, the first frame ({first.name}) has {n}: every "
+                        "frame of a sequence must be the same mesh",
+                        path=path, frame=t,
+                    )
+                if status is not True:
+                    from dynsurf.data.formats.meshes import read_mesh
+
+                    detail = _first_face_difference(read_mesh(path)[1], ref.faces)
+                    raise TopologyMismatchError(
+                        f"face connectivity differs from the first frame ({first.name}); "
+                        f"{detail}", path=path, frame=t,
+                    )
+                out[t] = v
+                t += 1
+            progress(len(chunk))
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return RawSequence(
+        vertices=out,
+        faces=ref.faces,
+        source=folder,
+        frame_names=[p.name for p in files],
+        frame_files=files,
+    )
+
+
+def write_mesh_folder(folder: Path, vertices: np.ndarray, faces: np.ndarray, suffix: str, *,
+                      prefix: str = "frame", frame_names: list[str] | None = None,
+                      overwrite: bool = False, progress: Progress = no_progress) -> list[Path]:
+    """One mesh file per frame, `<prefix>_<index>.<suffix>` (zero-padded, natural order),
+    built in a temporary folder that is renamed into place when complete."""
+    width = max(4, len(str(len(vertices) - 1)))
+    names = [f"{prefix}_{i:0{width}d}{suffix}" for i in range(len(vertices))]
+    face_text = obj_face_text(faces) if suffix == ".obj" else None
+    with atomic_dir(folder, overwrite=overwrite) as tmp:
+        for i, name in enumerate(names):
+            if face_text is not None:
+                data = format_obj(vertices[i], faces, face_text)
+            else:
+                data = format_mesh(vertices[i], faces, suffix)
+            (tmp / name).write_bytes(data)
+            progress(1)
+    return [Path(folder) / n for n in names]

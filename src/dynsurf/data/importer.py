@@ -1,0 +1,196 @@
+"""Import capture files into a Dataset: read, validate, centre, store — all or nothing.
+
+Inputs are processed one at a time (memory bounded by the largest sequence) into a temporary
+dataset directory that replaces the target only when every input has passed: a refused input
+leaves no dataset behind, and with `append` the previous dataset stays byte-identical."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dynsurf.data.centre import centre as centre_frames
+from dynsurf.data.dataset import UP_AXES, Dataset, check_sequence_name
+from dynsurf.data.formats import detect_format, probe_frames, read_raw
+from dynsurf.data.formats.base import Progress, RawSequence, no_progress
+from dynsurf.data.validate import check_errors, check_same_topology, check_warnings
+from dynsurf.errors import InputError
+
+DEFAULT_FPS = 30.0
+
+
+@dataclass
+class ImportResult:
+    path: Path
+    sequences: list[tuple[str, int]]  # (name, frames) imported by this call
+    warnings: list[str] = field(default_factory=list)
+
+
+def parse_root_vertices(spec: str | Path | None) -> np.ndarray | None:
+    """`--root-vertices`: a file of indices (whitespace/comma separated, or .npy) or "i,j,k"."""
+    if spec is None or str(spec) == "":
+        return None
+    p = Path(spec)
+    try:
+        if p.is_file():
+            if p.suffix == ".npy":
+                idx = np.load(p).reshape(-1)
+            else:
+                idx = np.array(p.read_text().replace(",", " ").split(), dtype=np.int64)
+        else:
+            idx = np.array([s for s in str(spec).replace(" ", "").split(",") if s],
+                           dtype=np.int64)
+    except (ValueError, OSError) as e:
+        raise InputError(f"--root-vertices {spec!r}: not a list of vertex indices ({e})") from None
+    if idx.size == 0:
+        raise InputError(f"--root-vertices {spec!r}: empty vertex set")
+    return idx.astype(np.int64)
+
+
+def default_name(path: Path) -> str:
+    """Sequence name from an input path: its stem, made a valid name."""
+    stem = path.name if path.is_dir() else path.stem
+    clean = "".join(c if c.isalnum() or c in "_-." else "_" for c in stem).lstrip("._-")
+    return clean or "sequence"
+
+
+def _centre(raw: RawSequence, name: str, centred: bool, root_vertices: np.ndarray | None
+            ) -> tuple[np.ndarray, np.ndarray, str]:
+    if not centred:
+        return raw.vertices, np.zeros((len(raw.vertices), 3), np.float32), "none"
+    n = raw.vertices.shape[1]
+    if root_vertices is not None:
+        bad = root_vertices[(root_vertices < 0) | (root_vertices >= n)]
+        if len(bad):
+            raise InputError(
+                f"--root-vertices index {int(bad[0])} out of range: sequence {name!r} has {n} "
+                f"vertices (valid: 0..{n - 1})", path=raw.source)
+    v, root = centre_frames(raw.vertices, root_vertices)
+    return v, root, "centroid" if root_vertices is None else "vertices"
+
+
+def import_sequences(
+    inputs: Sequence[str | Path],
+    out: str | Path,
+    *,
+    names: Sequence[str] | None = None,
+    fps: float | None = None,
+    template: str | Path | None = None,
+    append: bool = False,
+    units: str | None = None,
+    up_axis: str | None = None,
+    centre: bool = True,
+    root_vertices: np.ndarray | None = None,
+    overwrite: bool = False,
+    workers: int | None = None,
+    progress: Progress = no_progress,
+    on_total: Callable[[int], None] | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> ImportResult:
+    """Import each input as one sequence of the dataset at `out` (see module docstring)."""
+    out = Path(out)
+    paths = [Path(p) for p in inputs]
+    if not paths:
+        raise InputError("no input given")
+    if names and len(names) != len(paths):
+        raise InputError(f"{len(names)} --name given for {len(paths)} inputs: give one per input")
+    seq_names = [check_sequence_name(n) for n in (names or [default_name(p) for p in paths])]
+    dup = {n for n in seq_names if seq_names.count(n) > 1}
+    if dup:
+        raise InputError(f"two inputs would both be sequence {sorted(dup)[0]!r}: use --name")
+    if append and overwrite:
+        raise InputError("--append and --overwrite exclude each other")
+    if up_axis is not None and up_axis not in UP_AXES:
+        raise InputError(f"--up-axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
+    if fps is not None and fps <= 0:
+        raise InputError(f"--fps must be positive, got {fps}")
+    if template is not None and not Path(template).is_file():
+        raise InputError("template mesh not found", path=template)
+    for p in paths:
+        detect_format(p)  # unknown or missing inputs fail before any reading
+    if append:
+        if not (out / "dataset.json").is_file():
+            raise InputError(f"no dataset at {out} to append to (drop --append to create it)")
+    elif out.exists() and not overwrite:
+        raise InputError(f"{out} already exists: use --overwrite to replace it or --append")
+    if on_total is not None:
+        on_total(sum(probe_frames(p) for p in paths))
+
+    result = ImportResult(out, [])
+    say = warn or (lambda _m: None)
+
+    def read(i: int) -> RawSequence:
+        raw = read_raw(paths[i], template, progress, workers=workers) \
+            if detect_format(paths[i]) == "mesh_folder" else read_raw(paths[i], template, progress)
+        check_errors(raw)
+        for note in raw.notes:
+            say(f"{seq_names[i]}: {note}")
+        return raw
+
+    def store(ds: Dataset, i: int, raw: RawSequence) -> None:
+        v, root, mode = _centre(raw, seq_names[i], centre, root_vertices)
+        extra = {"frame_names": raw.frame_names[:1] + raw.frame_names[-1:]}
+        if mode == "vertices":
+            extra["root_vertices"] = root_vertices.tolist()  # type: ignore[union-attr]
+        if raw.fps is not None and abs(raw.fps - ds.fps) > 1e-6:
+            w = f"{seq_names[i]}: file says {raw.fps:g} fps, dataset is {ds.fps:g} fps"
+            ds.meta.warnings.append(w)
+            result.warnings.append(w)
+            say(w)
+        for w in check_warnings(raw):
+            w = f"{seq_names[i]}: {w}"
+            ds.meta.warnings.append(w)
+            result.warnings.append(w)
+            say(w)
+        ds.append_sequence(seq_names[i], v, root, source=str(raw.source), centred=centre,
+                           root_mode=mode, extra=extra)
+        result.sequences.append((seq_names[i], len(v)))
+
+    if append:
+        existing = Dataset.open(out)
+        clash = [n for n in seq_names if n in existing.sequence_names]
+        if clash:
+            raise InputError(f"dataset {out} already has a sequence named {clash[0]!r}: "
+                             "pick another --name")
+        _check_same(existing, fps, units, up_axis, out)
+        with Dataset.extend(out) as ds:
+            for i in range(len(paths)):
+                raw = read(i)
+                check_same_topology(raw, ds.faces, ds.num_vertices, f"dataset {out}")
+                store(ds, i, raw)
+                del raw
+        return result
+
+    first = read(0)
+    with Dataset.build(
+        out,
+        first.faces,
+        first.vertices.shape[1],
+        name=out.name,
+        fps=fps or first.fps or DEFAULT_FPS,
+        units=units or first.units or "m",
+        up_axis=up_axis or first.up_axis or "y",
+        overwrite=overwrite,
+    ) as ds:
+        store(ds, 0, first)
+        del first
+        for i in range(1, len(paths)):
+            raw = read(i)
+            check_same_topology(raw, ds.faces, ds.num_vertices,
+                                f"the first input ({paths[0]})")
+            store(ds, i, raw)
+            del raw
+    return result
+
+
+def _check_same(ds: Dataset, fps: float | None, units: str | None, up_axis: str | None,
+                out: Path) -> None:
+    """On append, the dataset's own fps/units/up axis rule; a conflicting flag is an error."""
+    for flag, given, have in (("--fps", fps, ds.fps), ("--units", units, ds.meta.units),
+                              ("--up-axis", up_axis, ds.meta.up_axis)):
+        if given is not None and given != have:
+            raise InputError(f"{flag} {given} conflicts with dataset {out} ({have}); "
+                             "a dataset has one value for all its sequences")
