@@ -1,0 +1,169 @@
+"""The dynsurf codec on a small real slice (pdance): quality, I/O, determinism, interruption."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynsurf.codec.arrays import OVERHEAD_PER_ARRAY
+from dynsurf.codec.base import FitConfig
+from dynsurf.codec.ours import DynsurfCodec, auto_bones
+from dynsurf.codec.ours_linear import quantise_weights
+from dynsurf.errors import InputError
+from tests.conftest import load_capture
+
+
+def _centred(v: np.ndarray) -> np.ndarray:
+    return v - v.mean(axis=1, keepdims=True)
+
+
+@pytest.fixture(scope="module")
+def pdance(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """40 frames of pdance: every 5th frame held out (train, val, all, faces)."""
+    v, f = load_capture("pdance", slice(0, 40))
+    v = _centred(v)
+    held = np.arange(40) % 5 == 2
+    return v[~held], v[held], v, f
+
+
+@pytest.fixture(scope="module")
+def codec(pdance) -> DynsurfCodec:
+    train, val, _, faces = pdance
+    cfg = FitConfig(latent_dim=16, epochs=3, seed=1, options={"bones": 16, "target": 0})
+    return DynsurfCodec.fit(train, val, faces, cfg)
+
+
+def _mean_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b, axis=-1).mean())
+
+
+def test_fit_beats_mean_shape_on_train_and_held_out(pdance, codec):
+    train, val, _, _ = pdance
+    mean_shape = train.mean(axis=0)
+    for frames in (train, val):
+        baseline = _mean_err(frames, mean_shape[None])
+        rec = codec.decode(codec.encode(frames))
+        assert _mean_err(rec, frames) < 0.1 * baseline
+
+
+def test_shapes_dtypes_and_single_frame_path(pdance, codec):
+    _, _, allv, _ = pdance
+    z = codec.encode(allv[:5])
+    assert z.shape == (5, codec.latent_dim) and z.dtype == np.float32
+    out = codec.decode(z)
+    assert out.shape == (5, codec.num_vertices, 3) and out.dtype == np.float32
+    single = codec.decode(z[2])
+    assert single.shape == (codec.num_vertices, 3) and single.dtype == np.float32
+    np.testing.assert_allclose(single, out[2], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(codec.encode(allv[2]), z[2], rtol=1e-4, atol=1e-4)
+    assert codec.latent_dim == 16 and codec.num_vertices == allv.shape[1]
+
+
+def test_save_load_round_trip_and_honest_nbytes(pdance, codec, tmp_path):
+    _, _, allv, _ = pdance
+    codec.save(tmp_path)
+    back = DynsurfCodec.load(tmp_path)
+    z = codec.encode(allv)
+    np.testing.assert_array_equal(back.decode(z), codec.decode(z))
+    assert back.nbytes() == codec.nbytes()
+    on_disk = (tmp_path / "decoder.npz").stat().st_size
+    n_arrays = 7
+    assert codec.nbytes() <= on_disk <= codec.nbytes() + n_arrays * OVERHEAD_PER_ARRAY
+    # per-vertex data is a few bytes: far below a PCA basis of the same latent size
+    assert codec.nbytes() < 0.25 * (codec.latent_dim * codec.num_vertices * 3 * 2)
+
+
+def test_deterministic_for_a_seed(pdance):
+    train, _, _, faces = pdance
+    cfg = FitConfig(latent_dim=8, epochs=1, seed=3, options={"bones": 12, "target": 0})
+    a = DynsurfCodec.fit(train[:16], None, faces, cfg)
+    b = DynsurfCodec.fit(train[:16], None, faces, cfg)
+    for key, arr in a._arrays().items():
+        np.testing.assert_array_equal(arr, b._arrays()[key], err_msg=key)
+
+
+def test_keyboard_interrupt_returns_usable_codec(pdance):
+    train, val, _, faces = pdance
+    seen: list[int] = []
+
+    def progress(rec):
+        seen.append(rec["epoch"])
+        if rec.get("stage") == "skin" and rec["epoch"] == 1:
+            raise KeyboardInterrupt
+
+    cfg = FitConfig(latent_dim=8, epochs=5, seed=0, options={"bones": 12, "target": 0})
+    c = DynsurfCodec.fit(train, val, faces, cfg, progress=progress)
+    assert c.fit_info["stopped"] == "interrupted" and c.fit_info["sweeps"] == 1
+    baseline = _mean_err(val, train.mean(axis=0)[None])
+    assert _mean_err(c.decode(c.encode(val)), val) < 0.2 * baseline
+
+
+def test_checkpoint_resume_continues_the_count(pdance, tmp_path):
+    train, _, _, faces = pdance
+    ck = tmp_path / "ck.npz"
+    opts = {"bones": 12, "target": 0}
+    first = DynsurfCodec.fit(
+        train[:16], None, faces, FitConfig(latent_dim=8, epochs=1, checkpoint=ck, options=opts)
+    )
+    assert ck.is_file() and first.fit_info["sweeps"] == 1
+    resumed = DynsurfCodec.fit(
+        train[:16], None, faces,
+        FitConfig(latent_dim=8, epochs=2, checkpoint=ck, resume=True, options=opts),
+    )
+    straight = DynsurfCodec.fit(
+        train[:16], None, faces, FitConfig(latent_dim=8, epochs=2, options=opts)
+    )
+    assert resumed.fit_info["sweeps"] == 2 and len(resumed.fit_info["history"]) == 2
+    z = straight.encode(train[:16])
+    np.testing.assert_allclose(resumed.decode(z), straight.decode(z), atol=1e-5)
+    with pytest.raises(InputError):  # a checkpoint of another run is refused, not reused
+        DynsurfCodec.fit(
+            train[:12], None, faces,
+            FitConfig(latent_dim=8, epochs=2, checkpoint=ck, resume=True, options=opts),
+        )
+
+
+def test_midpoint_of_latents_is_closer_than_the_nearer_endpoint(pdance, codec):
+    _, _, allv, _ = pdance
+    z = codec.encode(allv)
+    mid = codec.decode((z[:-2] + z[2:]) / 2)
+    mid_err = np.linalg.norm(mid - allv[1:-1], axis=-1).mean(axis=1)
+    ends = codec.decode(z)
+    end_err = np.minimum(
+        np.linalg.norm(ends[:-2] - allv[1:-1], axis=-1).mean(axis=1),
+        np.linalg.norm(ends[2:] - allv[1:-1], axis=-1).mean(axis=1),
+    )
+    assert np.mean(mid_err < end_err) > 0.9
+
+
+def test_automatic_latent_size_stays_within_request(pdance):
+    train, _, _, faces = pdance
+    cfg = FitConfig(latent_dim=20, epochs=1, options={"bones": 12, "target": 0.01})
+    c = DynsurfCodec.fit(train[:16], None, faces, cfg)
+    assert 1 <= c.latent_dim < 15  # a loose 1% target needs far fewer than the 15 possible
+
+
+def test_bad_input_names_the_frame_and_options(pdance):
+    train, _, _, faces = pdance
+    bad = train[:6].copy()
+    bad[4, 10, 1] = np.nan
+    with pytest.raises(InputError, match="frame 4"):
+        DynsurfCodec.fit(bad, None, faces, FitConfig(latent_dim=4, epochs=1))
+    with pytest.raises(InputError, match="unknown option"):
+        DynsurfCodec.fit(train[:6], None, faces, FitConfig(options={"colour": 1}))
+
+
+def test_weight_quantisation_sums_to_one_exactly():
+    rng = np.random.default_rng(0)
+    w = rng.random((500, 4)) ** 3
+    q = quantise_weights(w)
+    assert q.dtype == np.uint8 and (q.astype(int).sum(axis=1) == 255).all()
+    assert np.abs(q / 255.0 - w / w.sum(1, keepdims=True)).max() <= 1.0 / 255 + 1e-12
+
+
+def test_auto_bones_grows_with_size_within_bounds():
+    sizes = [100, 3030, 9971, 13718, 200_000]
+    ks = [auto_bones(n) for n in sizes]
+    assert ks == sorted(ks) and ks[0] <= 100 // 8 and 16 <= ks[1] and ks[-1] == 64
