@@ -1,0 +1,50 @@
+"""`dynsurf play CHARACTER|DATASET`: the interactive browser viewer."""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+
+import typer
+
+
+def serve_message(url: str, host: str, port: int) -> str:
+    """What to tell the user: the URL, and how to reach it from another machine."""
+    lines = [f"dynsurf viewer: open {url} in a browser (Ctrl-C to stop)"]
+    if host in ("127.0.0.1", "localhost", "::1"):
+        lines.append(
+            f"  on a remote machine? forward the port first: "
+            f"ssh -L {port}:localhost:{port} {socket.gethostname()}  then open "
+            f"http://localhost:{port}"
+        )
+    return "\n".join(lines)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("play")
+    def play(
+        path: Path = typer.Argument(
+            ..., help="A character bundle (animated by its Player) or a dataset (raw capture)."
+        ),
+        port: int = typer.Option(8080, "--port", help="Port to serve on (next free one if taken)."),
+        host: str = typer.Option(
+            "127.0.0.1", "--host", help="Interface to listen on; 0.0.0.0 exposes it to the LAN."
+        ),
+        fps: float = typer.Option(
+            None, "--fps", help="Output frame rate (default: the character's own)."
+        ),
+    ) -> None:
+        """Animate a character in the browser: motion buttons, blends coloured, path following."""
+        from dynsurf.view.viewer import Viewer
+        from dynsurf.view.viewer_source import open_source
+
+        source = open_source(path, fps=fps)
+        viewer = Viewer(source, host=host, port=port, title=f"dynsurf: {path.name}")
+        typer.echo(serve_message(viewer.url, viewer.host, viewer.port))
+        viewer.start()
+        try:
+            viewer.wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            viewer.stop()

@@ -1,0 +1,388 @@
+"""The interactive browser viewer: a viser server streaming the animated mesh to three.js.
+
+One animation (a character's Player, or a dataset's capture) is shared by every connected
+browser: they all see the same character, and a button pressed in one moves it for all. Only
+the camera is per browser (each has its own "follow" switch). The viewer's page and scripts
+are served by viser from its installed package, so it works offline and over an SSH tunnel.
+
+Each output frame is one `step()` of the source and one in-place vertex update of a single
+mesh (viser sends the new positions; the client rewrites its GL buffer and recomputes normals).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dynsurf.view.viewer_scene import (
+    Ground,
+    circle_path,
+    frame_colour,
+    motion_colours,
+    path_segments,
+)
+from dynsurf.view.viewer_source import AnimationSource
+
+READOUT_PERIOD_S = 0.25  # how often the text readouts are refreshed
+CAMERA_LAG_S = 0.4  # how far behind the character the following view trails
+
+
+def _quiet() -> contextlib.AbstractContextManager[object]:
+    return contextlib.redirect_stdout(io.StringIO())
+
+
+@dataclass
+class ViewerStats:
+    """Server-side timing of the animation loop."""
+
+    frames: int = 0  # frames shown since start
+    fps: float = 0.0  # frames shown per second, over the last second or so
+    step_ms: float = 0.0  # mean time of one source step (decode + blend + root)
+    send_ms: float = 0.0  # mean time to queue the mesh update for the browsers
+
+    def text(self) -> str:
+        return f"{self.fps:.1f} fps · step {self.step_ms:.1f} ms · send {self.send_ms:.1f} ms"
+
+
+class Viewer:
+    """Serve `source` on http://host:port; `start()` runs the animation in a thread."""
+
+    def __init__(
+        self,
+        source: AnimationSource,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        display_fps: float | None = None,
+        title: str = "dynsurf",
+    ):
+        import viser
+
+        self.source = source
+        self.display_fps = float(display_fps or min(max(source.fps, 1.0), 60.0))
+        self.speed = 1.0
+        self.playing = True
+        self.stats = ViewerStats()
+        self.last_frame: Any = None
+        self.colours = motion_colours(source.motions)
+        self._lock = threading.RLock()  # guards the source: GUI callbacks vs the loop
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._shown: deque[float] = deque(maxlen=120)
+        self._step_ms: deque[float] = deque(maxlen=120)
+        self._send_ms: deque[float] = deque(maxlen=120)
+        self._last_readout = 0.0
+        self._last_colour: tuple[int, int, int] | None = None
+        self.follow_camera = True
+        self._path_points: list[np.ndarray] = []  # ground points clicked by a user
+
+        with self._lock:
+            first = source.step()
+            source.reset()
+        self.ground = Ground.from_vertices(first.vertices, source.up_axis)
+
+        with _quiet():  # viser prints its own banner; `dynsurf play` prints a better one
+            self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)
+        self.server.gui.configure_theme(
+            control_layout="floating", show_share_button=False, dark_mode=False
+        )
+        self._build_scene(first)
+        self._build_gui()
+
+    # -- public ------------------------------------------------------------------------
+
+    @property
+    def port(self) -> int:
+        return int(self.server.get_port())
+
+    @property
+    def host(self) -> str:
+        return str(self.server.get_host())
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    @property
+    def current_motion(self) -> str:
+        with self._lock:
+            return self.source.current_motion
+
+    def request(self, motion: str) -> None:
+        """Ask the character for `motion` (the Player blends into it along the graph)."""
+        with self._lock:
+            self.source.request(motion)
+
+    def follow(self, points_xy: np.ndarray, actions: list[tuple[float, str]] | None = None) -> None:
+        """Walk the character along ground points `(K, 2)` (the Player's path following)."""
+        if not self.can_follow:
+            raise ValueError("this source cannot follow paths (raw capture has no motion graph)")
+        with self._lock:
+            self.source.follow(np.asarray(points_xy, dtype=np.float64), actions)  # type: ignore[attr-defined]
+        self._draw_path(np.asarray(points_xy, dtype=np.float64))
+
+    @property
+    def can_follow(self) -> bool:
+        return callable(getattr(self.source, "follow", None))
+
+    def start(self) -> Viewer:
+        """Run the animation loop in a background thread."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._loop, name="dynsurf-viewer", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        with _quiet():
+            self.server.stop()
+
+    def __enter__(self) -> Viewer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def wait(self) -> None:
+        """Block until interrupted (Ctrl-C) or stopped."""
+        while not self._stop.wait(0.5):
+            pass
+
+    def advance(self) -> Any:
+        """Step the source once and show the frame (the loop's body; also used by benchmarks)."""
+        t0 = time.perf_counter()
+        with self._lock:
+            frame = self.source.step()
+        t1 = time.perf_counter()
+        self._show(frame)
+        t2 = time.perf_counter()
+        self._step_ms.append((t1 - t0) * 1e3)
+        self._send_ms.append((t2 - t1) * 1e3)
+        self._shown.append(t2)
+        self.stats.frames += 1
+        return frame
+
+    # -- scene and GUI -----------------------------------------------------------------
+
+    def _build_scene(self, first: Any) -> None:
+        g = self.ground
+        scene = self.server.scene
+        scene.set_up_direction(g.up_direction)
+        # Everything lives under /world; camera follow slides /world under a still camera, so
+        # a user's own orbiting is never fought by the server moving their camera.
+        self.world = scene.add_frame("/world", show_axes=False)
+        grid_pos = np.zeros(3)
+        grid_pos[g.up] = g.height
+        cell = g.cell_size
+        scene.add_grid(
+            "/world/ground",
+            width=cell * 120,
+            height=cell * 120,
+            plane=g.grid_plane,  # type: ignore[arg-type]
+            cell_size=cell,
+            section_size=cell * 4,
+            position=tuple(grid_pos),
+            fade_distance=g.size * 30,
+        )
+        self.mesh = scene.add_mesh_simple(
+            "/world/character",
+            np.asarray(first.vertices, dtype=np.float32),
+            self.source.faces,
+            color=frame_colour(first, self.colours),
+            material="standard",
+        )
+        self._path_handle: Any = None
+        self._offset = self._horizontal_centre(first.vertices)
+        self.world.position = tuple(-self._offset)
+        look = np.zeros(3)
+        look[g.up] = g.height + 0.5 * g.size
+        self.server.initial_camera.look_at = tuple(look)
+        self.server.initial_camera.position = tuple(look + self._camera_offset())
+
+    def _camera_offset(self) -> np.ndarray:
+        g = self.ground
+        a, b = g.horizontal
+        off = np.zeros(3)
+        off[a], off[b], off[g.up] = 2.2 * g.size, 2.2 * g.size, 0.6 * g.size
+        return off
+
+    def _horizontal_centre(self, vertices: np.ndarray) -> np.ndarray:
+        """The point the camera follows: the mesh's middle, projected to the ground."""
+        c = np.asarray(vertices, dtype=np.float64).mean(axis=0)
+        c[self.ground.up] = 0.0
+        return c
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        self.status_text = gui.add_markdown(self._status_markdown(None))
+        with gui.add_folder("Motions"):
+            self.motion_buttons = {}
+            for m in self.source.motions:
+                c = self.colours[m]
+                btn = gui.add_button(m, color=(int(c[0]), int(c[1]), int(c[2])))
+                btn.on_click(lambda _e, m=m: self.request(m))
+                self.motion_buttons[m] = btn
+        with gui.add_folder("Playback"):
+            self.play_button = gui.add_button("Pause", icon=None)
+            self.play_button.on_click(lambda _e: self._toggle_play())
+            self.speed_slider = gui.add_slider(
+                "Speed", min=0.1, max=2.0, step=0.05, initial_value=1.0
+            )
+            self.speed_slider.on_update(lambda _e: setattr(self, "speed", self.speed_slider.value))
+            reset = gui.add_button("Reset")
+            reset.on_click(lambda _e: self._reset())
+            follow = gui.add_checkbox("Camera follows character", True)
+            follow.on_update(lambda _e: setattr(self, "follow_camera", follow.value))
+            self.fps_text = gui.add_markdown("server: starting")
+        if self.can_follow:
+            with gui.add_folder("Path"):
+                circle = gui.add_button("Walk a circle")
+                circle.on_click(lambda _e: self._follow_circle())
+                self.draw_checkbox = gui.add_checkbox("Click ground to add points", False)
+                self.draw_checkbox.on_update(lambda _e: self._set_drawing(self.draw_checkbox.value))
+                go = gui.add_button("Follow clicked points")
+                go.on_click(lambda _e: self._follow_clicked())
+                clear = gui.add_button("Clear points")
+                clear.on_click(lambda _e: self._clear_path())
+
+    def _status_markdown(self, frame: Any) -> str:
+        if frame is None:
+            return "**Motion:** –"
+        if getattr(frame, "state", "play") == "blend":
+            w = float(getattr(frame, "blend_weight", 0.0))
+            return (
+                f"**Motion:** {frame.source_motion} → {frame.target_motion} "
+                f"(blend {100 * w:.0f}%)"
+            )
+        return f"**Motion:** {frame.motion}"
+
+    # -- GUI actions -------------------------------------------------------------------
+
+    def _toggle_play(self) -> None:
+        self.playing = not self.playing
+        self.play_button.label = "Pause" if self.playing else "Play"
+
+    def _reset(self) -> None:
+        with self._lock:
+            self.source.reset()
+        self._clear_path()
+
+    def _follow_circle(self) -> None:
+        """One lap of a circle through the character's position (a jump halfway if it can)."""
+        if self.last_frame is None:
+            return
+        start = self.ground.to_ground(self._horizontal_centre(self.last_frame.vertices))
+        path = circle_path(start, radius=2.0 * self.ground.size)
+        actions = [(0.5, "jump")] if "jump" in self.source.motions else []
+        self.follow(path, actions)
+
+    def _set_drawing(self, on: bool) -> None:
+        scene = self.server.scene
+        if on:
+            scene.on_click()(self._on_ground_click)
+        else:
+            scene.remove_click_callback(self._on_ground_click)
+
+    def _on_ground_click(self, event: Any) -> None:
+        origin = np.asarray(event.ray_origin) + self._offset  # the view shows /world shifted
+        hit = self.ground.hit(origin, np.asarray(event.ray_direction))
+        if hit is None:
+            return
+        self._path_points.append(self.ground.to_ground(hit))
+        self._draw_path(np.array(self._path_points))
+
+    def _follow_clicked(self) -> None:
+        if len(self._path_points) >= 1:
+            start = self.ground.to_ground(self._horizontal_centre(self.last_frame.vertices))
+            self.follow(np.vstack([start[None], np.array(self._path_points)]))
+            self._path_points = []
+
+    def _clear_path(self) -> None:
+        self._path_points = []
+        if self._path_handle is not None:
+            self._path_handle.remove()
+            self._path_handle = None
+
+    def _draw_path(self, points_xy: np.ndarray) -> None:
+        if self._path_handle is not None:
+            self._path_handle.remove()
+            self._path_handle = None
+        if len(points_xy) < 2:
+            if len(points_xy) == 1:
+                self._path_handle = self.server.scene.add_icosphere(
+                    "/world/path", radius=0.03 * self.ground.size, color=(40, 40, 40),
+                    position=tuple(self.ground.to_world(points_xy[0], 0.01 * self.ground.size)),
+                )
+            return
+        world = self.ground.to_world(points_xy, lift=0.01 * self.ground.size)
+        self._path_handle = self.server.scene.add_line_segments(
+            "/world/path",
+            path_segments(world),
+            colors=(40, 40, 40),
+            thickness=0.02 * self.ground.size,
+        )
+
+    # -- the loop ----------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        period = 1.0 / self.display_fps
+        next_t = time.perf_counter()
+        owed = 0.0  # source frames owed to the display (speed != 1 changes the ratio)
+        while not self._stop.is_set():
+            if self.playing:
+                owed += self.speed * self.source.fps / self.display_fps
+                n = int(owed)
+                owed -= n
+                for _ in range(n - 1):  # speed > 1: skip frames, showing only the last
+                    with self._lock:
+                        self.source.step()
+                if n >= 1:
+                    self.advance()
+            now = time.perf_counter()
+            self._update_readouts(now)
+            next_t += period
+            if next_t < now - 0.25:  # fell far behind (slow machine): don't try to catch up
+                next_t = now
+            self._stop.wait(max(0.0, next_t - time.perf_counter()))
+
+    def _show(self, frame: Any) -> None:
+        self.last_frame = frame
+        colour = frame_colour(frame, self.colours)
+        with self.server.atomic():
+            self.mesh.vertices = np.asarray(frame.vertices, dtype=np.float32)
+            if colour != self._last_colour:
+                self.mesh.color = colour
+                self._last_colour = colour
+            self._follow_camera(frame)
+
+    def _follow_camera(self, frame: Any) -> None:
+        """Ease the view's centre towards the character (time constant CAMERA_LAG_S)."""
+        target = self._horizontal_centre(frame.vertices) if self.follow_camera else np.zeros(3)
+        a = 1.0 - np.exp(-1.0 / (self.display_fps * CAMERA_LAG_S))
+        self._offset = self._offset + a * (target - self._offset)
+        self.world.position = tuple(-self._offset)
+
+    def _update_readouts(self, now: float) -> None:
+        if now - self._last_readout < READOUT_PERIOD_S:
+            return
+        self._last_readout = now
+        shown = [t for t in self._shown if t > now - 1.0]
+        if len(shown) >= 2:
+            self.stats.fps = (len(shown) - 1) / max(shown[-1] - shown[0], 1e-9)
+        elif not self.playing:
+            self.stats.fps = 0.0
+        if self._step_ms:
+            self.stats.step_ms = float(np.mean(self._step_ms))
+            self.stats.send_ms = float(np.mean(self._send_ms))
+        self.fps_text.content = f"server: {self.stats.text()}"
+        self.status_text.content = self._status_markdown(self.last_frame)

@@ -1,0 +1,128 @@
+"""Geometry the viewer needs besides the mesh: up axis, ground, motion colours, paths.
+
+Pure numpy, no server: the pieces of the viewer that can be tested without a browser."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynsurf.synth.root_motion import from_ground, to_ground
+
+# Matplotlib's tab10, the palette of most papers' motion-graph figures: motion i gets colour i.
+MOTION_PALETTE: tuple[tuple[int, int, int], ...] = (
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+)
+_AXES = "xyz"
+
+
+def motion_colours(motions: list[str]) -> dict[str, np.ndarray]:
+    """One RGB colour (floats 0..255) per motion, in order, cycling the palette."""
+    return {
+        m: np.asarray(MOTION_PALETTE[i % len(MOTION_PALETTE)], dtype=np.float64)
+        for i, m in enumerate(motions)
+    }
+
+
+def frame_colour(frame: object, colours: dict[str, np.ndarray]) -> tuple[int, int, int]:
+    """The mesh colour of a frame: its motion's, or during a blend the source and target
+    colours mixed by the blend weight (as the paper's figures colour transitions)."""
+    state = getattr(frame, "state", "play")
+    if state == "blend":
+        a = float(np.clip(getattr(frame, "blend_weight", 0.0), 0.0, 1.0))
+        src = colours.get(getattr(frame, "source_motion", ""), _grey())
+        dst = colours.get(getattr(frame, "target_motion", ""), _grey())
+        c = (1.0 - a) * src + a * dst
+    else:
+        c = colours.get(getattr(frame, "motion", ""), _grey())
+    r, g, b = (int(round(float(x))) for x in c)
+    return (r, g, b)
+
+
+def _grey() -> np.ndarray:
+    return np.array([160.0, 160.0, 160.0])
+
+
+@dataclass(frozen=True)
+class Ground:
+    """The scene's up axis and ground plane, sized to the character."""
+
+    up: int  # index of the up axis (0, 1, 2)
+    height: float  # ground level along the up axis
+    size: float  # the character's height, the scene's unit of scale
+
+    @classmethod
+    def from_vertices(cls, vertices: np.ndarray, up_axis: str) -> Ground:
+        """Ground under the feet of a first frame `(N, 3)`; `up_axis` is "x", "y" or "z"."""
+        axis = up_axis.lstrip("+").lower()
+        if axis not in _AXES:
+            raise ValueError(f"up axis must be one of x, y, z, got {up_axis!r}")
+        up = _AXES.index(axis)
+        v = np.asarray(vertices, dtype=np.float64)
+        lo, hi = float(v[:, up].min()), float(v[:, up].max())
+        size = max(hi - lo, 1e-6)
+        return cls(up=up, height=lo, size=size)
+
+    @property
+    def horizontal(self) -> tuple[int, int]:
+        """Indices of the two ground axes, in xyz order."""
+        a, b = (i for i in range(3) if i != self.up)
+        return a, b
+
+    @property
+    def up_direction(self) -> str:
+        return "+" + _AXES[self.up]
+
+    @property
+    def grid_plane(self) -> str:
+        a, b = self.horizontal
+        return _AXES[a] + _AXES[b]
+
+    @property
+    def cell_size(self) -> float:
+        """A round grid cell about a quarter of the character's height (0.5 m for a human)."""
+        raw = self.size / 4.0
+        p = 10.0 ** np.floor(np.log10(raw))
+        return float(min((1.0, 2.0, 5.0, 10.0), key=lambda m: abs(m * p - raw)) * p)
+
+    @property
+    def axis(self) -> str:
+        return _AXES[self.up]
+
+    def to_ground(self, points: np.ndarray) -> np.ndarray:
+        """World points `(..., 3)` -> ground coordinates `(..., 2)`, the Player's convention
+        for paths (`dynsurf.synth.root_motion.to_ground`)."""
+        return to_ground(points, self.axis)
+
+    def to_world(self, ground_xy: np.ndarray, lift: float = 0.0) -> np.ndarray:
+        """Ground coordinates `(..., 2)` -> world points `(..., 3)` at ground level + lift."""
+        g = np.asarray(ground_xy, dtype=np.float64)
+        return from_ground(g, self.axis, np.full(g.shape[:-1], self.height + lift))
+
+    def hit(self, origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
+        """Where a ray meets the ground plane, or None if it points away or runs parallel."""
+        o = np.asarray(origin, dtype=np.float64)
+        d = np.asarray(direction, dtype=np.float64)
+        if abs(d[self.up]) < 1e-9:
+            return None
+        t = (self.height - o[self.up]) / d[self.up]
+        if t <= 0:
+            return None
+        return o + t * d
+
+
+def circle_path(start_xy: np.ndarray, radius: float, points: int = 33) -> np.ndarray:
+    """A closed circular path `(points, 2)` that starts and ends at `start_xy`, running
+    counter-clockwise around a centre `radius` to the side of the start."""
+    start = np.asarray(start_xy, dtype=np.float64)
+    centre = start - np.array([radius, 0.0])
+    angle = np.linspace(0.0, 2.0 * np.pi, points)
+    return centre + radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+def path_segments(points_world: np.ndarray) -> np.ndarray:
+    """Consecutive points `(K, 3)` -> line segments `(K-1, 2, 3)` for drawing."""
+    p = np.asarray(points_world, dtype=np.float32)
+    return np.stack([p[:-1], p[1:]], axis=1)

@@ -1,0 +1,135 @@
+"""Fixtures for the viewer tests: a real headless Chromium (Debian's, driven by Playwright)."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--enable-unsafe-swiftshader",  # WebGL through SwiftShader, without a GPU
+]
+
+
+def chromium_path() -> str:
+    for name in ("chromium", "chromium-browser"):
+        found = shutil.which(name)
+        if found:
+            return found
+    raise RuntimeError(
+        "the viewer tests need a real browser: install Debian's chromium "
+        "(apt-get install -y chromium; scripts/test.sh does it when run as root)"
+    )
+
+
+@pytest.fixture(scope="session")
+def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """A headless Chromium with a fresh profile; missing Chromium is an error, not a skip."""
+    from playwright.sync_api import sync_playwright
+
+    exe = chromium_path()
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    with sync_playwright() as p:
+        context = p.chromium.launch_persistent_context(
+            str(profile),
+            executable_path=exe,
+            headless=True,
+            args=CHROMIUM_ARGS,
+            viewport={"width": 800, "height": 600},
+        )
+        yield context
+        context.close()
+
+
+@pytest.fixture(scope="session")
+def capture_dataset(tmp_path_factory: pytest.TempPathFactory, shared_data: Path) -> Path:
+    """A small dataset of real capture: two 30-frame clips of pdance, root kept."""
+    from dynsurf.data.centre import centre
+    from dynsurf.data.dataset import Dataset
+    from tests.conftest import load_capture
+
+    path = tmp_path_factory.mktemp("viewer") / "pdance"
+    with Dataset.build(path, load_capture("pdance", slice(0, 2))[1], 7061, fps=30.0) as ds:
+        for name, frames in (("spin", slice(0, 30)), ("step", slice(120, 150))):
+            v, faces = load_capture("pdance", frames)
+            centred, root = centre(v)
+            ds.append_sequence(name, centred, root, faces=faces)
+    return path
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def open_viewer_page(browser: Any, url: str, external: list[str] | None = None) -> Any:
+    """A new tab on the viewer, once its 3D canvas and motion readout are up. Requests to
+    anything but the viewer's own host are appended to `external`."""
+    page = browser.new_page()
+    if external is not None:
+        host = url.split("//", 1)[1].split("/", 1)[0]
+
+        def record(request: Any) -> None:
+            u = request.url
+            if not u.startswith(("data:", "blob:")) and host not in u.split("/")[2:3]:
+                external.append(u)
+
+        page.on("request", record)
+    page.goto(url)
+    page.wait_for_selector("canvas", timeout=30_000)
+    page.get_by_text("Motion:").first.wait_for(timeout=30_000)
+    return page
+
+
+# where the character is drawn in an 800x600 page: the middle, clear of the floating control
+# panel (top right) and the software-WebGL notice (top left)
+SCENE_BOX = (200, 170, 460, 600)  # x0, y0, x1, y1
+
+
+def scene_pixels(page: Any) -> Any:
+    """RGB pixels (H, W, 3) uint8 of the scene's middle, from a real screenshot."""
+    import imageio.v3 as iio
+    import numpy as np
+
+    img = iio.imread(page.screenshot(), extension=".png")[..., :3]
+    x0, y0, x1, y1 = SCENE_BOX
+    return np.asarray(img[y0:y1, x0:x1])
+
+
+def coloured_mask(pixels: Any, min_chroma: int = 60) -> Any:
+    """Pixels that are strongly coloured: the shaded mesh (the ground grid is grey)."""
+    import numpy as np
+
+    p = pixels.astype(np.int32)
+    return (p.max(axis=-1) - p.min(axis=-1)) >= min_chroma
+
+
+def nearest_palette_colour(pixels: Any, palette: dict[str, Any]) -> dict[str, int]:
+    """How many coloured pixels lie nearest (in chromaticity) to each motion's colour."""
+    import numpy as np
+
+    mask = coloured_mask(pixels)
+    p = pixels[mask].astype(np.float64)
+    if len(p) == 0:
+        return {m: 0 for m in palette}
+    names = list(palette)
+    ref = np.array([palette[m] for m in names], dtype=np.float64)
+    # chromaticity: shading scales brightness, so compare colours normalised by their sum
+    pn = p / p.sum(axis=1, keepdims=True).clip(1)
+    rn = ref / ref.sum(axis=1, keepdims=True).clip(1)
+    nearest = np.argmin(((pn[:, None, :] - rn[None]) ** 2).sum(-1), axis=1)
+    return {m: int((nearest == i).sum()) for i, m in enumerate(names)}
