@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.errors import InputError
+from dynsurf.errors import DynsurfError, InputError
 from dynsurf.synth.blend import plan_edge
 from dynsurf.synth.path_follow import PathAction, PathFollower, Polyline
 from dynsurf.synth.root_motion import (
@@ -306,9 +306,10 @@ class Player:
             self._target = None
             self._target_node = None
         if self._target is not None and here != self._target:
-            edge = self.graph.next_edge(n, self._target)
-            if edge is not None:
-                return edge
+            try:
+                return self.graph.next_edge(n, self._target)
+            except DynsurfError:
+                pass  # not reachable from this frame: play on, the request stays pending
         return self.graph.next_frame(n)
 
     def _queue_blend(self, edge: Any) -> None:

@@ -1,0 +1,30 @@
+"""`dynsurf bundle MODEL GRAPH -o CHARACTER`: package the deployable character."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("bundle")
+    def bundle(
+        model: Path = typer.Argument(..., help="Model directory (from `dynsurf train`)."),
+        graph: Path = typer.Argument(..., help="Motion graph built from that model."),
+        output: Path = typer.Option(..., "-o", "--output", help="Character directory to write."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing bundle."),
+    ) -> None:
+        """Bundle decoder, latents, faces, root paths and graph into one character directory."""
+        from dynsurf.bundle import build_bundle, describe
+
+        path = build_bundle(model, graph, output, overwrite=overwrite)
+        d = describe(path)
+        s = d["sizes"]
+        mb = 1e6
+        typer.echo(
+            f"wrote {path}: {len(d['motions'])} motions, {d['frames']} frames, "
+            f"{s['total_bytes'] / mb:.2f} MB (decoder {s['decoder_bytes'] / mb:.2f}, latents "
+            f"{s['latent_bytes'] / mb:.3f}, graph {s['graph_bytes'] / mb:.3f}, faces "
+            f"{s['faces_bytes'] / mb:.3f}, roots {s['root_bytes'] / mb:.3f} MB)"
+        )
