@@ -53,43 +53,45 @@ def _triangle_distances(tri: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def point_to_surface(
-    points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, *, k: int = 16
+    points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, *, k: int = 8
 ) -> np.ndarray:
     """Exact distance from each point `(P, 3)` to the triangle surface `(vertices, faces)`.
 
     Exact, not vertex-to-vertex. The triangle whose centroid is nearest gives an upper bound
-    d1; any triangle closer than d1 has its centroid within d1 + R (R = the largest
-    centroid-to-corner distance of the mesh); of the triangles with centroids in that ball,
-    those within d1 + their own reach are measured exactly with
-    `trimesh.triangles.closest_point` (Ericson's closest point on a triangle).
-    The ball is searched with k nearest centroids, doubling k where the ball holds more."""
+    d1. A triangle closer than d1 has its centroid within d1 + R of the point (R = its largest
+    centroid-to-corner distance). Triangles are grouped by R (quantiles), each group in its
+    own k-d tree searched with that group's largest R, so a few big triangles do not widen
+    every search; the candidates are measured exactly with `trimesh.triangles.closest_point`
+    (Ericson's closest point on a triangle)."""
     p = np.asarray(points, np.float64).reshape(-1, 3)
     tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]  # (F, 3, 3)
     cen = tri.mean(axis=1)
-    reach_each = np.linalg.norm(tri - cen[:, None], axis=-1).max(axis=1) * (1 + 1e-9) + 1e-12
-    reach = float(reach_each.max())
-    tree = cKDTree(cen)
-    _, first = tree.query(p)
+    reach = np.linalg.norm(tri - cen[:, None], axis=-1).max(axis=1) * (1 + 1e-9) + 1e-12
+    _, first = cKDTree(cen).query(p)
     best = _triangle_distances(tri[first], p)
-    todo = np.arange(len(p))
-    kk = min(k, len(cen))
-    while len(todo):
-        radius = best[todo] + reach
-        dist, idx = tree.query(p[todo], k=kk, distance_upper_bound=float(radius.max()))
-        dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
-        inside = dist <= radius[:, None]
-        # a triangle can only beat the bound if its own centroid reach allows it
-        safe_idx = np.where(inside, idx, 0)
-        hit = inside & (dist <= best[todo][:, None] + reach_each[safe_idx])
-        rows = np.nonzero(hit)[0]
-        cand = idx[hit]
-        d = _triangle_distances(tri[cand], p[todo[rows]])
-        np.minimum.at(best, todo[rows], d)
-        if kk >= len(cen):
-            break
-        full = inside[:, -1]  # the k-th neighbour is still inside the ball: look further
-        todo = todo[full]
-        kk = min(2 * kk, len(cen))
+    edges = np.unique(np.quantile(reach, [0.0, 0.5, 0.9, 0.99, 1.0]))
+    group = np.clip(np.searchsorted(edges, reach, side="left"), 1, len(edges) - 1)
+    for g in np.unique(group):
+        members = np.nonzero(group == g)[0]
+        tree = cKDTree(cen[members])
+        g_reach = float(reach[members].max())
+        todo = np.arange(len(p))
+        kk = min(k, len(members))
+        while len(todo):
+            radius = best[todo] + g_reach
+            dist, idx = tree.query(p[todo], k=kk, distance_upper_bound=float(radius.max()))
+            dist, idx = dist.reshape(len(todo), -1), idx.reshape(len(todo), -1)
+            inside = dist <= radius[:, None]
+            tri_id = members[np.where(inside, idx, 0)]
+            hit = inside & (dist <= best[todo][:, None] + reach[tri_id])
+            rows = np.nonzero(hit)[0]
+            if len(rows):
+                d = _triangle_distances(tri[tri_id[hit]], p[todo[rows]])
+                np.minimum.at(best, todo[rows], d)
+            if kk >= len(members):
+                break
+            todo = todo[inside[:, -1]]  # the k-th neighbour is still in the ball: look further
+            kk = min(2 * kk, len(members))
     return best
 
 

@@ -1,0 +1,257 @@
+"""`dynsurf eval`: how well a model reproduces a dataset, and how small it is.
+
+Figures per sequence and split (`all`, `train`, `validation`, `holdout`), schema
+"dynsurf.eval" version 1 (documented in docs/codecs.md):
+
+- vertex error: mean and max Euclidean distance between reconstructed and captured
+  vertices, in data units and in percent of the sequence's diagonal = the bounding-box
+  diagonal of that sequence's captured vertices (root re-applied) over all its frames;
+- `hausdorff`: the paper's one-sided Hausdorff distance, reconstructed vertices to the
+  captured surface (exact point-to-surface), on up to `hausdorff_frames` frames per split
+  spread evenly over it (`all` uses the union of those frames);
+- `kg`: Karni & Gotsman error over the split's frames;
+- sizes and compression ratios (see `size_figures`);
+- interpolation: the decoded latent midpoint of frames t and t+2 against frame t+1.
+
+Reconstructions decode the latents *stored in the model* (what a player would show);
+dataset sequences the model has no latents for are encoded on the fly and count as
+`holdout`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from dynsurf import metrics
+from dynsurf.codec.store import Model
+from dynsurf.data.dataset import Dataset
+
+EVAL_SCHEMA = "dynsurf.eval"
+EVAL_VERSION = 1
+SPLITS = ("all", "train", "validation", "holdout")
+BLOCK = 128
+
+
+def decode_blocks(model: Model, z: np.ndarray) -> np.ndarray:
+    return np.concatenate(
+        [model.codec.decode(z[a : a + BLOCK]) for a in range(0, len(z), BLOCK)], axis=0
+    ).astype(np.float32)
+
+
+def sequence_latents(model: Model, name: str, vertices: np.ndarray) -> tuple[np.ndarray, str]:
+    """The stored latents of a sequence, or fresh encodings when the model lacks them."""
+    z = model.latents.get(name)
+    if z is not None and len(z) == len(vertices):
+        return z, "stored"
+    from dynsurf.codec.train import encode_sequence
+
+    return encode_sequence(model.codec, vertices), "encoded"
+
+
+def split_indices(model: Model, name: str, frames: int, source: str) -> dict[str, np.ndarray]:
+    split = model.split
+    idx_all = np.arange(frames)
+    if source == "encoded" or name in split.get("holdout", []):
+        empty = np.zeros(0, np.int64)
+        return {"all": idx_all, "train": empty, "validation": empty, "holdout": idx_all}
+    val = np.asarray(split.get("validation", {}).get(name, []), np.int64)
+    val = val[val < frames]
+    mask = np.ones(frames, bool)
+    mask[val] = False
+    return {"all": idx_all, "train": np.nonzero(mask)[0], "validation": np.sort(val),
+            "holdout": np.zeros(0, np.int64)}
+
+
+def spread(idx: np.ndarray, count: int) -> np.ndarray:
+    """Up to `count` indices spread evenly over `idx` (all of them when there are fewer)."""
+    if len(idx) <= count:
+        return idx
+    return idx[np.linspace(0, len(idx) - 1, count).round().astype(np.int64)]
+
+
+def _split_figures(
+    orig: np.ndarray, recon: np.ndarray, frame_mean: np.ndarray, frame_max: np.ndarray,
+    hd: dict[int, float], idx: np.ndarray, diag: float,
+) -> dict[str, Any]:
+    a, b = orig[idx].astype(np.float64), recon[idx].astype(np.float64)
+    kg_num = float(((a - b) ** 2).sum())
+    kg_den = float(((a - a.mean(axis=1, keepdims=True)) ** 2).sum())
+    h = np.array([hd[int(i)] for i in idx if int(i) in hd])
+    out = {
+        "frames": int(len(idx)),
+        "mean_error": float(frame_mean[idx].mean()),
+        "max_error": float(frame_max[idx].max()),
+        "kg": float(100.0 * np.sqrt(kg_num / kg_den)) if kg_den > 0 else float("nan"),
+        "hausdorff": float(h.mean()) if len(h) else None,
+        "hausdorff_max": float(h.max()) if len(h) else None,
+        "hausdorff_frames": int(len(h)),
+        "_kg_num": kg_num, "_kg_den": kg_den, "_h": h.tolist(),
+    }
+    for k in ("mean_error", "max_error", "hausdorff", "hausdorff_max"):
+        out[f"{k}_pct_diag"] = None if out[k] is None else metrics.pct(out[k], diag)
+    return out
+
+
+def _pooled(parts: list[tuple[dict[str, Any], float]]) -> dict[str, Any] | None:
+    """Frame-weighted aggregate of one split over several sequences (diag per sequence)."""
+    parts = [(p, d) for p, d in parts if p is not None and p["frames"] > 0]
+    if not parts:
+        return None
+    n = sum(p["frames"] for p, _ in parts)
+    hs = [(h, d) for p, d in parts for h in p["_h"]]
+    num, den = sum(p["_kg_num"] for p, _ in parts), sum(p["_kg_den"] for p, _ in parts)
+    return {
+        "frames": n,
+        "mean_error": sum(p["mean_error"] * p["frames"] for p, _ in parts) / n,
+        "mean_error_pct_diag": sum(p["mean_error_pct_diag"] * p["frames"] for p, _ in parts) / n,
+        "max_error": max(p["max_error"] for p, _ in parts),
+        "max_error_pct_diag": max(p["max_error_pct_diag"] for p, _ in parts),
+        "kg": float(100.0 * np.sqrt(num / den)) if den > 0 else float("nan"),
+        "hausdorff": float(np.mean([h for h, _ in hs])) if hs else None,
+        "hausdorff_pct_diag": float(np.mean([metrics.pct(h, d) for h, d in hs])) if hs else None,
+        "hausdorff_max": float(max(h for h, _ in hs)) if hs else None,
+        "hausdorff_max_pct_diag": float(max(metrics.pct(h, d) for h, d in hs)) if hs else None,
+        "hausdorff_frames": len(hs),
+    }
+
+
+def _strip_private(d: dict[str, Any] | None) -> dict[str, Any] | None:
+    return None if d is None else {k: v for k, v in d.items() if not k.startswith("_")}
+
+
+def size_figures(model: Model, dataset: Dataset, names: list[str]) -> dict[str, Any]:
+    """Sizes in bytes. `total_bytes` = decoder (as stored) + latents (float32, as stored) +
+    root trajectories: everything needed to replay the captured surfaces except the faces,
+    which raw float32 vertex data does not contain either. `ratio_raw` = raw float32 vertices
+    / total; `ratio_obj` = OBJ text (one 'v %f %f %f' / 'f a b c' file per frame, counted
+    exactly) / (total + faces)."""
+    frames = sum(dataset.sequence_meta(n).frames for n in names)
+    lat = sum(int(model.latents[n].nbytes) if n in model.latents else
+              dataset.sequence_meta(n).frames * model.latent_dim * 4 for n in names)
+    roots = frames * 3 * 4
+    obj = 0
+    for n in names:
+        seq = dataset.sequence(n)
+        for a in range(0, len(seq), 64):
+            cap = np.asarray(seq.vertices[a : a + 64], np.float64) + seq.root[a : a + 64, None]
+            obj += metrics.obj_text_bytes(cap, dataset.faces) - len(cap) * metrics.obj_face_bytes(
+                dataset.faces)
+    obj += frames * metrics.obj_face_bytes(dataset.faces)
+    raw = metrics.raw_float32_bytes(frames, dataset.num_vertices)
+    dec = int(model.codec.nbytes())
+    total = dec + lat + roots
+    faces_b = int(np.asarray(dataset.faces, np.int32).nbytes)
+    return {
+        "frames": frames,
+        "raw_float32_bytes": raw,
+        "obj_bytes": obj,
+        "decoder_bytes": dec,
+        "latent_bytes": lat,
+        "root_bytes": roots,
+        "faces_bytes": faces_b,
+        "total_bytes": total,
+        "ratio_raw": metrics.ratio(raw, total),
+        "ratio_obj": metrics.ratio(obj, total + faces_b),
+        "latent_bytes_per_frame": model.latent_dim * 4,
+    }
+
+
+def _interpolation(
+    model: Model, orig: np.ndarray, recon: np.ndarray, z: np.ndarray, pairs: int, diag: float
+) -> dict[str, Any] | None:
+    T = len(z)
+    if T < 3:
+        return None
+    t = spread(np.arange(T - 2), pairs)
+    mid = decode_blocks(model, 0.5 * (z[t] + z[t + 2]))
+    truth = np.asarray(orig[t + 1], np.float32)
+    lerp = 0.5 * (np.asarray(orig[t], np.float64) + orig[t + 2])
+    e_mid = float(metrics.vertex_errors(truth, mid).mean())
+    return {
+        "pairs": int(len(t)),
+        "mean_error": e_mid,
+        "mean_error_pct_diag": metrics.pct(e_mid, diag),
+        "reconstruction_mean_error": float(metrics.vertex_errors(truth, recon[t + 1]).mean()),
+        "vertex_lerp_mean_error": float(metrics.vertex_errors(truth, lerp).mean()),
+    }
+
+
+def evaluate(
+    model: Model,
+    dataset: Dataset,
+    *,
+    hausdorff_frames: int = 8,
+    interpolation_pairs: int = 64,
+    progress: Any = None,
+) -> dict[str, Any]:
+    """All figures of `dynsurf eval` as one JSON-ready dict (see module docstring).
+
+    `progress(done, total, name)` is called after each sequence when given."""
+    model.check_dataset(dataset)
+    names = dataset.sequence_names
+    seqs: dict[str, Any] = {}
+    parts: dict[str, list] = {s: [] for s in SPLITS}
+    interp_rows = []
+    for i, name in enumerate(names):
+        seq = dataset.sequence(name)
+        orig = np.asarray(seq.vertices, np.float32)
+        z, source = sequence_latents(model, name, orig)
+        recon = decode_blocks(model, z)
+        err = metrics.vertex_errors(orig, recon)  # (T, N)
+        frame_mean, frame_max = err.mean(axis=1), err.max(axis=1)
+        cap_lo = (orig.min(axis=1) + seq.root).min(axis=0)
+        cap_hi = (orig.max(axis=1) + seq.root).max(axis=0)
+        diag = float(np.linalg.norm(cap_hi.astype(np.float64) - cap_lo))
+        idx = split_indices(model, name, len(orig), source)
+        picks = {s: spread(idx[s], hausdorff_frames) for s in SPLITS if s != "all"}
+        h_frames = np.unique(np.concatenate([*picks.values(), np.zeros(0, np.int64)]))
+        if len(h_frames) == 0:
+            h_frames = spread(idx["all"], hausdorff_frames)
+        hd = {int(t): metrics.hausdorff_one_sided(recon[t], orig[t], dataset.faces)
+              for t in h_frames}
+        entry: dict[str, Any] = {"frames": len(orig), "diagonal": diag, "latents": source}
+        for s in SPLITS:
+            if len(idx[s]) == 0:
+                entry[s] = None
+                continue
+            fig = _split_figures(orig, recon, frame_mean, frame_max, hd, idx[s], diag)
+            parts[s].append((fig, diag))
+            entry[s] = fig
+        it = _interpolation(model, orig, recon, z, interpolation_pairs, diag)
+        if it is not None:
+            interp_rows.append(it)
+        entry["interpolation"] = it
+        seqs[name] = entry
+        if progress is not None:
+            progress(i + 1, len(names), name)
+
+    overall = {s: _pooled(parts[s]) for s in SPLITS}
+    for entry in seqs.values():
+        for s in SPLITS:
+            entry[s] = _strip_private(entry[s])
+    interp = None
+    if interp_rows:
+        n = sum(r["pairs"] for r in interp_rows)
+        interp = {
+            "pairs": n,
+            **{k: sum(r[k] * r["pairs"] for r in interp_rows) / n
+               for k in ("mean_error", "mean_error_pct_diag", "reconstruction_mean_error",
+                         "vertex_lerp_mean_error")},
+        }
+    return {
+        "schema": EVAL_SCHEMA,
+        "version": EVAL_VERSION,
+        "model": str(model.path),
+        "dataset": str(dataset.path),
+        "codec": model.codec_name,
+        "latent_dim": model.latent_dim,
+        "units": dataset.meta.units,
+        "diagonal": "per sequence: bounding-box diagonal of its captured vertices, all frames",
+        "settings": {"hausdorff_frames": hausdorff_frames,
+                     "interpolation_pairs": interpolation_pairs},
+        "sequences": seqs,
+        "overall": overall,
+        "sizes": size_figures(model, dataset, names),
+        "interpolation": interp,
+    }
