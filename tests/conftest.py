@@ -27,3 +27,16 @@ def load_capture(name: str, frames: slice | None = None) -> tuple[np.ndarray, np
     if frames is not None:
         v = v[frames]
     return np.ascontiguousarray(v, dtype=np.float32), f.astype(np.int32)
+
+
+SAMPLE_CLIPS = "walk,run,jump,dance_a"
+
+
+@pytest.fixture(scope="session")
+def low_res_sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The built-in sample dataset (`dynsurf sample`) at low resolution (1,229 vertices) with
+    clips walk, run, jump, dance_a, built once per test session. Treat it as read-only."""
+    from dynsurf.data.sample.generate import build_sample
+
+    out = tmp_path_factory.mktemp("sample") / "low_res_sample"
+    return build_sample(out, clips=SAMPLE_CLIPS, resolution="low")

@@ -1,0 +1,37 @@
+"""Body shapes of the sample characters: the default body and seeded random adults."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from dynsurf.data.sample.body import DEFAULT_PHENOTYPE
+from dynsurf.errors import InputError
+
+ADULT_AGE_YEARS = (18.0, 70.0)
+
+
+def sample_phenotypes(model: Any, count: int, seed: int) -> list[dict[str, float]]:
+    """`count` phenotypes: the first is `DEFAULT_PHENOTYPE`, the others are adults drawn from
+    anny's own calibrated shape distribution (height, weight, muscle and proportions
+    conditioned on age and gender, fitted to WHO statistics), deterministically from `seed`."""
+    if count < 1:
+        raise InputError(f"--bodies must be at least 1, got {count}")
+    out = [dict(DEFAULT_PHENOTYPE)]
+    if count == 1:
+        return out
+    import torch
+    from anny.shape_distribution import SimpleShapeDistribution
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        age = torch.distributions.Uniform(
+            torch.tensor(ADULT_AGE_YEARS[0], dtype=model.dtype),
+            torch.tensor(ADULT_AGE_YEARS[1], dtype=model.dtype),
+        )
+        dist = SimpleShapeDistribution(model, morphological_age_distribution=age)
+        _, kwargs = dist.sample(count - 1)
+    for i in range(count - 1):
+        out.append(
+            {k: round(float(min(1.0, max(0.0, kwargs[k][i]))), 4) for k in model.phenotype_labels}
+        )
+    return out
