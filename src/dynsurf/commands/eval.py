@@ -1,0 +1,95 @@
+"""`dynsurf eval MODEL DATASET`: reconstruction error, Hausdorff, KG, sizes, interpolation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+
+def _fmt(v: Any, scale: float = 1.0, digits: int = 3) -> str:
+    return "-" if v is None else f"{v * scale:.{digits}g}"
+
+
+def print_summary(r: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from dynsurf.commands.train import error_scale
+
+    scale, unit = error_scale(r.get("units", "m"))
+    t = Table(title=f"{r['codec']} (latent {r['latent_dim']}) on {r['dataset']}")
+    for col in ("sequence", "split", "frames", f"mean {unit}", "mean %", "max %",
+                f"Haus. {unit}", "Haus. %", "KG"):
+        t.add_column(col, justify="right" if col not in ("sequence", "split") else "left")
+    t.caption = "% = percent of the sequence's bounding-box diagonal; Haus. = one-sided Hausdorff"
+    rows = [(n, e) for n, e in r["sequences"].items()] + [("(overall)", r["overall"])]
+    for name, entry in rows:
+        for split in ("all", "train", "validation", "holdout"):
+            s = entry.get(split)
+            if not s:
+                continue
+            t.add_row(name, split, str(s["frames"]), _fmt(s["mean_error"], scale),
+                      _fmt(s["mean_error_pct_diag"]), _fmt(s["max_error_pct_diag"]),
+                      _fmt(s["hausdorff"], scale), _fmt(s["hausdorff_pct_diag"]), _fmt(s["kg"]))
+    con = Console()
+    con.print(t)
+    z = r["sizes"]
+    con.print(
+        f"sizes: raw float32 {z['raw_float32_bytes'] / 1e6:.2f} MB, OBJ {z['obj_bytes'] / 1e6:.1f}"
+        f" MB; model {z['total_bytes'] / 1e6:.3f} MB (decoder {z['decoder_bytes'] / 1e6:.3f}, "
+        f"latents {z['latent_bytes'] / 1e6:.3f}, roots {z['root_bytes'] / 1e6:.3f}) -> "
+        f"{z['ratio_raw']:.1f}:1 vs raw, {z['ratio_obj']:.1f}:1 vs OBJ"
+    )
+    it = r.get("interpolation")
+    if it:
+        con.print(
+            f"interpolation (latent midpoint of t, t+2 vs t+1, {it['pairs']} pairs): "
+            f"{_fmt(it['mean_error'], scale)} {unit} ({_fmt(it['mean_error_pct_diag'])} % diag); "
+            f"own reconstruction {_fmt(it['reconstruction_mean_error'], scale)} {unit}, "
+            f"vertex lerp {_fmt(it['vertex_lerp_mean_error'], scale)} {unit}"
+        )
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("eval")
+    def eval_(
+        model: Path = typer.Argument(..., help="Model directory (from `dynsurf train`)."),
+        dataset: Path = typer.Argument(..., help="Dataset directory of the same topology."),
+        report: Path = typer.Option(None, "--report", help="Write a Markdown report here."),
+        json_path: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
+        hausdorff_frames: int = typer.Option(
+            8, "--hausdorff-frames", help="Frames per split measured with Hausdorff."
+        ),
+        sweep_json: Path = typer.Option(
+            None, "--sweep-json", help="Latent-size sweep (benchmarks/compression JSON) "
+            "to tabulate in the report (Table 1)."
+        ),
+    ) -> None:
+        """Evaluate a model against a dataset (figures schema: docs/codecs.md)."""
+        from rich.progress import Progress
+
+        from dynsurf.atomic import atomic_write_json
+        from dynsurf.codec.evaluate import evaluate
+        from dynsurf.codec.store import load_model
+        from dynsurf.data.dataset import Dataset
+
+        m = load_model(model)
+        ds = Dataset.open(dataset)
+        with Progress(transient=True) as bar:
+            task = bar.add_task("evaluating", total=len(ds))
+
+            def progress(done: int, total: int, name: str) -> None:
+                bar.update(task, completed=done, description=f"evaluated {name}")
+
+            r = evaluate(m, ds, hausdorff_frames=hausdorff_frames, progress=progress)
+        print_summary(r)
+        if json_path is not None:
+            atomic_write_json(json_path, r)
+            typer.echo(f"wrote {json_path}")
+        if report is not None:
+            from dynsurf.codec.report import write_report
+
+            write_report(m, ds, r, report, sweep_json=sweep_json)
+            typer.echo(f"wrote {report / 'report.md'}")
