@@ -1,0 +1,83 @@
+"""`dynsurf graph MODEL|DATASET -o GRAPH`: build the motion graph (docs/graph.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("graph")
+    def graph(
+        source: Path = typer.Argument(
+            ..., help="A model (similarity on decoded meshes) or a dataset (raw vertices)."
+        ),
+        output: Path = typer.Option(..., "-o", "--output", help="Graph directory to write."),
+        alpha: float = typer.Option(
+            None, "--alpha", help="Weight of blend duration vs deformation (default: the "
+            "median frame-to-frame similarity)."
+        ),
+        blend_min: float = typer.Option(0.33, "--blend-min", help="Shortest blend, seconds."),
+        blend_max: float = typer.Option(2.0, "--blend-max", help="Longest blend, seconds."),
+        vertices: int = typer.Option(
+            None, "--vertices", help="Measure similarity on a random subset of K vertices "
+            "(seeded; default all)."
+        ),
+        seed: int = typer.Option(0, "--seed", help="Seed of the vertex subset."),
+        max_cost: float = typer.Option(
+            None, "--max-cost", help="Drop transitions whose mean similarity along the blend "
+            "(C_d / C_l, normalised units) exceeds this."
+        ),
+        cyclic_factor: float = typer.Option(
+            2.0, "--cyclic-factor", help="A clip loops when its best loop's mean similarity "
+            "is at most this times its typical frame-to-frame similarity."
+        ),
+        report: Path = typer.Option(None, "--report", help="Write pictures and tables here."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing graph."),
+    ) -> None:
+        """Build the motion graph: similarity, loops, DTW transitions, Dijkstra pruning."""
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from dynsurf.graph.build import GraphParams, build_graph, open_input
+        from dynsurf.graph.store import save_graph
+
+        if output.exists() and not overwrite:
+            raise typer.BadParameter(f"{output} already exists (use --overwrite)")
+        params = GraphParams(alpha=alpha, blend_min=blend_min, blend_max=blend_max,
+                             vertices=vertices, seed=seed, max_cost=max_cost,
+                             cyclic_factor=cyclic_factor)
+        params.check()
+        src = open_input(source)
+        typer.echo(f"{src.kind} {src.name}: {len(src.motions)} motions, {sum(src.frames)} "
+                   f"frames, {src.num_vertices} vertices, {src.fps:g} fps")
+        with Progress(TextColumn("{task.description:12}"), BarColumn(), TextColumn(
+                "{task.completed}/{task.total}"), TimeElapsedColumn(), transient=True) as bar:
+            tasks: dict[str, int] = {}
+
+            def progress(stage: str, done: int, total: int) -> None:
+                if stage not in tasks:
+                    tasks[stage] = bar.add_task(stage, total=total)
+                bar.update(tasks[stage], completed=done, total=total)
+
+            result = build_graph(src, params, progress)
+        g = result.graph
+        save_graph(g, output, overwrite=overwrite)
+        st = result.stats
+        b, a = st["edges_before"], st["edges_after"]
+        cyc = [c["motion"] for c in st["clips"] if c["cyclic"]]
+        typer.echo(f"alpha {st['alpha']:.4g}, blend windows {st['b_min']}-{st['b_max']} frames, "
+                   f"{st['candidates']['evaluated']} candidate pairs evaluated")
+        typer.echo(f"edges per node {b['per_node']:.3f} -> {a['per_node']:.3f} after pruning "
+                   f"({b['transition']} -> {a['transition']} transitions, {a['loop']} loops)")
+        typer.echo(f"cyclic clips: {', '.join(cyc) if cyc else 'none'}")
+        typer.echo(f"built in {st['timings']['total_s']:.1f} s -> {output}")
+        for p in g.meta["reachability"]["problems"]:
+            from dynsurf.graph.store import problem_line
+
+            typer.secho(f"warning: {problem_line(p)}", fg=typer.colors.YELLOW, err=True)
+        if report is not None:
+            from dynsurf.graph.report import write_report
+
+            files = write_report(result, report)
+            typer.echo(f"report: {', '.join(str(f) for f in files)}")

@@ -1,0 +1,182 @@
+"""Best blend windows and their DTW alignment for many (u, v) pairs at once (paper Sec 4.4).
+
+For a source frame u and a target frame v the source window is [u, u + b_u - 1] and the target
+window [v - b_v + 1, v], with b_u, b_v in [b_min, b_max] frames. A warp is a monotone path of
+unit steps (1,0), (0,1), (1,1) from the first frame of both windows to the last; along it
+
+    C_d = sum of the similarity s over the path,  C_l = its length,  C_e = C_d + alpha * C_l,
+
+and we return, per pair, the (b_u, b_v, warp) minimising C_e. All window lengths are solved in
+one dynamic programme over the b_max x b_max grid: the source window always starts at row u
+(row 0) and the target window always ends at column v (the last column), so the varying b_v
+is a choice among start cells (0, j) and the varying b_u a choice among end cells (i, last).
+The programme runs over anti-diagonals, vectorised across all pairs of a chunk.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+# back-pointer codes
+_START, _UP, _LEFT, _DIAG = 0, 1, 2, 3
+
+
+@dataclass
+class DTWResult:
+    """Per pair: C_e (inf where no window fits), C_d, C_l, b_u, b_v; warps flattened with
+    offsets: the warp of pair k is warp_u[offsets[k]:offsets[k+1]] (offsets into the source
+    window) and warp_v[...] (offsets into the target window)."""
+
+    cost: np.ndarray
+    c_d: np.ndarray
+    c_l: np.ndarray
+    b_u: np.ndarray
+    b_v: np.ndarray
+    offsets: np.ndarray
+    warp_u: np.ndarray
+    warp_v: np.ndarray
+
+    def warp(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        a, b = self.offsets[k], self.offsets[k + 1]
+        return self.warp_u[a:b], self.warp_v[a:b]
+
+
+def _cost_cube(
+    S: np.ndarray, u: np.ndarray, v: np.ndarray, seq_end: np.ndarray, seq_start: np.ndarray,
+    Bu: int, Bv: int,
+) -> np.ndarray:
+    """C[k, i, j] = S[u_k + i, v_k - Bv + 1 + j], inf where a frame leaves its sequence."""
+    rows = u[:, None] + np.arange(Bu)[None, :]  # (K, Bu)
+    cols = v[:, None] - Bv + 1 + np.arange(Bv)[None, :]  # (K, Bv)
+    row_ok = rows <= seq_end[u][:, None]
+    col_ok = cols >= seq_start[v][:, None]
+    rows = np.where(row_ok, rows, u[:, None])
+    cols = np.where(col_ok, cols, v[:, None])
+    C = S[rows[:, :, None], cols[:, None, :]].astype(np.float32)
+    C[~(row_ok[:, :, None] & col_ok[:, None, :])] = np.inf
+    return C
+
+
+def _solve_chunk(
+    C: np.ndarray, alpha: float, bu: tuple[int, int], bv: tuple[int, int]
+) -> tuple[np.ndarray, ...]:
+    K, Bu, Bv = C.shape
+    W = C + np.float32(alpha)  # per-cell cost: similarity + alpha per frame of blend
+    D = np.full((K, Bu + 1, Bv + 1), np.inf, np.float32)  # padded: D[:, i+1, j+1] is cell (i,j)
+    P = np.zeros((K, Bu, Bv), np.int8)
+    J0 = Bv - bv[0]  # allowed starts: (0, j) for j <= J0, i.e. b_v = Bv - j >= bv_min
+    # row 0: free start for j <= J0; beyond, the path must have come from the left
+    D[:, 1, 1 : J0 + 2] = W[:, 0, : J0 + 1]
+    P[:, 0, : J0 + 1] = _START
+    if Bv > J0 + 1:
+        D[:, 1, J0 + 2 :] = D[:, 1, J0 + 1 : J0 + 2] + np.cumsum(W[:, 0, J0 + 1 :], axis=1)
+        P[:, 0, J0 + 1 :] = _LEFT
+    for d in range(1, Bu + Bv - 1):  # anti-diagonals i + j = d, rows i >= 1
+        i = np.arange(max(1, d - Bv + 1), min(Bu - 1, d) + 1)
+        if len(i) == 0:
+            continue
+        j = d - i
+        up = D[:, i, j + 1]
+        left = D[:, i + 1, j]
+        diag = D[:, i, j]
+        best = np.minimum(np.minimum(up, left), diag)
+        choice = np.where(diag <= best, _DIAG, np.where(up <= best, _UP, _LEFT)).astype(np.int8)
+        D[:, i + 1, j + 1] = W[:, i, j] + best
+        P[:, i, j] = choice
+    ends = D[:, bu[0] : bu[1] + 1, Bv]  # cells (i, Bv-1), b_u = i + 1 in [bu_min, bu_max]
+    iend = np.argmin(ends, axis=1) + bu[0] - 1
+    cost = ends[np.arange(K), iend - bu[0] + 1]
+    return cost, iend, P
+
+
+def _backtrack(
+    P: np.ndarray, C: np.ndarray, iend: np.ndarray, ok: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Follow the back-pointers of all finite pairs at once. Returns per pair the path length,
+    start column and exact (float64) C_d, and the warps of the ok pairs flattened pair by pair
+    in forward order."""
+    K, Bu, Bv = P.shape
+    ar = np.arange(K)
+    ii = iend.copy()
+    jj = np.full(K, Bv - 1)
+    alive = ok.copy()
+    steps_i, steps_j, steps_alive = [], [], []
+    while alive.any():
+        steps_i.append(ii.copy())
+        steps_j.append(jj.copy())
+        steps_alive.append(alive.copy())
+        p = P[ar, np.maximum(ii, 0), np.maximum(jj, 0)]
+        alive &= p != _START
+        ii = ii - ((p == _UP) | (p == _DIAG))
+        jj = jj - ((p == _LEFT) | (p == _DIAG))
+    if not steps_i:
+        z = np.zeros(0, np.int32)
+        return np.zeros(K, np.int32), np.zeros(K, np.int64), np.zeros(K), z, z
+    R = np.array(steps_i)[::-1].T  # (K, L): earliest step first; dead entries are padding
+    Q = np.array(steps_j)[::-1].T
+    A = np.array(steps_alive)[::-1].T
+    length = A.sum(1).astype(np.int32)
+    j0 = Q[ar, A.argmax(1)]  # start column of each path (its first live step)
+    Rc, Qc = np.maximum(R, 0), np.maximum(Q, 0)
+    cd = np.where(A, C[ar[:, None], Rc, Qc].astype(np.float64), 0.0).sum(1)
+    warp_u = R[A].astype(np.int32)
+    warp_v = (Q - j0[:, None])[A].astype(np.int32)
+    return length, j0, cd, warp_u, warp_v
+
+
+def best_transitions(
+    S: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    seq_start: np.ndarray,
+    seq_end: np.ndarray,
+    alpha: float,
+    bu: tuple[int, int],
+    bv: tuple[int, int],
+    chunk: int = 2048,
+    progress: Callable[[int, int], None] | None = None,
+) -> DTWResult:
+    """Best windows and warps for the pairs (u[k], v[k]) over the similarity matrix S.
+
+    `seq_start[f]`, `seq_end[f]` are the first and last global frame of frame f's sequence;
+    windows never leave their sequence (pairs where none fits get cost inf). `bu`, `bv` are
+    inclusive (min, max) window lengths in frames."""
+    u = np.asarray(u, np.int64)
+    v = np.asarray(v, np.int64)
+    n = len(u)
+    Bu, Bv = bu[1], bv[1]
+    cost = np.full(n, np.inf)
+    c_d = np.zeros(n)
+    c_l = np.zeros(n, np.int32)
+    b_u = np.zeros(n, np.int32)
+    b_v = np.zeros(n, np.int32)
+    flat_u: list[np.ndarray] = []
+    flat_v: list[np.ndarray] = []
+    for a in range(0, n, chunk):
+        uu, vv = u[a : a + chunk], v[a : a + chunk]
+        C = _cost_cube(S, uu, vv, seq_end, seq_start, Bu, Bv)
+        cst, iend, P = _solve_chunk(C, alpha, bu, bv)
+        ok = np.isfinite(cst)
+        length, j0, cd, wu, wv = _backtrack(P, C, iend, ok)
+        sl = slice(a, a + len(uu))
+        cost[sl] = np.where(ok, cst, np.inf)
+        c_d[sl] = cd
+        c_l[sl] = np.where(ok, length, 0)
+        b_u[sl] = np.where(ok, iend + 1, 0)
+        b_v[sl] = np.where(ok, Bv - j0, 0)
+        flat_u.append(wu)
+        flat_v.append(wv)
+        if progress is not None:
+            progress(min(a + chunk, n), n)
+    offsets = np.zeros(n + 1, np.int64)
+    offsets[1:] = np.cumsum(c_l)
+    z = np.zeros(0, np.int32)
+    # C_e from the exact float64 sum along the path (the programme accumulates in float32)
+    cost = np.where(np.isfinite(cost), c_d + alpha * c_l, np.inf)
+    return DTWResult(
+        cost, c_d, c_l, b_u, b_v, offsets,
+        np.concatenate(flat_u) if flat_u else z, np.concatenate(flat_v) if flat_v else z,
+    )

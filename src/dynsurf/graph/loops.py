@@ -1,0 +1,84 @@
+"""What each clip does when it is left alone (paper Sec 4.2): loop, or move on.
+
+* Loop: the lowest-C_e return from a frame u in the last third of the clip back to a frame v
+  in its first third, found by evaluating the DTW at every such pair. The clip is *cyclic*
+  when the loop's mean similarity along its warp, C_d / C_l, is at most `cyclic_factor` times
+  the clip's typical frame-to-frame similarity (median of s(i, i+1)): blending around the
+  loop then changes the surface no more than ordinary playback does, so there is no visible
+  seam. Default playback takes the loop edge at u, so the clip repeats forever.
+* Exit: a non-cyclic clip instead takes its cheapest outgoing transition from its tail (u in
+  the last b_max frames) into any frame of any clip.
+* Hold: the clip's last frame cannot start a window of b_min frames, so it gets a "hold"
+  edge: b_u = 1 (the last frame is held while the target fades in over b_min frames), to the
+  loop region of its own clip when cyclic, else anywhere. It is only played when a user
+  jumps to the tail frames past the loop or exit point; it makes `next_frame` total.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynsurf.graph.dtw import DTWResult, best_transitions
+
+
+@dataclass
+class ClipEnding:
+    """Per sequence: where default playback leaves it and how."""
+
+    cyclic: bool
+    exit_node: int | None  # global node whose default edge is the loop / exit (None: none)
+    loop: DTWResult | None  # single-pair result of the best loop (also for non-cyclic clips)
+    loop_pair: tuple[int, int] | None
+    loop_ratio: float  # loop C_d / C_l divided by the typical step similarity (inf: no loop)
+    step_similarity: float  # median s(i, i+1) in this clip
+
+
+def step_similarity(S: np.ndarray, start: int, end: int) -> float:
+    idx = np.arange(start, end)
+    return float(np.median(S[idx, idx + 1]))
+
+
+def best_loop(
+    S: np.ndarray, start: int, end: int, seq_start: np.ndarray, seq_end: np.ndarray,
+    alpha: float, b: tuple[int, int],
+) -> tuple[DTWResult | None, tuple[int, int] | None]:
+    """Exhaustive DTW over u in the last third, v in the first third of [start, end]."""
+    T = end - start + 1
+    us = np.arange(start + (2 * T + 2) // 3, end - b[0] + 2)
+    vs = np.arange(start + b[0] - 1, start + T // 3 + 1)
+    if len(us) == 0 or len(vs) == 0:
+        return None, None
+    U, V = np.meshgrid(us, vs, indexing="ij")
+    U, V = U.ravel(), V.ravel()
+    keep = V < U
+    U, V = U[keep], V[keep]
+    if len(U) == 0:
+        return None, None
+    r = best_transitions(S, U, V, seq_start, seq_end, alpha, b, b)
+    k = int(np.argmin(r.cost))
+    if not np.isfinite(r.cost[k]):
+        return None, None
+    return _pick(r, k), (int(U[k]), int(V[k]))
+
+
+def _pick(r: DTWResult, k: int) -> DTWResult:
+    wu, wv = r.warp(k)
+    return DTWResult(
+        r.cost[k : k + 1], r.c_d[k : k + 1], r.c_l[k : k + 1], r.b_u[k : k + 1],
+        r.b_v[k : k + 1], np.array([0, len(wu)], np.int64), wu.copy(), wv.copy(),
+    )
+
+
+def hold_edges(
+    S: np.ndarray, last: int, targets: np.ndarray, alpha: float, b_min: int,
+) -> tuple[int, float, float]:
+    """Best hold edge from frame `last` to one of `targets` (target windows of b_min frames,
+    which is optimal: a longer window with the same end only adds cost). Returns
+    (target, C_e, C_d)."""
+    row = S[last].astype(np.float64)
+    c = np.concatenate([[0.0], np.cumsum(row)])
+    cd = c[targets + 1] - c[targets - b_min + 1]
+    k = int(np.argmin(cd))
+    return int(targets[k]), float(cd[k] + alpha * b_min), float(cd[k])

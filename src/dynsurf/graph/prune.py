@@ -1,0 +1,119 @@
+"""Graph optimisation (paper Sec 4.5) and the tables queries answer from.
+
+Pruning: all-pairs Dijkstra (`scipy.sparse.csgraph.dijkstra` with predecessors); a transition
+edge survives only if it lies on the shortest-path tree of some source node. Steps and loops
+always stay (they are how a clip plays). Because every shortest-path tree survives, no
+all-pairs shortest-path distance changes.
+
+Next-hop tables: for each motion m, one multi-source Dijkstra on the reversed graph from all of
+m's nodes gives every node's distance to m and, as its predecessor, the next node of the
+cheapest route into m -- so `next_edge` is a table look-up.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from dynsurf.graph.motion_graph import STEP, TRANSITION, EdgeArrays
+
+
+def adjacency(edges: EdgeArrays, num_nodes: int) -> csr_matrix:
+    """Sparse weighted adjacency; edges must be unique per (src, dst) and costs positive."""
+    return csr_matrix(
+        (edges.cost.astype(np.float64), (edges.src, edges.dst)), shape=(num_nodes, num_nodes)
+    )
+
+
+def _edge_lookup(edges: EdgeArrays, num_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    key = edges.src.astype(np.int64) * num_nodes + edges.dst
+    order = np.argsort(key, kind="stable")
+    return key[order], order
+
+
+def find_edges(
+    edges: EdgeArrays, num_nodes: int, src: np.ndarray, dst: np.ndarray,
+    lookup: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Edge index of each (src, dst) pair (which must exist)."""
+    keys, order = lookup or _edge_lookup(edges, num_nodes)
+    q = np.asarray(src, np.int64) * num_nodes + np.asarray(dst, np.int64)
+    pos = np.searchsorted(keys, q)
+    return order[np.minimum(pos, len(keys) - 1)]
+
+
+def prune(
+    edges: EdgeArrays, num_nodes: int, protect: np.ndarray | None = None, chunk: int = 256,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[EdgeArrays, np.ndarray]:
+    """Keep the edges on some all-pairs shortest path, plus all steps and loops and the
+    `protect`ed edges (default continuations). Returns the pruned edges and the kept indices."""
+    G = adjacency(edges, num_nodes)
+    lookup = _edge_lookup(edges, num_nodes)
+    used = edges.kind != TRANSITION
+    if protect is not None:
+        used |= protect
+    for a in range(0, num_nodes, chunk):
+        idx = np.arange(a, min(a + chunk, num_nodes))
+        _, pred = dijkstra(G, directed=True, indices=idx, return_predecessors=True)
+        t = np.broadcast_to(np.arange(num_nodes), pred.shape)
+        ok = pred >= 0
+        pair = np.unique(pred[ok].astype(np.int64) * num_nodes + t[ok])
+        used[find_edges(edges, num_nodes, pair // num_nodes, pair % num_nodes, lookup)] = True
+        if progress is not None:
+            progress(int(idx[-1]) + 1, num_nodes)
+    keep = np.nonzero(used)[0]
+    return edges.select(keep), keep
+
+
+def next_hop_tables(
+    edges: EdgeArrays, num_nodes: int, node_motion: np.ndarray, num_motions: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, M) edge index of the first edge of the cheapest route from each node into each
+    motion (-1: unreachable, or already in it) and the (N, M) route cost (inf: unreachable)."""
+    G = adjacency(edges, num_nodes)
+    GT = G.T.tocsr()
+    lookup = _edge_lookup(edges, num_nodes)
+    nxt = np.full((num_nodes, num_motions), -1, np.int64)
+    dist = np.full((num_nodes, num_motions), np.inf)
+    for m in range(num_motions):
+        members = np.nonzero(node_motion == m)[0]
+        d, pred, _ = dijkstra(GT, directed=True, indices=members, min_only=True,
+                           return_predecessors=True)
+        dist[:, m] = d
+        dist[members, m] = 0.0
+        has = (pred >= 0) & (node_motion != m)
+        nodes = np.nonzero(has)[0]
+        if len(nodes):
+            nxt[nodes, m] = find_edges(edges, num_nodes, nodes, pred[nodes], lookup)
+    return nxt, dist
+
+
+def strongly_connected(edges: EdgeArrays, num_nodes: int) -> tuple[int, np.ndarray]:
+    """Number of strongly connected components of the node graph and each node's label."""
+    n, labels = connected_components(adjacency(edges, num_nodes), directed=True,
+                                     connection="strong")
+    return int(n), labels
+
+
+def motion_reachability(dist_to_motion: np.ndarray, node_motion: np.ndarray) -> np.ndarray:
+    """(M, M) bool: some node of motion a can reach motion b."""
+    M = dist_to_motion.shape[1]
+    out = np.zeros((M, M), bool)
+    for a in range(M):
+        out[a] = np.isfinite(dist_to_motion[node_motion == a]).any(0)
+    return out
+
+
+def edges_per_node(edges: EdgeArrays, num_nodes: int, kind: int | None = None) -> float:
+    n = len(edges) if kind is None else int((edges.kind == kind).sum())
+    return n / max(num_nodes, 1)
+
+
+__all__ = [
+    "STEP", "adjacency", "find_edges", "motion_reachability", "next_hop_tables", "prune",
+    "strongly_connected", "edges_per_node",
+]
