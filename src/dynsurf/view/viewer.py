@@ -16,13 +16,16 @@ import io
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from dynsurf.errors import DynsurfError
 from dynsurf.view.viewer_scene import (
     Ground,
+    circle_arc,
     circle_path,
     frame_colour,
     motion_colours,
@@ -31,6 +34,7 @@ from dynsurf.view.viewer_scene import (
 from dynsurf.view.viewer_source import AnimationSource
 
 READOUT_PERIOD_S = 0.25  # how often the text readouts are refreshed
+CIRCLE_RADIUS = 2.0  # of the "walk in circles" path, in character heights
 CAMERA_LAG_S = 0.4  # how far behind the character the following view trails
 
 
@@ -82,6 +86,7 @@ class Viewer:
         self._last_colour: tuple[int, int, int] | None = None
         self.follow_camera = True
         self._path_points: list[np.ndarray] = []  # ground points clicked by a user
+        self._circle: tuple[np.ndarray, float] | None = None  # centre, radius while circling
 
         with self._lock:
             first = source.step()
@@ -120,13 +125,25 @@ class Viewer:
         with self._lock:
             self.source.request(motion)
 
-    def follow(self, points_xy: np.ndarray, actions: list[tuple[float, str]] | None = None) -> None:
-        """Walk the character along ground points `(K, 2)` (the Player's path following)."""
+    def follow(
+        self,
+        points_xy: np.ndarray,
+        actions: list[tuple[float, str]] | None = None,
+        motion: str | None = None,
+    ) -> None:
+        """Walk the character along ground points `(K, 2)` in `motion` (default: a travelling
+        one), doing each (fraction, motion) action on the way: the Player's path following."""
         if not self.can_follow:
             raise ValueError("this source cannot follow paths (raw capture has no motion graph)")
+        points = np.asarray(points_xy, dtype=np.float64)
         with self._lock:
-            self.source.follow(np.asarray(points_xy, dtype=np.float64), actions)  # type: ignore[attr-defined]
-        self._draw_path(np.asarray(points_xy, dtype=np.float64))
+            self.source.follow(points, actions or [], motion or self.path_motion)  # type: ignore[attr-defined]
+        self._draw_path(points)
+
+    @property
+    def path_motion(self) -> str:
+        """The motion paths are walked in: walk if there is one, else the current motion."""
+        return "walk" if "walk" in self.source.motions else self.current_motion
 
     @property
     def can_follow(self) -> bool:
@@ -202,7 +219,7 @@ class Viewer:
             material="standard",
         )
         self._path_handle: Any = None
-        self._offset = self._horizontal_centre(first.vertices)
+        self._offset = self._horizontal_centre(first)
         self.world.position = tuple(-self._offset)
         look = np.zeros(3)
         look[g.up] = g.height + 0.5 * g.size
@@ -216,21 +233,24 @@ class Viewer:
         off[a], off[b], off[g.up] = 2.2 * g.size, 2.2 * g.size, 0.6 * g.size
         return off
 
-    def _horizontal_centre(self, vertices: np.ndarray) -> np.ndarray:
-        """The point the camera follows: the mesh's middle, projected to the ground."""
-        c = np.asarray(vertices, dtype=np.float64).mean(axis=0)
+    def _horizontal_centre(self, frame: Any) -> np.ndarray:
+        """The point the camera follows, on the ground: the Player's root position, or the
+        mesh's middle for raw capture."""
+        pos = getattr(frame, "position", None)
+        c = np.array(pos if pos is not None else frame.vertices.mean(axis=0), dtype=np.float64)
         c[self.ground.up] = 0.0
         return c
 
     def _build_gui(self) -> None:
         gui = self.server.gui
         self.status_text = gui.add_markdown(self._status_markdown(None))
+        self.message_text = gui.add_markdown("")
         with gui.add_folder("Motions"):
             self.motion_buttons = {}
             for m in self.source.motions:
                 c = self.colours[m]
                 btn = gui.add_button(m, color=(int(c[0]), int(c[1]), int(c[2])))
-                btn.on_click(lambda _e, m=m: self.request(m))
+                btn.on_click(self._guarded(lambda m=m: self._motion_button(m)))
                 self.motion_buttons[m] = btn
         with gui.add_folder("Playback"):
             self.play_button = gui.add_button("Pause", icon=None)
@@ -246,12 +266,12 @@ class Viewer:
             self.fps_text = gui.add_markdown("server: starting")
         if self.can_follow:
             with gui.add_folder("Path"):
-                circle = gui.add_button("Walk a circle")
-                circle.on_click(lambda _e: self._follow_circle())
+                self.circle_button = gui.add_button("Walk in circles")
+                self.circle_button.on_click(self._guarded(self._toggle_circling))
                 self.draw_checkbox = gui.add_checkbox("Click ground to add points", False)
                 self.draw_checkbox.on_update(lambda _e: self._set_drawing(self.draw_checkbox.value))
                 go = gui.add_button("Follow clicked points")
-                go.on_click(lambda _e: self._follow_clicked())
+                go.on_click(self._guarded(self._follow_clicked))
                 clear = gui.add_button("Clear points")
                 clear.on_click(lambda _e: self._clear_path())
 
@@ -264,27 +284,69 @@ class Viewer:
                 f"**Motion:** {frame.source_motion} → {frame.target_motion} "
                 f"(blend {100 * w:.0f}%)"
             )
-        return f"**Motion:** {frame.motion}"
+        following = " · following the path" if getattr(self.source, "following", False) else ""
+        return f"**Motion:** {frame.motion}{following}"
 
     # -- GUI actions -------------------------------------------------------------------
+
+    def _guarded(self, action: Callable[[], None]) -> Callable[[Any], None]:
+        """A GUI callback that shows a refused action (e.g. a dance cannot follow a path) in
+        the panel instead of losing it in the server log."""
+
+        def run(_event: Any) -> None:
+            try:
+                action()
+                self.message_text.content = ""
+            except (DynsurfError, ValueError) as e:
+                self.message_text.content = f"*{e}*"
+
+        return run
+
+    def _motion_button(self, motion: str) -> None:
+        self._stop_circling()
+        self.request(motion)
 
     def _toggle_play(self) -> None:
         self.playing = not self.playing
         self.play_button.label = "Pause" if self.playing else "Play"
 
     def _reset(self) -> None:
+        self._stop_circling()
         with self._lock:
             self.source.reset()
         self._clear_path()
 
-    def _follow_circle(self) -> None:
-        """One lap of a circle through the character's position (a jump halfway if it can)."""
-        if self.last_frame is None:
+    def _toggle_circling(self) -> None:
+        """Walk round a circle through the character's position until told otherwise, with a
+        jump halfway round each lap if the character can jump."""
+        if self._circle is not None:
+            self._stop_circling()
             return
-        start = self.ground.to_ground(self._horizontal_centre(self.last_frame.vertices))
-        path = circle_path(start, radius=2.0 * self.ground.size)
+        start = self.ground.to_ground(self._horizontal_centre(self.last_frame))
+        radius = CIRCLE_RADIUS * self.ground.size
+        centre = start - np.array([radius, 0.0])
+        self._circle = (centre, radius)
+        self._next_lap()
+        self._draw_path(circle_path(centre, radius))
+        self.circle_button.label = "Stop circling"
+
+    def _next_lap(self) -> None:
+        # A lap is 90% of the circle: a path that ends where it starts would count as done
+        # before the first step.
+        assert self._circle is not None
+        centre, radius = self._circle
+        here = self.ground.to_ground(self._horizontal_centre(self.last_frame)) - centre
+        start = float(np.arctan2(here[1], here[0]))
+        arc = circle_arc(centre, radius, start, 0.9 * 2.0 * np.pi)
         actions = [(0.5, "jump")] if "jump" in self.source.motions else []
-        self.follow(path, actions)
+        with self._lock:
+            self.source.follow(arc, actions, self.path_motion)  # type: ignore[attr-defined]
+
+    def _stop_circling(self) -> None:
+        if self._circle is not None:
+            self._circle = None
+            self.circle_button.label = "Walk in circles"
+            self._clear_path()
 
     def _set_drawing(self, on: bool) -> None:
         scene = self.server.scene
@@ -303,7 +365,8 @@ class Viewer:
 
     def _follow_clicked(self) -> None:
         if len(self._path_points) >= 1:
-            start = self.ground.to_ground(self._horizontal_centre(self.last_frame.vertices))
+            self._stop_circling()
+            start = self.ground.to_ground(self._horizontal_centre(self.last_frame))
             self.follow(np.vstack([start[None], np.array(self._path_points)]))
             self._path_points = []
 
@@ -367,7 +430,7 @@ class Viewer:
 
     def _follow_camera(self, frame: Any) -> None:
         """Ease the view's centre towards the character (time constant CAMERA_LAG_S)."""
-        target = self._horizontal_centre(frame.vertices) if self.follow_camera else np.zeros(3)
+        target = self._horizontal_centre(frame) if self.follow_camera else np.zeros(3)
         a = 1.0 - np.exp(-1.0 / (self.display_fps * CAMERA_LAG_S))
         self._offset = self._offset + a * (target - self._offset)
         self.world.position = tuple(-self._offset)
@@ -376,6 +439,12 @@ class Viewer:
         if now - self._last_readout < READOUT_PERIOD_S:
             return
         self._last_readout = now
+        if self._circle is not None and not getattr(self.source, "following", True):
+            try:
+                self._next_lap()
+            except (DynsurfError, ValueError) as e:
+                self._stop_circling()
+                self.message_text.content = f"*{e}*"
         shown = [t for t in self._shown if t > now - 1.0]
         if len(shown) >= 2:
             self.stats.fps = (len(shown) - 1) / max(shown[-1] - shown[0], 1e-9)

@@ -9,21 +9,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from dynsurf.synth.root_motion import from_ground, to_ground
+from dynsurf.view.render import motion_colour
 
-# Matplotlib's tab10, the palette of most papers' motion-graph figures: motion i gets colour i.
-MOTION_PALETTE: tuple[tuple[int, int, int], ...] = (
-    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
-    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
-)
 _AXES = "xyz"
 
 
 def motion_colours(motions: list[str]) -> dict[str, np.ndarray]:
-    """One RGB colour (floats 0..255) per motion, in order, cycling the palette."""
-    return {
-        m: np.asarray(MOTION_PALETTE[i % len(MOTION_PALETTE)], dtype=np.float64)
-        for i, m in enumerate(motions)
-    }
+    """One RGB colour (floats 0..255) per motion, in order: the offline renderer's palette,
+    so the viewer and `dynsurf render` videos colour a motion alike."""
+    return {m: 255.0 * motion_colour(i).astype(np.float64) for i, m in enumerate(motions)}
 
 
 def frame_colour(frame: object, colours: dict[str, np.ndarray]) -> tuple[int, int, int]:
@@ -113,13 +107,17 @@ class Ground:
         return o + t * d
 
 
-def circle_path(start_xy: np.ndarray, radius: float, points: int = 33) -> np.ndarray:
-    """A closed circular path `(points, 2)` that starts and ends at `start_xy`, running
-    counter-clockwise around a centre `radius` to the side of the start."""
-    start = np.asarray(start_xy, dtype=np.float64)
-    centre = start - np.array([radius, 0.0])
-    angle = np.linspace(0.0, 2.0 * np.pi, points)
-    return centre + radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+def circle_path(centre: np.ndarray, radius: float, points: int = 65) -> np.ndarray:
+    """A closed circle `(points, 2)` (first point repeated last), for drawing."""
+    return circle_arc(centre, radius, 0.0, 2.0 * np.pi, points)
+
+
+def circle_arc(
+    centre: np.ndarray, radius: float, start: float, sweep: float, points: int = 30
+) -> np.ndarray:
+    """Points `(points, 2)` of a counter-clockwise arc from angle `start` over `sweep` rad."""
+    angle = start + np.linspace(0.0, sweep, points)
+    return np.asarray(centre, np.float64) + radius * np.stack([np.cos(angle), np.sin(angle)], 1)
 
 
 def path_segments(points_world: np.ndarray) -> np.ndarray:

@@ -146,5 +146,14 @@ class PlayerSource:
     def reset(self) -> None:
         self.player.reset()
 
-    def follow(self, points_xy: np.ndarray, actions: list[tuple[float, str]] | None = None) -> None:
-        self.player.follow(points_xy, actions=actions or [])
+    @property
+    def following(self) -> bool:
+        return bool(self.player.following)
+
+    def follow(
+        self,
+        points_xy: np.ndarray,
+        actions: list[tuple[float, str]] | None = None,
+        motion: str | None = None,
+    ) -> None:
+        self.player.follow(points_xy, actions=actions or [], motion=motion)
