@@ -1,0 +1,22 @@
+"""Small real datasets for codec tests, built in a temporary directory from capture slices."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dynsurf.data.centre import centre
+from dynsurf.data.dataset import Dataset
+from tests.conftest import load_capture
+
+
+def build_dataset(
+    path: Path, capture: str = "chickenCrossing", pieces: tuple[slice, ...] = (slice(0, 30),),
+    names: tuple[str, ...] = ("walk",), fps: float = 25.0, units: str = "m",
+) -> Dataset:
+    """A dataset with one sequence per slice of the real capture `capture`."""
+    v, f = load_capture(capture)
+    with Dataset.build(path, f, v.shape[1], fps=fps, units=units) as ds:
+        for name, sl in zip(names, pieces, strict=True):
+            c, r = centre(v[sl])
+            ds.append_sequence(name, c, r)
+    return Dataset.open(path)
