@@ -201,7 +201,7 @@ def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
         t = np.arange(n) * (duration / n)
     else:
         rots, pos, worst = raw.rotations, raw.root_pos, 0.0
-        n = int(np.floor(duration * fps + 1e-6)) + 1
+        n = int(np.floor(duration * fps + 1e-3)) + 1  # dt is rounded in the files
         t = np.arange(n) / fps
     t = np.clip(t, 0.0, duration)
     out = np.empty((n, len(CHANNELS), 3, 3))
