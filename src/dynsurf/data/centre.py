@@ -20,7 +20,8 @@ def root_trajectory(vertices: np.ndarray, root_vertices: np.ndarray | None = Non
         if idx.min() < 0 or idx.max() >= v.shape[1]:
             raise ValueError(f"root vertex index out of range 0..{v.shape[1] - 1}")
         v = v[:, idx]
-    return v.astype(np.float64).mean(axis=1).astype(np.float32)
+    # float64 accumulation without a float64 copy of the whole sequence
+    return np.mean(v, axis=1, dtype=np.float64).astype(np.float32)
 
 
 def centre(
@@ -28,5 +29,17 @@ def centre(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Return `(centred vertices, root trajectory)` with `centred + root[:, None] == vertices`."""
     root = root_trajectory(vertices, root_vertices)
-    centred = (np.asarray(vertices, dtype=np.float32) - root[:, None, :]).astype(np.float32)
+    centred = np.asarray(vertices, dtype=np.float32) - root[:, None, :]
     return centred, root
+
+
+def centre_inplace(
+    vertices: np.ndarray, root_vertices: np.ndarray | None = None
+) -> np.ndarray:
+    """Centre a float32 `(T, N, 3)` array in place (no second copy of a long sequence);
+    returns the root trajectory."""
+    if vertices.dtype != np.float32:
+        raise ValueError(f"centre_inplace needs float32 vertices, got {vertices.dtype}")
+    root = root_trajectory(vertices, root_vertices)
+    vertices -= root[:, None, :]
+    return root

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.data.centre import centre as centre_frames
+from dynsurf.data.centre import centre_inplace
 from dynsurf.data.dataset import UP_AXES, Dataset, check_sequence_name
 from dynsurf.data.formats import detect_format, probe_frames, read_raw
 from dynsurf.data.formats.base import Progress, RawSequence, no_progress
@@ -68,7 +68,10 @@ def _centre(raw: RawSequence, name: str, centred: bool, root_vertices: np.ndarra
             raise InputError(
                 f"--root-vertices index {int(bad[0])} out of range: sequence {name!r} has {n} "
                 f"vertices (valid: 0..{n - 1})", path=raw.source)
-    v, root = centre_frames(raw.vertices, root_vertices)
+    v = np.ascontiguousarray(raw.vertices, dtype=np.float32)
+    if not v.flags.writeable:
+        v = v.copy()
+    root = centre_inplace(v, root_vertices)  # the raw array is ours: no second copy
     return v, root, "centroid" if root_vertices is None else "vertices"
 
 
@@ -131,6 +134,7 @@ def import_sequences(
         return raw
 
     def store(ds: Dataset, i: int, raw: RawSequence) -> None:
+        warnings = check_warnings(raw)  # on the captured positions, before centring
         v, root, mode = _centre(raw, seq_names[i], centre, root_vertices)
         extra = {"frame_names": raw.frame_names[:1] + raw.frame_names[-1:]}
         if mode == "vertices":
@@ -140,7 +144,7 @@ def import_sequences(
             ds.meta.warnings.append(w)
             result.warnings.append(w)
             say(w)
-        for w in check_warnings(raw):
+        for w in warnings:
             w = f"{seq_names[i]}: {w}"
             ds.meta.warnings.append(w)
             result.warnings.append(w)

@@ -6,7 +6,8 @@ differs from the dataset's. Warnings (returned as strings, stored in dataset.jso
 faces, unreferenced vertices, and frames whose motion is far beyond the sequence's own.
 
 Motion check. Per transition t-1 -> t, the frame's motion `d_t` is the 99th percentile of the
-per-vertex displacement (robust to a still body, sensitive to a partly scrambled frame).
+per-vertex displacement for spikes (sensitive to a partly scrambled frame) and the mean
+displacement for jumps (whole-body motion: a local capture artefact is not a dropped frame).
 With `m` the median of `d` over the sequence:
 
 * spike at frame t (vertex-order scramble, corrupt frame): `min(d_t, d_t+1) > K_SPIKE x
@@ -30,6 +31,7 @@ K_JUMP = 2.5
 K_MED = 3.0
 QUANTILE = 99.0
 _BLOCK = 128
+MAX_SAMPLE = 4096
 
 
 def _frame_label(raw: RawSequence, t: int) -> str:
@@ -81,13 +83,17 @@ def check_same_topology(raw: RawSequence, faces: np.ndarray, num_vertices: int,
             "dataset must be the same mesh", path=ref_file)
 
 
-def _motion(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Per-frame QUANTILE of vertex displacement between frame blocks a and b."""
+def _motion(a: np.ndarray, b: np.ndarray, quantile: float | None = QUANTILE) -> np.ndarray:
+    """Per-frame `quantile` (None: mean) of vertex displacement between frame blocks a and b,
+    over at most MAX_SAMPLE evenly strided vertices (a scrambled fraction of the mesh stays
+    that fraction of the sample)."""
     out = np.empty(len(a), np.float64)
+    step = max(1, a.shape[1] // MAX_SAMPLE)
     for s in range(0, len(a), _BLOCK):
-        disp = np.linalg.norm(np.asarray(a[s : s + _BLOCK], np.float32)
-                              - np.asarray(b[s : s + _BLOCK], np.float32), axis=2)
-        out[s : s + _BLOCK] = np.percentile(disp, QUANTILE, axis=1)
+        disp = np.linalg.norm(np.asarray(a[s : s + _BLOCK, ::step], np.float32)
+                              - np.asarray(b[s : s + _BLOCK, ::step], np.float32), axis=2)
+        out[s : s + _BLOCK] = (disp.mean(axis=1) if quantile is None
+                               else np.percentile(disp, quantile, axis=1))
     return out
 
 
@@ -105,9 +111,11 @@ def motion_outliers(vertices: np.ndarray) -> tuple[list[int], list[int]]:
     spike = (lo > K_SPIKE * np.maximum(d2, floor)) & big[:-1] & big[1:]
     spikes = [int(t) + 1 for t in np.flatnonzero(spike)]
     in_spike = set(spikes) | {t + 1 for t in spikes}
+    d = _motion(v[1:], v[:-1], None)  # whole-body motion for jumps
+    m = float(np.median(d))
     prev = np.concatenate([[0.0], d[:-1]])
     nxt = np.concatenate([d[1:], [0.0]])
-    jump = big & (d > K_JUMP * np.maximum(np.maximum(prev, nxt), floor))
+    jump = (d > K_MED * m) & (d > K_JUMP * np.maximum(np.maximum(prev, nxt), 0.1 * m))
     jumps = [int(t) + 1 for t in np.flatnonzero(jump) if int(t) + 1 not in in_spike]
     # a scrambled first or last frame has only one neighbour: it shows as a jump at the end
     return spikes, jumps

@@ -1,0 +1,160 @@
+"""Bad input is refused with a message naming the culprit, and nothing is left behind."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynsurf.data.dataset import Dataset
+from dynsurf.data.formats import write_sequence
+from dynsurf.data.importer import import_sequences
+from dynsurf.errors import InputError, TopologyMismatchError
+from tests.data.io_fixtures import leftovers, real, snapshot, write_obj_folder
+
+
+def refused(tmp_path: Path, inputs: list[Path], match: str, *, err=InputError, **kw) -> None:
+    """Import must raise `err` matching `match`, leaving no dataset and no temp files."""
+    out = tmp_path / "DATASET"
+    with pytest.raises(err, match=match):
+        import_sequences(inputs, out, workers=kw.pop("workers", 1), **kw)
+    assert not out.exists()
+    assert leftovers(tmp_path) == []
+
+
+def test_frame_with_other_vertex_count(tmp_path: Path) -> None:
+    v, f = real("pdance", 8)
+    paths = write_obj_folder(tmp_path / "seq", v, f)
+    paths[5].write_bytes(paths[5].read_bytes().replace(b"v ", b"# v ", 1))  # drops a vertex
+    refused(tmp_path, [tmp_path / "seq"], r"mesh_5\.obj, frame 5: has 7060 vertices, the "
+            r"first frame \(mesh_0\.obj\) has 7061", err=TopologyMismatchError)
+
+
+def test_frame_with_other_connectivity_found_by_the_pool(tmp_path: Path) -> None:
+    v, f = real("chickenCrossing", 60)
+    write_obj_folder(tmp_path / "seq", v, f)
+    g = f.copy()
+    g[[10, 11]] = g[[11, 10]]  # same vertices, two triangles swapped
+    write_obj_folder(tmp_path / "bad", v[:1], g)
+    (tmp_path / "bad" / "mesh_0.obj").replace(tmp_path / "seq" / "mesh_47.obj")
+    refused(tmp_path, [tmp_path / "seq"], r"mesh_47\.obj, frame 47: face connectivity differs "
+            r"from the first frame \(mesh_0\.obj\); first differing triangle #10",
+            err=TopologyMismatchError, workers=2)
+
+
+def test_nan_coordinates_name_file_and_frame(tmp_path: Path) -> None:
+    v, f = real("samba", 6)
+    v[4, 123, 1] = np.nan
+    (p,) = write_sequence(tmp_path / "nan.npz", v, f, "npz")
+    refused(tmp_path, [p], r"nan\.npz, frame 4: vertex 123 has a NaN/Inf coordinate")
+    paths = write_obj_folder(tmp_path / "seq", v, f)
+    refused(tmp_path, [tmp_path / "seq"], rf"{paths[4].name}, frame 4: vertex 123 has a NaN/Inf")
+
+
+def test_inf_in_point_cache(tmp_path: Path) -> None:
+    v, f = real("pdance", 5)
+    v[2, 0, 0] = np.inf
+    p, tpl = write_sequence(tmp_path / "c.pc2", v, f, "pc2")
+    refused(tmp_path, [p], r"c\.pc2, frame 2: vertex 0 has a NaN/Inf", template=tpl)
+
+
+def test_face_index_out_of_range(tmp_path: Path) -> None:
+    v, f = real("pdance", 4)
+    g = f.copy()
+    g[7, 2] = v.shape[1]
+    (p,) = write_sequence(tmp_path / "oob.npz", v, g, "npz")
+    refused(tmp_path, [p], r"oob\.npz: face 7 references vertex 7061 \(0-based\), but the mesh "
+            r"has 7061 vertices")
+    g = f.copy()
+    g[3, 0] = -1  # written 1-based as "f 0 ...": OBJ has no vertex 0
+    write_obj_folder(tmp_path / "seq", v, g)
+    refused(tmp_path, [tmp_path / "seq"], r"mesh_0\.obj: face 3 references vertex -1")
+
+
+def test_empty_and_unreadable_files(tmp_path: Path) -> None:
+    v, f = real("pdance", 4)
+    write_obj_folder(tmp_path / "seq", v, f)
+    (tmp_path / "seq" / "mesh_2.obj").write_bytes(b"")
+    refused(tmp_path, [tmp_path / "seq"], r"mesh_2\.obj, frame 2: empty file")
+    (tmp_path / "empty.npz").write_bytes(b"")
+    refused(tmp_path, [tmp_path / "empty.npz"], r"empty\.npz: empty file")
+    (tmp_path / "junk.npz").write_bytes(b"PK\x03\x04 this is not a zip")
+    refused(tmp_path, [tmp_path / "junk.npz"], r"junk\.npz: unreadable \.npz")
+    (tmp_path / "plyseq").mkdir()
+    write_sequence(tmp_path / "plyseq", v, f, "ply", overwrite=True)
+    bad = sorted((tmp_path / "plyseq").iterdir())[1]
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\nend_header\n")
+    refused(tmp_path, [tmp_path / "plyseq"], rf"{bad.name}, frame 1: not a readable PLY")
+    (tmp_path / "c.xyz").write_text("1 2 3\n")
+    refused(tmp_path, [tmp_path / "c.xyz"], r"c\.xyz: unknown input format")
+
+
+def test_fewer_than_two_frames(tmp_path: Path) -> None:
+    v, f = real("samba", 1)
+    write_obj_folder(tmp_path / "one", v, f)
+    refused(tmp_path, [tmp_path / "one"], r"one: has 1 frame; a sequence needs at least 2")
+    (p,) = write_sequence(tmp_path / "one.npz", v, f, "npz")
+    refused(tmp_path, [p], r"one\.npz: has 1 frame")
+
+
+def test_template_that_does_not_match_the_cache(tmp_path: Path) -> None:
+    v, f = real("pdance", 4)
+    (p,) = write_sequence(tmp_path / "c.mdd", v, f, "mdd", template=False)
+    ov, of = real("samba", 1)
+    (tpl,) = write_sequence(tmp_path / "tpl", ov, of, "obj")
+    refused(tmp_path, [p], r"c\.mdd: template .*tpl_0000\.obj has 9971 vertices, the point "
+            r"cache has 7061 points", err=TopologyMismatchError, template=tpl)
+
+
+def test_inputs_of_different_topology(tmp_path: Path) -> None:
+    a = write_sequence(tmp_path / "a.npz", *real("pdance", 4), "npz")[0]
+    b = write_sequence(tmp_path / "b.npz", *real("chickenCrossing", 4), "npz")[0]
+    refused(tmp_path, [a, b], r"b\.npz: has 3030 vertices, the first input \(.*a\.npz\) has "
+            "7061", err=TopologyMismatchError)
+    v, f = real("pdance", 4)
+    g = f.copy()
+    g[0] = g[0, ::-1]  # same vertex count, one flipped triangle
+    c = write_sequence(tmp_path / "c.npz", v, g, "npz")[0]
+    refused(tmp_path, [a, c], r"c\.npz: face connectivity differs from the first input",
+            err=TopologyMismatchError)
+
+
+def test_append_refused_leaves_dataset_byte_identical(tmp_path: Path) -> None:
+    v, f = real("pdance", 6)
+    a = write_sequence(tmp_path / "a.npz", v, f, "npz")[0]
+    out = tmp_path / "DATASET"
+    import_sequences([a], out)
+    before = snapshot(out)
+    other = write_sequence(tmp_path / "o.npz", *real("samba", 4), "npz")[0]
+    good = write_sequence(tmp_path / "good.npz", real("pdance", 5, start=50)[0], f, "npz")[0]
+    nan_v = v.copy()
+    nan_v[3, 5, 0] = np.nan
+    bad = write_sequence(tmp_path / "bad.npz", nan_v, f, "npz")[0]
+    with pytest.raises(TopologyMismatchError, match=rf"o\.npz: has 9971 vertices, dataset "
+                       rf"{out} has 7061"):
+        import_sequences([other], out, append=True)
+    # the first input is fine and gets appended in the working copy; the second is refused
+    with pytest.raises(InputError, match=r"bad\.npz, frame 3: vertex 5 has a NaN"):
+        import_sequences([good, bad], out, append=True)
+    with pytest.raises(InputError, match="--fps 60.0 conflicts"):
+        import_sequences([good], out, append=True, fps=60.0)
+    with pytest.raises(InputError, match="already has a sequence named 'a'"):
+        import_sequences([a], out, append=True)
+    assert snapshot(out) == before
+    assert leftovers(tmp_path) == []
+    assert Dataset.open(out).sequence_names == ["a"]
+
+
+def test_existing_dataset_needs_overwrite_or_append(tmp_path: Path) -> None:
+    v, f = real("pdance", 3)
+    a = write_sequence(tmp_path / "a.npz", v, f, "npz")[0]
+    out = tmp_path / "DATASET"
+    import_sequences([a], out)
+    before = snapshot(out)
+    with pytest.raises(InputError, match="already exists: use --overwrite"):
+        import_sequences([a], out)
+    assert snapshot(out) == before
+    with pytest.raises(InputError, match="no dataset at .*nope to append to"):
+        import_sequences([a], tmp_path / "nope", append=True)
+    assert not (tmp_path / "nope").exists()
