@@ -135,3 +135,17 @@ def test_full_rank_model_evaluates_to_zero_error(tmp_path):
     diag = r["sequences"]["walk"]["diagonal"]
     assert r["overall"]["all"]["max_error"] < 1e-5 * diag
     assert r["overall"]["all"]["kg"] < 1e-3
+
+
+def test_ctrl_c_during_training_still_writes_a_usable_model(dataset, tmp_path):
+    def progress(rec):
+        if rec["epoch"] == 2:
+            raise KeyboardInterrupt
+
+    cfg = FitConfig(latent_dim=3, epochs=100, device="cpu",
+                    options={"optimizer": "adam", "hidden": "16,8"})
+    out = train_model(dataset, tmp_path / "m", codec_name="ae", config=cfg, progress=progress)
+    m = load_model(out)
+    assert m.meta["training"]["interrupted"] is True
+    assert m.meta["training"]["epochs"] == 2
+    assert m.latents["walk"].shape == (30, 3)

@@ -1,0 +1,86 @@
+"""`dynsurf train` and `dynsurf eval` end to end on a small real dataset."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from dynsurf.cli import app
+from dynsurf.codec.store import load_model
+from dynsurf.errors import InputError, TopologyMismatchError
+from tests.codec._datasets import build_dataset
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return build_dataset(tmp_path_factory.mktemp("ds") / "chicken",
+                         pieces=(slice(0, 24), slice(24, 40)), names=("walk", "turn"))
+
+
+def test_train_then_eval_with_json_and_report(dataset, tmp_path):
+    out = tmp_path / "model"
+    r = runner.invoke(app, ["train", str(dataset.path), "-o", str(out), "--codec", "ae",
+                            "--latent", "4", "--epochs", "3", "--seed", "1", "--holdout", "turn",
+                            "--opt", "optimizer=adam", "--opt", "hidden=32,16"])
+    assert r.exit_code == 0, r.output
+    assert "wrote" in r.output
+    m = load_model(out)
+    assert m.codec_name == "ae" and m.split["holdout"] == ["turn"]
+    assert m.meta["training"]["epochs"] == 3 and len(m.meta["training"]["history"]) == 3
+    assert (tmp_path / "model.checkpoint.pt").is_file()
+
+    js, rep = tmp_path / "eval.json", tmp_path / "report"
+    r = runner.invoke(app, ["eval", str(out), str(dataset.path), "--json", str(js),
+                            "--report", str(rep), "--hausdorff-frames", "2"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(js.read_text())
+    assert res["schema"] == "dynsurf.eval" and res["codec"] == "ae"
+    walk = res["sequences"]["walk"]
+    for key in ("mean_error", "mean_error_pct_diag", "max_error_pct_diag", "hausdorff", "kg"):
+        assert walk["validation"][key] > 0
+    assert res["sequences"]["turn"]["holdout"]["frames"] == 16
+    for key in ("total_bytes", "raw_float32_bytes", "ratio_raw", "ratio_obj"):
+        assert res["sizes"][key] > 0
+    assert res["interpolation"]["mean_error"] > 0
+    md = (rep / "report.md").read_text()
+    assert "heatmap.png" in md and (rep / "heatmap.png").stat().st_size > 1000
+    assert (rep / "interpolation.png").stat().st_size > 1000
+
+    r = runner.invoke(app, ["info", str(out), "--json"])
+    assert r.exit_code == 0 and json.loads(r.output)["codec"] == "ae"
+
+
+def test_train_is_deterministic_for_a_seed(dataset, tmp_path):
+    import numpy as np
+
+    args = [str(dataset.path), "--codec", "paper", "--latent", "3", "--epochs", "2",
+            "--opt", "hidden=16,8", "--seed", "7"]
+    for name in ("a", "b"):
+        r = runner.invoke(app, ["train", *args, "-o", str(tmp_path / name)])
+        assert r.exit_code == 0, r.output
+    a, b = load_model(tmp_path / "a"), load_model(tmp_path / "b")
+    assert a.split == b.split
+    for n in a.sequence_names:
+        np.testing.assert_array_equal(a.latents[n], b.latents[n])
+
+
+def test_clear_errors(dataset, tmp_path):
+    r = runner.invoke(app, ["train", str(dataset.path), "-o", str(tmp_path / "m"),
+                            "--codec", "nope"])
+    assert isinstance(r.exception, InputError) and "unknown codec" in str(r.exception)
+    r = runner.invoke(app, ["train", str(dataset.path), "-o", str(tmp_path / "m"),
+                            "--codec", "ae", "--resume"])
+    assert isinstance(r.exception, InputError) and "no checkpoint" in str(r.exception)
+    assert not (tmp_path / "m").exists()
+    out = tmp_path / "pca"
+    r = runner.invoke(app, ["train", str(dataset.path), "-o", str(out), "--codec", "pca",
+                            "--latent", "3"])
+    assert r.exit_code == 0, r.output
+    other = build_dataset(tmp_path / "samba", capture="samba", pieces=(slice(0, 4),),
+                          names=("dance",))
+    r = runner.invoke(app, ["eval", str(out), str(other.path)])
+    assert isinstance(r.exception, TopologyMismatchError)
