@@ -138,7 +138,11 @@ def _nnls_sum_to_one(Q: np.ndarray, q: np.ndarray) -> np.ndarray:
     Qa = Q / s + _SUM_PENALTY + 1e-9 * np.eye(len(Q))
     qa = q / s + _SUM_PENALTY
     L = np.linalg.cholesky(Qa)
-    w, _ = nnls(L.T, np.linalg.solve(L, qa))
+    try:
+        w, _ = nnls(L.T, np.linalg.solve(L, qa), maxiter=50 * len(Q))
+    except RuntimeError:  # did not converge (nearly degenerate): best single bone
+        w = np.zeros(len(Q))
+        w[int(np.argmin(np.diag(Q) - 2 * q))] = 1.0
     return w
 
 

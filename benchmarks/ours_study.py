@@ -1,0 +1,308 @@
+"""Design study and final figures for the dynsurf codec ("ours") against PCA at equal bytes.
+
+    .venv/bin/python benchmarks/ours_study.py                    # final table, three captures
+    .venv/bin/python benchmarks/ours_study.py --study            # + bones x latent grid, PCA
+    .venv/bin/python benchmarks/ours_study.py --sample DIR       # + the anny sample dataset
+
+Protocol: frames centred on their centroid; 20% of the frames (seeded) held out from fitting
+and encoded afterwards; errors are per-vertex Euclidean distances in % of the bounding-box
+diagonal of the centred sequence; compressed bytes = decoder bytes as stored + float32
+latents; ratio against raw float32 vertices (T x N x 3 x 4). Decode speed is measured in the
+same run as PCA-32 (float32 GEMM), since the machine's cores are shared and timings drift.
+Writes benchmarks/results/ours_study.json."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynsurf.codec.base import FitConfig
+from dynsurf.codec.ours import DynsurfCodec
+from dynsurf.data.centre import centre
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def load_capture(name: str) -> tuple[np.ndarray, np.ndarray]:
+    with np.load(DATA / f"{name}.npz") as z:
+        v, f = z["vertices"].astype(np.float32), z["faces"].astype(np.int64)
+    return centre(v)[0].astype(np.float32), f
+
+
+def split(T: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    idx = np.random.default_rng(seed).permutation(T)
+    nv = int(round(0.2 * T))
+    return np.sort(idx[nv:]), np.sort(idx[:nv])
+
+
+def diag(v: np.ndarray) -> float:
+    p = v.reshape(-1, 3)
+    return float(np.linalg.norm(p.max(0).astype(np.float64) - p.min(0)))
+
+
+def errs(rec: np.ndarray, ref: np.ndarray, dg: float) -> tuple[float, float]:
+    e = np.linalg.norm(rec.astype(np.float64) - ref, axis=-1)
+    return 100 * float(e.mean()) / dg, 100 * float(e.max()) / dg
+
+
+class PCA:
+    """PCA baseline with a float16 basis (what the project's PCA codec ships)."""
+
+    def __init__(self, train: np.ndarray, k: int):
+        x = train.reshape(len(train), -1).astype(np.float64)
+        self.mean = x.mean(0).astype(np.float32)
+        _, _, vt = np.linalg.svd(x - x.mean(0), full_matrices=False)
+        self.basis = vt[:k].astype(np.float16).astype(np.float32)
+        self.proj = np.linalg.pinv(self.basis).astype(np.float32)
+        self.k = k
+
+    def encode(self, v: np.ndarray) -> np.ndarray:
+        return (v.reshape(len(v), -1) - self.mean) @ self.proj
+
+    def decode(self, z: np.ndarray) -> np.ndarray:
+        if z.ndim == 1:
+            return (z @ self.basis + self.mean).reshape(-1, 3)
+        return (z @ self.basis + self.mean).reshape(len(z), -1, 3)
+
+    def nbytes(self) -> int:
+        return self.mean.nbytes + self.basis.size * 2
+
+
+def truncated(codec: DynsurfCodec, d: int) -> DynsurfCodec:
+    """The same skin with the first d latent components (PCA components are nested)."""
+    return DynsurfCodec(codec._stored, codec.num_bones, codec._x0, codec._basis_stored[:d])
+
+
+def decode_fps(codec: Any, z: np.ndarray, seconds: float = 1.0) -> tuple[float, float]:
+    """(single-frame decodes per second, batched frames per second)."""
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for i in range(200):
+            codec.decode(z[i % len(z)])
+        n += 200
+    single = n / (time.perf_counter() - t0)
+    batch = np.ascontiguousarray(np.resize(z, (1024, z.shape[1])), np.float32)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        codec.decode(batch)
+        n += len(batch)
+    return single, n / (time.perf_counter() - t0)
+
+
+def edge_lengths(v: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(v[..., edges[:, 0], :] - v[..., edges[:, 1], :], axis=-1)
+
+
+def mesh_edges(faces: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Unique edges, without degenerate ones (zero length in some frame)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    e = e[e[:, 0] != e[:, 1]]
+    shortest = edge_lengths(v, e).min(axis=0)
+    return e[shortest > 1e-6 * np.median(shortest)]
+
+
+def interpolation(codec: Any, v: np.ndarray, z: np.ndarray, faces: np.ndarray,
+                  dg: float, pairs: list[tuple[int, int]]) -> dict[str, float]:
+    """Midpoint error (decode((z_t + z_t+2)/2) vs real t+1) and edge-length distortion along
+    linear latent paths between distant frames (relative to the blend of endpoint lengths)."""
+    mid = codec.decode((z[:-2] + z[2:]) / 2)
+    mid_err = errs(mid, v[1:-1], dg)[0]
+    edges = mesh_edges(faces, v)
+    worst_mean, worst_edge, end_dist = 0.0, 0.0, 0.0
+    for a, b in pairs:
+        la, lb = edge_lengths(codec.decode(z[a]), edges), edge_lengths(codec.decode(z[b]), edges)
+        real = edge_lengths(v[[a, b]], edges)
+        end_dist = max(end_dist, float(np.abs(np.stack([la, lb]) / real - 1).mean()))
+        for t in np.linspace(0, 1, 11)[1:-1]:
+            lt = edge_lengths(codec.decode((1 - t) * z[a] + t * z[b]), edges)
+            rel = np.abs(lt / ((1 - t) * la + t * lb) - 1)
+            worst_mean = max(worst_mean, float(rel.mean()))
+            worst_edge = max(worst_edge, float(rel.max()))
+    near = []
+    for a in range(0, len(z) - 10, max(1, len(z) // 20)):
+        la = edge_lengths(codec.decode(z[a]), edges)
+        lb = edge_lengths(codec.decode(z[a + 10]), edges)
+        lt = edge_lengths(codec.decode((z[a] + z[a + 10]) / 2), edges)
+        near.append(float(np.abs(lt / (0.5 * (la + lb)) - 1).mean()))
+    return {"midpoint_pct": mid_err, "near_edge_mean_pct": 100 * float(np.mean(near)),
+            "path_edge_mean_pct": 100 * worst_mean,
+            "path_edge_max_pct": 100 * worst_edge, "endpoint_edge_mean_pct": 100 * end_dist}
+
+
+def far_pairs(z: np.ndarray, count: int = 3) -> list[tuple[int, int]]:
+    """Frame pairs far apart in latent space (different poses / motions)."""
+    d = np.linalg.norm(z[:, None] - z[None], axis=-1)
+    out = []
+    for _ in range(count):
+        a, b = np.unravel_index(np.argmax(d), d.shape)
+        out.append((int(a), int(b)))
+        d[a, :] = d[:, a] = d[b, :] = d[:, b] = -1
+    return out
+
+
+def evaluate(codec: Any, v: np.ndarray, faces: np.ndarray, tr: np.ndarray, va: np.ndarray,
+             dg: float, full: bool = True) -> dict[str, Any]:
+    z = codec.encode(v).astype(np.float32)
+    rec = codec.decode(z)
+    T, N, _ = v.shape
+    total = codec.nbytes() + T * z.shape[1] * 4
+    row: dict[str, Any] = {
+        "latent": int(z.shape[1]), "decoder_bytes": int(codec.nbytes()), "bytes": int(total),
+        "ratio": T * N * 12 / total,
+    }
+    row["all_mean"], row["all_max"] = errs(rec, v, dg)
+    row["val_mean"], row["val_max"] = errs(rec[va], v[va], dg)
+    if full:
+        row.update(interpolation(codec, v, z, faces, dg, far_pairs(z)))
+    return row
+
+
+def pca_at_bytes(train: np.ndarray, T: int, N: int, budget: int) -> int:
+    """Largest PCA k whose float16 basis + float32 latents fit in `budget` bytes (>= 1)."""
+    per_k = N * 3 * 2 + T * 4
+    return max(1, min(len(train) - 1, (budget - N * 3 * 4) // per_k))
+
+
+def fit_ours(train: np.ndarray, val: np.ndarray, faces: np.ndarray, latent: int,
+             **options: Any) -> tuple[DynsurfCodec, float]:
+    t0 = time.perf_counter()
+    codec = DynsurfCodec.fit(train, val, faces, FitConfig(latent_dim=latent, options=options))
+    return codec, time.perf_counter() - t0
+
+
+def fmt_row(name: str, r: dict[str, Any]) -> str:
+    s = (f"{name:34s} {r['latent']:4d} {r['bytes']:9d} {r['ratio']:7.1f} "
+         f"{r['all_mean']:6.3f} {r['all_max']:6.3f} {r['val_mean']:6.3f} {r['val_max']:6.3f}")
+    if "midpoint_pct" in r:
+        s += (f" {r['midpoint_pct']:6.3f} {r['near_edge_mean_pct']:6.2f}"
+              f" {r['path_edge_mean_pct']:6.2f}")
+    if "fps_single" in r:
+        s += f" {r['fps_single']:8.0f} {r['fps_batch']:8.0f}"
+    if "fit_s" in r:
+        s += f" {r['fit_s']:6.1f}"
+    return s
+
+
+HEADER = (f"{'model':34s} {'d':>4s} {'bytes':>9s} {'ratio':>7s} {'mean%':>6s} {'max%':>6s} "
+          f"{'vmean%':>6s} {'vmax%':>6s} {'mid%':>6s} {'edg10':>6s} {'edgFar':>6s} {'fps1':>8s} "
+          f"{'fpsB':>8s} "
+          f"{'fit_s':>6s}")
+
+
+def run_capture(name: str, v: np.ndarray, faces: np.ndarray, latent: int, study: bool,
+                results: dict[str, Any]) -> None:
+    T, N, _ = v.shape
+    tr, va = split(T)
+    dg = diag(v)
+    print(f"\n== {name}: {T} frames x {N} vertices, raw {T * N * 12} bytes, 2 shared cores")
+    print(HEADER)
+    rows: dict[str, Any] = {}
+    codec, fit_s = fit_ours(v[tr], v[va], faces, latent)
+    r = evaluate(codec, v, faces, tr, va, dg)
+    r["fit_s"], r["bones"] = fit_s, codec.num_bones
+    pca32 = PCA(v[tr], min(32, len(tr) - 1))
+    zo, zp = codec.encode(v).astype(np.float32), pca32.encode(v).astype(np.float32)
+    r["fps_single"], r["fps_batch"] = decode_fps(codec, zo)
+    p32_single, p32_batch = decode_fps(pca32, zp)
+    rows[f"ours auto (K={codec.num_bones}, d<={latent})"] = r
+    kp = pca_at_bytes(v[tr], T, N, r["bytes"])
+    pe = PCA(v[tr], kp)
+    rp = evaluate(pe, v, faces, tr, va, dg)
+    rows[f"pca equal bytes (k={kp})"] = rp
+    for k in range(kp + 1, len(tr)):
+        rk = evaluate(PCA(v[tr], k), v, faces, tr, va, dg, full=False)
+        if rk["val_mean"] <= r["val_mean"]:
+            rows[f"pca equal val error (k={k})"] = rk
+            break
+    rp32 = evaluate(pca32, v, faces, tr, va, dg, full=False)
+    rp32["fps_single"], rp32["fps_batch"] = p32_single, p32_batch
+    rows["pca k=32 (speed reference)"] = rp32
+    for d in (24, 32, 48):
+        if d < codec.latent_dim:
+            rows[f"ours d={d} (same skin)"] = evaluate(truncated(codec, d), v, faces, tr, va, dg)
+    if study:
+        for K in (16, 24, 48, 64):
+            c, fs = fit_ours(v[tr], v[va], faces, 64, bones=K, target=0)
+            for d in (32, 48, 64):
+                if d <= c.latent_dim:
+                    rr = evaluate(truncated(c, d), v, faces, tr, va, dg, full=False)
+                    rr["fit_s"] = fs
+                    rows[f"study K={K} d={d}"] = rr
+        c, fs = fit_ours(v[tr], v[va], faces, 64, weights=2, target=0)
+        rr = evaluate(truncated(c, 48), v, faces, tr, va, dg, full=False)
+        rr["fit_s"] = fs
+        rows["study J=2 weights d=48"] = rr
+    for k, row in rows.items():
+        print(fmt_row(k, row))
+    results[name] = {"frames": T, "vertices": N, "diag": dg, "rows": rows}
+
+
+def run_sample(path: Path, latent: int, results: dict[str, Any]) -> None:
+    """Sample dataset (metres): 20% random frames held out, and one whole clip held out."""
+    from dynsurf.data.dataset import Dataset
+
+    ds = Dataset.open(path)
+    seqs = {n: np.asarray(ds.sequence(n).vertices, np.float32) for n in ds.sequence_names}
+    faces = np.asarray(ds.faces)
+    v = np.concatenate(list(seqs.values()))
+    T, N, _ = v.shape
+    tr, va = split(T)
+    dg = diag(v)
+    print(f"\n== sample {path.name}: {T} frames x {N} vertices ({len(seqs)} clips), "
+          f"raw {T * N * 12} bytes, diag {dg:.3f} m")
+    codec, fit_s = fit_ours(v[tr], v[va], faces, latent)
+    r = evaluate(codec, v, faces, tr, va, dg)
+    r["fit_s"], r["bones"] = fit_s, codec.num_bones
+    z = codec.encode(v).astype(np.float32)
+    pca32 = PCA(v[tr], 32)
+    r["fps_single"], r["fps_batch"] = decode_fps(codec, z)
+    r["pca32_fps_single"], r["pca32_fps_batch"] = decode_fps(pca32, pca32.encode(v))
+    e = np.linalg.norm(codec.decode(z) - v, axis=-1)
+    r["val_mean_mm"] = 1000 * float(e[va].mean())
+    r["val_max_mm"] = 1000 * float(e[va].max())
+    # held-out clip: fit on every other clip, encode the unseen one
+    names = list(seqs)
+    held = "dance_b" if "dance_b" in seqs else names[-1]
+    rest = np.concatenate([seqs[n] for n in names if n != held])
+    c2, _ = fit_ours(rest, None, faces, latent)
+    hv = seqs[held]
+    he = np.linalg.norm(c2.decode(c2.encode(hv)) - hv, axis=-1)
+    r["held_clip"] = held
+    r["held_clip_mean_mm"], r["held_clip_max_mm"] = 1000 * float(he.mean()), 1000 * float(he.max())
+    print(HEADER)
+    print(fmt_row(f"ours auto (K={codec.num_bones})", r))
+    print(f"val mean {r['val_mean_mm']:.3f} mm (max {r['val_max_mm']:.2f} mm); held-out clip "
+          f"{held!r}: mean {r['held_clip_mean_mm']:.3f} mm (max {r['held_clip_max_mm']:.2f} mm); "
+          f"PCA-32 decode {r['pca32_fps_single']:.0f}/s single, "
+          f"{r['pca32_fps_batch']:.0f}/s batched")
+    results["sample"] = {"frames": T, "vertices": N, "diag": dg, "rows": {"ours auto": r}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--datasets", default="samba,pdance,chickenCrossing")
+    ap.add_argument("--latent", type=int, default=48)
+    ap.add_argument("--study", action="store_true", help="also run the bones x latent grid")
+    ap.add_argument("--sample", type=Path, default=None, help="a sample Dataset directory")
+    args = ap.parse_args()
+    results: dict[str, Any] = {}
+    for name in [s for s in args.datasets.split(",") if s]:
+        v, f = load_capture(name)
+        run_capture(name, v, f, args.latent, args.study, results)
+    if args.sample is not None:
+        run_sample(args.sample, args.latent, results)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = RESULTS / "ours_study.json"
+    out.write_text(json.dumps(results, indent=2))
+    print(f"\nwrote {out}")
+
+
+if __name__ == "__main__":
+    main()
