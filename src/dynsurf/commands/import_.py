@@ -40,10 +40,15 @@ def register(app: typer.Typer) -> None:
                                     "(default: CPU count, at most 4)."),
     ) -> None:
         """Import captured sequences of one character into a dataset (all or nothing)."""
-        bar = tqdm(total=0, unit="frame", desc="import", dynamic_ncols=True, leave=False)
+        bars: list[tqdm] = []  # made once the inputs are checked and the total is known
 
         def on_total(n: int) -> None:
-            bar.reset(total=n)
+            bars.append(tqdm(total=n, unit="frame", desc="import", dynamic_ncols=True,
+                             leave=False))
+
+        def progress(n: int) -> None:
+            if bars:
+                bars[0].update(n)
 
         def warn(msg: str) -> None:
             tqdm.write(typer.style(f"warning: {msg}", fg=typer.colors.YELLOW), file=None)
@@ -53,9 +58,10 @@ def register(app: typer.Typer) -> None:
                 inputs, output, names=name or None, fps=fps, template=template,
                 append=append, units=units, up_axis=up_axis, centre=not no_centre,
                 root_vertices=parse_root_vertices(root_vertices), overwrite=overwrite,
-                workers=workers, progress=bar.update, on_total=on_total, warn=warn)
+                workers=workers, progress=progress, on_total=on_total, warn=warn)
         finally:
-            bar.close()
+            for b in bars:
+                b.close()
         frames = sum(n for _, n in res.sequences)
         typer.echo(f"{'appended to' if append else 'wrote'} {res.path}: "
                    f"{len(res.sequences)} sequence(s), {frames} frames"

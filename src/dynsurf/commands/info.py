@@ -52,6 +52,46 @@ def _print_human(d: dict[str, Any], indent: int = 0) -> None:
             typer.echo(f"{pad}{k}: {v}")
 
 
+def _size(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} GB"
+
+
+def _print_dataset(d: dict[str, Any]) -> None:
+    """A dataset in a few lines: what it is, how big, what to check (warnings)."""
+    u = d["units"]
+    box = lambda v: "(" + ", ".join(f"{x:.4g}" for x in v) + ")"  # noqa: E731
+    seqs = d["sequences"]
+    lines = [
+        f"dataset {d['name']}  ({d['path']})",
+        f"  format      dynsurf.dataset v{d['format_version']}, topology {d['topology_hash']}",
+        f"  mesh        {d['vertices']} vertices, {d['faces']} faces",
+        f"  frames      {d['frames']} in {len(seqs)} sequence(s), {d['fps']:g} fps, "
+        f"{d['seconds']:.2f} s",
+        f"  space       units {u}, up axis {d['up_axis']}",
+        f"  bbox        {box(d['bbox_min'])} .. {box(d['bbox_max'])} {u} "
+        f"(diagonal {d['bbox_diagonal']:.4g} {u})",
+        f"  on disk     {_size(d['size_bytes'])}",
+        "  sequences",
+    ]
+    w = max([4, *(len(s["name"]) for s in seqs)])
+    lines.append(f"    {'name':<{w}}  {'frames':>6}  {'offset':>6}  {'seconds':>7}  root      "
+                 "source")
+    for s in seqs:
+        lines.append(f"    {s['name']:<{w}}  {s['frames']:>6}  {s['offset']:>6}  "
+                     f"{s['seconds']:>7.2f}  {s['root']:<8}  {s['source']}")
+    lines.append(f"  warnings    {len(d['warnings']) or 'none'}")
+    lines.extend(f"    - {x}" for x in d["warnings"])
+    typer.echo("\n".join(lines))
+
+
+# "kind" of an info dict -> human printer; kinds without one get the generic listing
+PRINTERS = {"dataset": _print_dataset}
+
+
 def register(app: typer.Typer) -> None:
     @app.command("info")
     def info(
@@ -63,4 +103,4 @@ def register(app: typer.Typer) -> None:
         if as_json:
             typer.echo(json.dumps(d, indent=2))
         else:
-            _print_human(d)
+            PRINTERS.get(d.get("kind", ""), _print_human)(d)

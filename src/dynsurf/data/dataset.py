@@ -409,10 +409,12 @@ class Dataset:
             "vertices": self.num_vertices,
             "faces": int(self.faces.shape[0]),
             "frames": self.total_frames,
+            "seconds": self.total_frames / self.fps,
             "sequences": [
                 {"name": s.name, "frames": s.frames, "seconds": s.frames / self.fps,
-                 "source": s.source, "centred": s.centred}
-                for s in self.meta.sequences
+                 "offset": off, "source": s.source, "centred": s.centred, "root": s.root}
+                for s, off in zip(self.meta.sequences, self.frame_offsets().values(),
+                                  strict=True)
             ],
             "bbox_min": lo.tolist(),
             "bbox_max": hi.tolist(),
