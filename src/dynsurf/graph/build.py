@@ -17,7 +17,7 @@ import numpy as np
 from dynsurf.errors import FormatError, InputError
 from dynsurf.graph.candidates import candidate_pairs, exhaustive_pairs
 from dynsurf.graph.dtw import DTWResult, best_transitions
-from dynsurf.graph.loops import ClipEnding, best_loop, hold_edges, step_similarity
+from dynsurf.graph.loops import ClipEnding, choose_loop, hold_edges
 from dynsurf.graph.motion_graph import LOOP, STEP, TRANSITION, EdgeArrays, MotionGraph
 from dynsurf.graph.prune import next_hop_tables, prune, strongly_connected
 from dynsurf.graph.similarity import motion_features, select_vertices, similarity_matrix
@@ -212,7 +212,8 @@ class BuildResult:
     graph: MotionGraph
     similarity: np.ndarray  # normalised (F, F), for reports
     endings: list[ClipEnding]
-    stats: dict[str, Any]
+    stats: dict[str, Any]  # the graph's metadata (graph.json)
+    unpruned: EdgeArrays  # every edge before pruning (for checks and measurements)
 
 
 def _noop(stage: str, done: int, total: int) -> None:
@@ -287,26 +288,23 @@ def build_graph(
     defaults: dict[int, tuple[int, int]] = {}  # node -> (src, dst) of its non-step default
     for s, _name in enumerate(source.motions):
         start, end = int(ix.starts[s]), int(ix.starts[s] + source.frames[s] - 1)
-        typical = step_similarity(S, start, end)
-        loop, pair = best_loop(S, start, end, ix.seq_start, ix.seq_end, alpha, (b_min, b_max))
-        ratio = float("inf")
-        if loop is not None:
-            ratio = float(loop.c_d[0] / loop.c_l[0]) / max(typical, 1e-12)
-        cyclic = loop is not None and ratio <= params.cyclic_factor
-        exit_node = None
-        if cyclic:
+        ending = choose_loop(S, start, end, ix.seq_start, ix.seq_end, alpha, (b_min, b_max),
+                             params.cyclic_factor)
+        loop, pair = ending.loop, ending.loop_pair
+        if ending.cyclic:
             assert pair is not None and loop is not None
             edges.add_dtw(np.array([pair[0]]), np.array([pair[1]]), loop, LOOP, True)
-            exit_node = pair[0]
             defaults[pair[0]] = pair
         else:
+            if pair is not None and pair[0] == end:  # a rejected wrap cut is no exit
+                loop, pair = None, None
             ex = _best_exit(S, s, start, end, ix, tu, tv, tr, alpha, b_min, b_max, loop, pair)
             if ex is not None:
                 (eu, ev), er = ex
                 edges.add_dtw(np.array([eu]), np.array([ev]), er, TRANSITION, True)
-                exit_node = eu
+                ending.exit_node = eu
                 defaults[eu] = (eu, ev)
-        endings.append(ClipEnding(cyclic, exit_node, loop, pair, ratio, typical))
+        endings.append(ending)
     _add_holds(S, edges, endings, ix, source.frames, alpha, b_min, defaults)
     all_edges, protect = edges.finish()
     timings["loops_s"] = time.perf_counter() - t
@@ -367,7 +365,7 @@ def build_graph(
     }
     g = MotionGraph(source.motions, source.frames, fps, pruned, default_next, nxt, dist, meta)
     g.meta["reachability"] = reachability_report(g)
-    return BuildResult(g, S, endings, meta)
+    return BuildResult(g, S, endings, g.meta, all_edges)
 
 
 def _subset(r: DTWResult, sel: np.ndarray) -> DTWResult:
@@ -438,6 +436,8 @@ def _add_holds(
     for s, e in enumerate(endings):
         start = int(ix.starts[s])
         end = start + frames[s] - 1
+        if e.exit_node == end:  # the clip wraps: its last frame already has its loop
+            continue
         if e.cyclic:  # back into its own loop region
             targets = body[s][body[s] <= start + frames[s] // 3]
         else:

@@ -63,6 +63,39 @@ def best_loop(
     return _pick(r, k), (int(U[k]), int(V[k]))
 
 
+def wrap_loop(S: np.ndarray, start: int, end: int, alpha: float) -> DTWResult:
+    """The cut from the last frame straight back to the first (b_u = b_v = C_l = 1): the
+    loop of a clip that holds exactly whole cycles, where frame 0 naturally follows the last
+    frame. A one-frame blend has a_0 = 1, so it shows frame `start` and playback goes on at
+    start + 1."""
+    cd = float(S[end, start])
+    one = np.ones(1, np.int32)
+    return DTWResult(np.array([cd + alpha]), np.array([cd]), one, one, one.copy(),
+                     np.array([0, 1], np.int64), np.zeros(1, np.int32), np.zeros(1, np.int32))
+
+
+def choose_loop(
+    S: np.ndarray, start: int, end: int, seq_start: np.ndarray, seq_end: np.ndarray,
+    alpha: float, b: tuple[int, int], cyclic_factor: float,
+) -> ClipEnding:
+    """The clip's best loop -- the windowed return or the wrap cut, whichever changes the
+    surface least per frame -- and whether it is good enough to call the clip cyclic."""
+    typical = step_similarity(S, start, end)
+    options = []
+    loop, pair = best_loop(S, start, end, seq_start, seq_end, alpha, b)
+    if loop is not None and pair is not None:
+        options.append((loop, pair))
+    options.append((wrap_loop(S, start, end, alpha), (end, start)))
+    best_ratio, best = float("inf"), (None, None)
+    for r, pr in options:
+        ratio = float(r.c_d[0] / r.c_l[0]) / max(typical, 1e-12)
+        if ratio < best_ratio:
+            best_ratio, best = ratio, (r, pr)
+    cyclic = best_ratio <= cyclic_factor
+    return ClipEnding(cyclic, best[1][0] if cyclic else None, best[0], best[1], best_ratio,
+                      typical)
+
+
 def _pick(r: DTWResult, k: int) -> DTWResult:
     wu, wv = r.warp(k)
     return DTWResult(
