@@ -68,6 +68,22 @@ def capture_dataset(tmp_path_factory: pytest.TempPathFactory, shared_data: Path)
     return path
 
 
+def wait_until(cond: Any, timeout: float, what: str, viewer: Any = None) -> None:
+    """Poll `cond()` until true; on timeout fail naming `what` (and the viewer's error)."""
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.1)
+    error = getattr(viewer, "error", None)
+    raise AssertionError(
+        f"timed out after {timeout}s waiting for {what}"
+        + (f" (playback stopped by {type(error).__name__}: {error})" if error else "")
+    )
+
+
 def free_port() -> int:
     import socket
 
@@ -133,3 +149,21 @@ def nearest_palette_colour(pixels: Any, palette: dict[str, Any]) -> dict[str, in
     rn = ref / ref.sum(axis=1, keepdims=True).clip(1)
     nearest = np.argmin(((pn[:, None, :] - rn[None]) ** 2).sum(-1), axis=1)
     return {m: int((nearest == i).sum()) for i, m in enumerate(names)}
+
+
+@pytest.fixture(scope="session")
+def small_character(tmp_path_factory: pytest.TempPathFactory, low_res_sample: Path) -> Path:
+    """A real character bundle: the low-res sample (walk, run, jump, dance_a) compressed by
+    the PCA codec (fast to fit), its motion graph, bundled. Built once per session."""
+    from dynsurf.bundle import build_bundle
+    from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.train import train_model
+    from dynsurf.graph.build import build_graph, open_input
+    from dynsurf.graph.store import save_graph
+
+    root = tmp_path_factory.mktemp("viewer-character")
+    model = train_model(
+        low_res_sample, root / "model", codec_name="pca", config=FitConfig(latent_dim=32)
+    )
+    save_graph(build_graph(open_input(model)).graph, root / "graph")
+    return build_bundle(model, root / "graph", root / "character")

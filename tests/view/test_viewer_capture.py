@@ -22,16 +22,8 @@ from tests.view.conftest import (
     nearest_palette_colour,
     open_viewer_page,
     scene_pixels,
+    wait_until,
 )
-
-
-def wait_until(cond, timeout: float = 10.0, what: str = "condition") -> None:  # noqa: ANN001
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +63,7 @@ def test_browser_draws_mesh_and_button_switches_motion(browser, capture_viewer: 
             box = b.bounding_box()
             if box:
                 assert box["x"] >= SCENE_BOX[2] or box["y"] + box["height"] <= SCENE_BOX[1]
-        wait_until(lambda: coloured_mask(scene_pixels(page)).sum() > 800, 20, "mesh pixels")
+        wait_until(lambda: coloured_mask(scene_pixels(page)).sum() > 800, 20, "mesh pixels", v)
         before = scene_pixels(page)
         counts = nearest_palette_colour(before, v.colours)
         assert counts["spin"] > 5 * max(counts["step"], 1), counts

@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import contextlib
 import io
+import sys
 import threading
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -75,6 +77,11 @@ class Viewer:
         self.playing = True
         self.stats = ViewerStats()
         self.last_frame: Any = None
+        self.error: Exception | None = None  # what stopped playback, if anything did
+        # (state, source motion, target motion, blend weight, colour) of recent frames shown
+        self.history: deque[tuple[str, str, str, float, tuple[int, int, int]]] = deque(
+            maxlen=600
+        )
         self.colours = motion_colours(source.motions)
         self._lock = threading.RLock()  # guards the source: GUI callbacks vs the loop
         self._stop = threading.Event()
@@ -406,11 +413,14 @@ class Viewer:
                 owed += self.speed * self.source.fps / self.display_fps
                 n = int(owed)
                 owed -= n
-                for _ in range(n - 1):  # speed > 1: skip frames, showing only the last
-                    with self._lock:
-                        self.source.step()
-                if n >= 1:
-                    self.advance()
+                try:
+                    for _ in range(n - 1):  # speed > 1: skip frames, showing only the last
+                        with self._lock:
+                            self.source.step()
+                    if n >= 1:
+                        self.advance()
+                except Exception as e:  # a broken source must not kill the server silently
+                    self._fail(e)
             now = time.perf_counter()
             self._update_readouts(now)
             next_t += period
@@ -418,9 +428,20 @@ class Viewer:
                 next_t = now
             self._stop.wait(max(0.0, next_t - time.perf_counter()))
 
+    def _fail(self, error: Exception) -> None:
+        """Pause on an error from the source, say so in the panel and on stderr."""
+        self.error = error
+        self.playing = False
+        self.play_button.label = "Play"
+        self.message_text.content = f"*playback stopped: {type(error).__name__}: {error}*"
+        traceback.print_exception(error, file=sys.stderr)
+
     def _show(self, frame: Any) -> None:
         self.last_frame = frame
         colour = frame_colour(frame, self.colours)
+        self.history.append(
+            (frame.state, frame.source_motion, frame.target_motion, frame.blend_weight, colour)
+        )
         with self.server.atomic():
             self.mesh.vertices = np.asarray(frame.vertices, dtype=np.float32)
             if colour != self._last_colour:

@@ -1,0 +1,92 @@
+"""The viewer's scene geometry and colours, on real capture frames (no browser needed)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from dynsurf.synth.root_motion import to_ground
+from dynsurf.view.render import motion_colour
+from dynsurf.view.viewer_scene import (
+    Ground,
+    circle_arc,
+    circle_path,
+    frame_colour,
+    motion_colours,
+    path_segments,
+)
+from tests.conftest import load_capture
+
+
+@dataclass
+class _Frame:
+    motion: str
+    state: str
+    blend_weight: float
+    source_motion: str
+    target_motion: str
+
+
+def test_colours_match_the_offline_renderer_and_mix_during_blends() -> None:
+    cols = motion_colours(["walk", "run", "jump"])
+    np.testing.assert_allclose(cols["run"], 255 * motion_colour(1), atol=1e-3)
+    walk, run = cols["walk"], cols["run"]
+    assert frame_colour(_Frame("run", "play", 0.0, "run", "run"), cols) == tuple(
+        int(round(x)) for x in run
+    )
+    assert frame_colour(_Frame("run", "blend", 0.0, "walk", "run"), cols) == tuple(
+        int(round(x)) for x in walk
+    )
+    half = frame_colour(_Frame("run", "blend", 0.5, "walk", "run"), cols)
+    np.testing.assert_allclose(half, (walk + run) / 2, atol=0.51)
+    # a weight outside [0, 1] never produces a colour outside the two motions' colours
+    over = frame_colour(_Frame("run", "blend", 1.7, "walk", "run"), cols)
+    np.testing.assert_allclose(over, run, atol=0.51)
+
+
+def test_ground_sits_under_the_feet_of_real_capture() -> None:
+    v, _ = load_capture("samba", slice(0, 1))
+    g = Ground.from_vertices(v[0], "y")
+    assert g.up == 1 and g.grid_plane == "xz" and g.up_direction == "+y"
+    assert g.height == pytest.approx(float(v[0, :, 1].min()))
+    assert g.size == pytest.approx(float(np.ptp(v[0, :, 1])))
+    assert g.cell_size == pytest.approx(0.5)  # a ~1.7 m dancer gets half-metre cells
+    # the grid follows the character's scale: the same dancer in centimetres gets 50 cm cells
+    assert Ground.from_vertices(100 * v[0], "y").cell_size == pytest.approx(50.0)
+    with pytest.raises(ValueError, match="up axis"):
+        Ground.from_vertices(v[0], "w")
+
+
+@pytest.mark.parametrize("up", ["x", "y", "z"])
+def test_clicks_land_on_the_ground_in_the_players_path_coordinates(up: str) -> None:
+    v, _ = load_capture("pdance", slice(0, 1))
+    g = Ground.from_vertices(v[0], up)
+    target = g.to_world(np.array([0.7, -1.3]))
+    assert target[g.up] == pytest.approx(g.height)
+    origin = target.copy()
+    origin[g.up] += 3.0
+    origin[g.horizontal[0]] -= 1.0
+    hit = g.hit(origin, target - origin)
+    np.testing.assert_allclose(hit, target, atol=1e-9)
+    # ground coordinates are the Player's (synth.root_motion), so a clicked path is walked
+    np.testing.assert_allclose(g.to_ground(hit), to_ground(hit, up), atol=1e-12)
+    np.testing.assert_allclose(g.to_ground(hit), [0.7, -1.3], atol=1e-9)
+    # rays running parallel to the ground or pointing away from it miss
+    flat = np.zeros(3)
+    flat[g.horizontal[1]] = 1.0
+    assert g.hit(origin, flat) is None
+    assert g.hit(origin, origin - target) is None
+
+
+def test_circle_paths() -> None:
+    centre = np.array([2.0, -1.0])
+    arc = circle_arc(centre, 3.0, 0.5, np.pi, points=20)
+    np.testing.assert_allclose(np.linalg.norm(arc - centre, axis=1), 3.0)
+    np.testing.assert_allclose(arc[0], centre + 3.0 * np.array([np.cos(0.5), np.sin(0.5)]))
+    ring = circle_path(centre, 1.0)
+    np.testing.assert_allclose(ring[0], ring[-1], atol=1e-12)  # closed
+    segs = path_segments(np.c_[ring, np.zeros(len(ring))])
+    assert segs.shape == (len(ring) - 1, 2, 3)
+    np.testing.assert_allclose(segs[1:, 0], segs[:-1, 1])
