@@ -123,14 +123,23 @@ def check_graph_matches(model: Any, graph: Any, graph_path: Path) -> None:
     """Refuse a graph built from another model / topology: its motions, frame counts and (when
     recorded) topology hash must be the model's."""
     gj = _graph_identity(graph_path)
-    model_info = gj.get("model") if isinstance(gj.get("model"), dict) else {}
-    topo = gj.get("topology_hash") or model_info.get("topology_hash")
+    src = gj.get("source") if isinstance(gj.get("source"), dict) else {}
+    topo = src.get("topology_hash") or gj.get("topology_hash")
     if topo and topo != model.topology_hash:
         raise TopologyMismatchError(
             f"graph {graph_path} was built for topology {topo}, model {model.path} has "
             f"{model.topology_hash}: rebuild the graph from this model (`dynsurf graph`)",
             path=graph_path,
         )
+    if src.get("kind") == "model" and src.get("content_hash"):
+        from dynsurf.graph.build import open_input
+
+        if open_input(model.path).content_hash != src["content_hash"]:
+            raise InputError(
+                f"graph {graph_path} was built from another model ({src.get('path')}, content "
+                f"{src['content_hash']}), not {model.path}: rebuild the graph from this model",
+                path=graph_path,
+            )
     names = list(graph.motions)
     if names != list(model.sequence_names):
         raise InputError(
@@ -162,7 +171,7 @@ def build_bundle(
     """Write a Character bundle from a model and a motion graph built from that model."""
     from dynsurf.codec.registry import get_codec_class
     from dynsurf.codec.store import load_model
-    from dynsurf.graph import MotionGraph
+    from dynsurf.graph.motion_graph import MotionGraph
 
     model_path, graph_path, out = Path(model_path), Path(graph_path), Path(out)
     if out.exists() and not overwrite:
@@ -299,7 +308,7 @@ def _load_npz(path: Path, names: list[str], shapes: dict[str, tuple[int, ...]]):
 def load_character(path: str | Path, *, verify: bool = True) -> Character:
     """Open a bundle: version check, integrity check (hashes), then codec, arrays and graph."""
     from dynsurf.codec.registry import get_codec_class
-    from dynsurf.graph import MotionGraph
+    from dynsurf.graph.motion_graph import MotionGraph
 
     path = Path(path)
     m = read_manifest(path)

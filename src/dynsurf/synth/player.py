@@ -31,11 +31,14 @@ from dynsurf.synth.root_motion import (
     travel_heading,
     up_index,
     wrap_angle,
+    yaw_matrix,
 )
 
 #: steering: fraction of the heading error corrected per captured frame, and max turn rate
 _STEER_GAIN = 0.15
 _MAX_TURN_RAD_PER_S = math.radians(120.0)
+#: a transition's rigid yaw fit is applied only if the rotated mismatch is below this fraction
+HEADING_EXPLAINED = 0.5
 
 
 @dataclass
@@ -112,6 +115,7 @@ class Player:
             for m in self._motions
         }
         self._yaw_cache: dict[tuple[int, int], float] = {}
+        self._stay = self._stay_edges()
         self._initial_motion = motion or self._motions[0]
         self._check_motion(self._initial_motion)
         self.reset()
@@ -284,19 +288,49 @@ class Player:
 
     def _heading_offset(self, edge: Any, plan: Any) -> float:
         """Yaw that carries the source body's facing over to the target clip (see
-        root_motion.py), from rigid fits of aligned frame pairs of the blend."""
+        root_motion.py): a least-squares rotation about the up axis over every aligned frame
+        pair of the blend, kept only when it explains at least half of the pairs' mismatch
+        (otherwise limb articulation, not heading, is what differs, and the bodies already
+        face alike because the graph matched them without any rotation)."""
         if not self.heading_correction:
             return 0.0
         key = (int(edge.src), int(edge.dst))
         if key not in self._yaw_cache:
-            idx = sorted({0, len(plan) // 2, len(plan) - 1})
-            dec = self.character.codec.decode(
-                np.concatenate([self._z[plan.source[idx]], self._z[plan.target[idx]]])
-            )
-            k = len(idx)
-            angles = [fit_yaw(dec[i], dec[k + i], self.up_axis) for i in range(k)]
-            self._yaw_cache[key] = float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean()))
+            a = self.character.codec.decode(self._z[plan.source]).reshape(-1, 3)
+            b = self.character.codec.decode(self._z[plan.target]).reshape(-1, 3)
+            angle = fit_yaw(a, b, self.up_axis)
+            rot = yaw_matrix(angle, self.up_axis)
+            before = float(((a - b) ** 2).sum())
+            after = float(((a - b @ rot.T) ** 2).sum())
+            self._yaw_cache[key] = angle if after < HEADING_EXPLAINED * before else 0.0
         return self._yaw_cache[key]
+
+    def _stay_edges(self) -> dict[int, Any]:
+        """For motions whose default continuation leaves them (no loop edge found by the
+        graph), the in-motion blend edge that keeps them playing: the latest one reachable by
+        steps before the exit, so an unrequested motion still loops forever (Sec 4.6)."""
+        out: dict[int, Any] = {}
+        edges = self.graph.edges
+        for m in self._motions:
+            first = self._offsets[m]
+            last = first + self.character.frames(m) - 1
+            n, exit_edge = first, None
+            while n <= last:
+                e = self.graph.next_frame(n)
+                if e.kind != "step":
+                    exit_edge = e
+                    break
+                n = int(e.dst)
+            if exit_edge is None or self._motion_of(int(exit_edge.dst)) == m:
+                continue  # the default already loops inside the motion
+            exit_node = int(exit_edge.src)
+            src, dst = edges.src.astype(np.int64), edges.dst.astype(np.int64)
+            cand = np.nonzero((edges.kind != 0) & (src >= first) & (src <= exit_node)
+                              & (dst >= first) & (dst <= last) & (dst < src + 1))[0]
+            if len(cand):
+                best = max(cand, key=lambda e: (int(src[e]), -float(edges.cost[e])))
+                out[int(src[best])] = self.graph.edge(int(best))
+        return out
 
     def _choose_edge(self) -> Any:
         n = self._node
@@ -310,6 +344,8 @@ class Player:
                 return self.graph.next_edge(n, self._target)
             except DynsurfError:
                 pass  # not reachable from this frame: play on, the request stays pending
+        if self._target is None and n in self._stay:
+            return self._stay[n]
         return self.graph.next_frame(n)
 
     def _queue_blend(self, edge: Any) -> None:
@@ -317,7 +353,9 @@ class Player:
         delta = self._heading_offset(edge, plan)
         w_prev = 0.0
         src_m = self._motion_of(int(edge.src))
-        for t in range(1, len(plan)):
+        # blend frame 0 (a = 0) is the source frame already shown, except for a one-frame
+        # edge (a cut of a closed cyclic clip: its only frame is the target frame itself)
+        for t in range(1, len(plan)) if len(plan) > 1 else [0]:
             a = float(plan.weight[t])
             s, g = int(plan.source[t]), int(plan.target[t])
             self._queue.append(_BlendFrame(

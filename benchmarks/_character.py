@@ -1,0 +1,40 @@
+"""Build (once, cached) a sample Character bundle for the synthesis benchmarks: the sample
+dataset -> a codec -> the motion graph -> the bundle, each through its library call."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CACHE = ROOT / "benchmarks" / "results" / "cache"
+
+
+def sample_character(resolution: str = "low", codec: str = "pca", latent: int = 32,
+                     minutes: float | None = None, rebuild: bool = False) -> Path:
+    """Path of the cached character `sample-<resolution>-<codec>-<latent>`, built if absent."""
+    from dynsurf.bundle import build_bundle
+    from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.train import train_model
+    from dynsurf.data.dataset import Dataset
+    from dynsurf.data.sample.generate import build_sample
+    from dynsurf.graph.build import build_graph, open_input
+    from dynsurf.graph.store import save_graph
+
+    tag = f"sample-{resolution}-{codec}-{latent}"
+    char = CACHE / f"{tag}.character"
+    if char.exists() and not rebuild:
+        return char
+    CACHE.mkdir(parents=True, exist_ok=True)
+    ds_path = CACHE / f"sample-{resolution}.dataset"
+    t0 = time.perf_counter()
+    if not ds_path.exists() or rebuild:
+        build_sample(ds_path, resolution=resolution, overwrite=True)
+    model = CACHE / f"{tag}.model"
+    cfg = FitConfig(latent_dim=latent, minutes=minutes, seed=0)
+    train_model(Dataset.open(ds_path), model, codec_name=codec, config=cfg, overwrite=True)
+    graph = CACHE / f"{tag}.graph"
+    save_graph(build_graph(open_input(model)).graph, graph, overwrite=True)
+    build_bundle(model, graph, char, overwrite=True)
+    print(f"built {char} in {time.perf_counter() - t0:.1f} s")
+    return char

@@ -1,0 +1,100 @@
+"""Character bundle: round trip, integrity, version refusal, graph/model mismatch, info."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dynsurf.bundle import CHARACTER_VERSION, build_bundle, describe, load_character
+from dynsurf.codec.store import load_model
+from dynsurf.errors import FormatError, InputError
+from tests.synth import conftest as synth_fixtures
+
+# the session fixtures of tests/synth/conftest.py, shared with this top-level test module
+sample_model_and_graph = synth_fixtures.sample_model_and_graph
+sample_character = synth_fixtures.sample_character
+
+
+def test_round_trip_animates_without_the_dataset(sample_character, sample_model_and_graph):
+    model = load_model(sample_model_and_graph[0])
+    ch = load_character(sample_character)
+    assert ch.motions == model.sequence_names == ["walk", "run", "jump", "dance_a"]
+    assert ch.fps == model.fps and ch.up_axis == model.up_axis
+    for m in ch.motions:
+        assert np.array_equal(ch.latents[m], model.latents[m])
+        assert np.array_equal(ch.roots[m], model.roots[m])
+    z = ch.latents["run"][:3]
+    assert np.allclose(ch.codec.decode(z), model.codec.decode(z), atol=1e-6)
+    assert ch.graph.num_nodes == sum(len(model.latents[m]) for m in ch.motions)
+    assert np.array_equal(ch.faces, model.faces)
+    manifest = json.loads((sample_character / "character.json").read_text())
+    assert manifest["format"] == "dynsurf.character"
+    assert set(manifest["files"]) >= {"latents.npz", "roots.npz", "faces.npy"}
+    assert all(len(f["sha256"]) == 64 for f in manifest["files"].values())
+
+
+def test_info_breaks_the_size_down(sample_character):
+    d = describe(sample_character)
+    s = d["sizes"]
+    parts = ("decoder_bytes", "latent_bytes", "graph_bytes", "faces_bytes", "root_bytes")
+    assert all(s[k] > 0 for k in parts)
+    assert s["total_bytes"] == sum(s[k] for k in parts)
+    assert s["latent_bytes"] >= d["frames"] * d["latent_dim"] * 4
+    from dynsurf.cli import app
+
+    out = CliRunner().invoke(app, ["info", str(sample_character)])
+    assert out.exit_code == 0, out.output
+    assert "decoder_bytes" in out.output and "kind: character" in out.output
+
+
+def test_tampered_byte_is_refused_naming_the_file(sample_character, tmp_path):
+    bad = tmp_path / "bad.character"
+    shutil.copytree(sample_character, bad)
+    target = bad / "latents.npz"
+    data = bytearray(target.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    target.write_bytes(bytes(data))
+    with pytest.raises(FormatError, match=r"latents\.npz.*SHA-256"):
+        load_character(bad)
+    data[len(data) // 2] ^= 0x01
+    target.write_bytes(bytes(data))
+    load_character(bad)  # restored: accepted again
+    (bad / "roots.npz").unlink()
+    with pytest.raises(FormatError, match="missing"):
+        load_character(bad)
+
+
+def test_other_version_is_refused_with_a_clear_message(sample_character, tmp_path):
+    newer = tmp_path / "newer.character"
+    shutil.copytree(sample_character, newer)
+    mpath = newer / "character.json"
+    m = json.loads(mpath.read_text())
+    m["version"] = CHARACTER_VERSION + 1
+    m["written_by"] = "dynsurf 9.0"
+    mpath.write_text(json.dumps(m))
+    with pytest.raises(FormatError, match=r"version 2 \(written by dynsurf 9.0\).*upgrade"):
+        load_character(newer)
+
+
+def test_graph_from_another_model_is_refused(sample_model_and_graph, low_res_sample,
+                                             tmp_path):
+    from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.train import train_model
+
+    _, graph = sample_model_and_graph
+    other = train_model(low_res_sample, tmp_path / "other_model", codec_name="pca",
+                        config=FitConfig(latent_dim=8, seed=0))
+    with pytest.raises(InputError, match="built from another model"):
+        build_bundle(other, graph, tmp_path / "x.character")
+    assert not (tmp_path / "x.character").exists()
+
+
+def test_existing_output_needs_overwrite(sample_model_and_graph, sample_character):
+    model, graph = sample_model_and_graph
+    with pytest.raises(InputError, match="overwrite"):
+        build_bundle(model, graph, Path(sample_character))
