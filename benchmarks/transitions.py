@@ -36,14 +36,19 @@ def peak_acceleration(frames: np.ndarray) -> np.ndarray:
     return out
 
 
-def captured_reference(ch) -> tuple[float, dict[str, float]]:
-    per_motion, pooled = {}, []
+def captured_reference(ch) -> tuple[float, dict[str, float], np.ndarray]:
+    """Pooled p95, per-motion p95, and P of every captured frame (global node order; the
+    ends of each clip take their neighbour's value)."""
+    per_motion, pooled, per_node = {}, [], []
     for m in ch.motions:
         v = ch.codec.decode(ch.latents[m]) + ch.roots[m][:, None, :]
-        p = peak_acceleration(v)[1:-1]
-        per_motion[m] = float(np.percentile(p, 95))
-        pooled.append(p)
-    return float(np.percentile(np.concatenate(pooled), 95)), per_motion
+        p = peak_acceleration(v)
+        per_motion[m] = float(np.percentile(p[1:-1], 95))
+        pooled.append(p[1:-1])
+        p[0], p[-1] = p[1], p[-2]
+        per_node.append(p)
+    return (float(np.percentile(np.concatenate(pooled), 95)), per_motion,
+            np.concatenate(per_node))
 
 
 def blend_windows(states: list[str]) -> list[tuple[int, int]]:
@@ -65,22 +70,35 @@ def window_peak(P: np.ndarray, windows: list[tuple[int, int]]) -> float:
     return float(max(vals)) if vals else float("nan")
 
 
-def measure_pair(player, a: str, b: str, phase: int) -> dict:
+def window_excess(P: np.ndarray, ref: np.ndarray, windows: list[tuple[int, int]]) -> float:
+    vals = [np.nanmax(P[max(a - 1, 0): b + 2] / ref[max(a - 1, 0): b + 2]) for a, b in windows]
+    return float(max(vals)) if vals else float("nan")
+
+
+def frame_reference(frames_info: list[tuple[int, int]], cap: np.ndarray, p95: float
+                    ) -> np.ndarray:
+    """Per output frame: max(p95, captured P of the source and target frames it shows)."""
+    return np.array([max(p95, cap[s], cap[g]) for s, g in frames_info])
+
+
+def measure_pair(player, a: str, b: str, phase: int, cap: np.ndarray, p95: float) -> dict:
     player.reset(a)
-    frames, states = [], []
+    frames, states, nodes = [], [], []
     for _ in range(phase + 2):
         f = player.step()
         frames.append(f.vertices)
         states.append(f.state)
+        nodes.append((f.source_node, f.node))
     req_at = len(frames)
     player.request(b)
-    cap = 20 * max(player.character.frames(m) for m in player.motions)
+    limit = 20 * max(player.character.frames(m) for m in player.motions)
     seen_blend, after = False, 0
     first_blend = None
-    for _ in range(cap):
+    for _ in range(limit):
         f = player.step()
         frames.append(f.vertices)
         states.append(f.state)
+        nodes.append((f.source_node, f.node))
         if f.state == "blend" and first_blend is None:
             first_blend = len(frames) - 1
         seen_blend |= f.state == "blend"
@@ -92,23 +110,26 @@ def measure_pair(player, a: str, b: str, phase: int) -> dict:
     wins = [w for w in blend_windows(states) if w[1] >= req_at]
     return {
         "peak": window_peak(P, wins),
+        "excess": window_excess(P, frame_reference(nodes, cap, p95), wins),
         "frames_to_blend": None if first_blend is None else first_blend - req_at + 1,
         "reached": after >= 2,
     }
 
 
-def measure_loops(player, m: str) -> dict:
+def measure_loops(player, m: str, cap: np.ndarray, p95: float) -> dict:
     player.reset(m)
     n = 3 * player.character.frames(m)
-    frames, states, motions = [], [], []
+    frames, states, motions, nodes = [], [], [], []
     for _ in range(n):
         f = player.step()
         frames.append(f.vertices)
         states.append(f.state)
         motions.append(f.motion)
+        nodes.append((f.source_node, f.node))
     P = peak_acceleration(np.stack(frames))
     wins = blend_windows(states)
     return {"peak": window_peak(P, wins), "loops": len(wins),
+            "excess": window_excess(P, frame_reference(nodes, cap, p95), wins),
             "stayed": all(x == m for x in motions)}
 
 
@@ -129,7 +150,7 @@ def main() -> None:
     path = args.character or sample_character(args.resolution, args.codec)
     ch = load_character(path)
     t0 = time.perf_counter()
-    ref, ref_motion = captured_reference(ch)
+    ref, ref_motion, cap = captured_reference(ch)
     player = Player(ch)
     rows = []
     for a in ch.motions:
@@ -137,45 +158,55 @@ def main() -> None:
             if a == b:
                 continue
             T = ch.frames(a)
-            res = [measure_pair(player, a, b, int(k * T / args.phases))
+            res = [measure_pair(player, a, b, int(k * T / args.phases), cap, ref)
                    for k in range(args.phases)]
             peaks = [r["peak"] for r in res if np.isfinite(r["peak"])]
+            exc = [r["excess"] for r in res if np.isfinite(r["excess"])]
             rows.append({
                 "pair": f"{a}->{b}", "ratio_max": max(peaks) / ref if peaks else None,
+                "excess_max": max(exc) if exc else None,
                 "ratio_mean": float(np.mean(peaks)) / ref if peaks else None,
                 "frames_to_blend": [r["frames_to_blend"] for r in res],
                 "reached": all(r["reached"] for r in res),
             })
     loops = []
     for m in ch.motions:
-        r = measure_loops(player, m)
+        r = measure_loops(player, m, cap, ref)
         loops.append({"motion": m, "ratio": r["peak"] / ref if np.isfinite(r["peak"]) else None,
+                      "excess": r["excess"] if np.isfinite(r["excess"]) else None,
                       "loops": r["loops"], "stayed_in_motion": r["stayed"]})
     elapsed = time.perf_counter() - t0
 
     print(f"character {path} ({ch.meta['codec']['name']}, {ch.num_vertices} vertices)")
     print(f"captured 95th percentile of per-frame peak acceleration: {ref:.5f} {ch.units}/frame^2")
-    print(f"{'pair':<22}{'max ratio':>10}{'mean':>8}  frames request->blend")
+    print(f"{'pair':<22}{'max ratio':>10}{'mean':>8}{'excess':>8}  frames request->blend")
     for r in rows:
         mx = "-" if r["ratio_max"] is None else f"{r['ratio_max']:.2f}"
         mean = "-" if r["ratio_mean"] is None else f"{r['ratio_mean']:.2f}"
-        print(f"{r['pair']:<22}{mx:>10}{mean:>8}  {r['frames_to_blend']}"
+        ex = "-" if r["excess_max"] is None else f"{r['excess_max']:.2f}"
+        print(f"{r['pair']:<22}{mx:>10}{mean:>8}{ex:>8}  {r['frames_to_blend']}"
               + ("" if r["reached"] else "  (target not reached)"))
-    print(f"{'loop':<22}{'ratio':>10}{'loops':>8}")
+    print(f"{'loop':<22}{'ratio':>10}{'loops':>8}{'excess':>8}")
     for r in loops:
         rt = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
-        print(f"{r['motion']:<22}{rt:>10}{r['loops']:>8}"
+        ex = "-" if r["excess"] is None else f"{r['excess']:.2f}"
+        print(f"{r['motion']:<22}{rt:>10}{r['loops']:>8}{ex:>8}"
               + ("" if r["stayed_in_motion"] else "  (left the motion)"))
     all_ratios = [r["ratio_max"] for r in rows if r["ratio_max"] is not None]
     all_ratios += [r["ratio"] for r in loops if r["ratio"] is not None]
     worst = max(all_ratios)
+    excess = [r["excess_max"] for r in rows if r["excess_max"] is not None]
+    excess += [r["excess"] for r in loops if r["excess"] is not None]
+    cap_peak = float(np.nanmax(cap)) / ref
     print(f"worst ratio {worst:.2f} (goal <= {GOAL}), median {np.median(all_ratios):.2f}; "
-          f"{elapsed:.1f} s")
+          f"worst excess {max(excess):.2f}; the captured clips themselves peak at "
+          f"{cap_peak:.2f}x their p95; {elapsed:.1f} s")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "character": str(path), "codec": ch.meta["codec"]["name"],
         "vertices": ch.num_vertices, "captured_p95": ref, "captured_p95_per_motion": ref_motion,
-        "pairs": rows, "loops": loops, "worst_ratio": worst,
+        "pairs": rows, "loops": loops, "worst_ratio": worst, "worst_excess": max(excess),
+        "captured_peak_ratio": cap_peak,
         "median_ratio": float(np.median(all_ratios)), "goal": GOAL, "passed": worst <= GOAL,
         "elapsed_s": elapsed,
     }, indent=2))

@@ -56,6 +56,7 @@ class PlayerFrame:
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # root, world
     yaw: float = 0.0  # world heading offset about the up axis (radians)
     edge_kind: str = "step"  # edge that produced this frame: step | loop | transition
+    source_node: int = -1  # while blending, the source frame s_t mixed in; else = node
 
 
 @dataclass
@@ -71,6 +72,7 @@ class _Key:
     position: np.ndarray
     yaw: float
     edge_kind: str
+    source_node: int
 
 
 @dataclass
@@ -253,6 +255,7 @@ class Player:
             position=np.asarray(pos, float).copy(),
             yaw=float(yaw),
             edge_kind=label.edge_kind,
+            source_node=int(label.source_node),
         )
 
     # ------------------------------------------------------------------ internals
@@ -276,9 +279,10 @@ class Player:
         return str(self.graph.motion_of(int(node)))
 
     def _make_key(self, z: np.ndarray, node: int, state: str, weight: float, src: str, tgt: str,
-                  kind: str) -> _Key:
+                  kind: str, source_node: int | None = None) -> _Key:
         return _Key(np.asarray(z, np.float32), int(node), state, float(weight), src, tgt,
-                    self._root.position.copy(), self._root.yaw, kind)
+                    self._root.position.copy(), self._root.yaw, kind,
+                    int(node if source_node is None else source_node))
 
     def _advance_key(self) -> None:
         if self._next is None:
@@ -418,4 +422,4 @@ class Player:
         src_m, tgt_m = self._blend_motions
         if not self._queue:
             self._in_motion = 0
-        return self._make_key(b.z, b.target, "blend", b.weight, src_m, tgt_m, b.kind)
+        return self._make_key(b.z, b.target, "blend", b.weight, src_m, tgt_m, b.kind, b.source)
