@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir, atomic_write_json
+from dynsurf.atomic import DIR_MODE, atomic_dir, atomic_write_json
 from dynsurf.errors import FormatError, InputError, TopologyMismatchError
 
 FORMAT_NAME = "dynsurf.dataset"
@@ -360,6 +360,7 @@ class Dataset:
         seqs = self.path / "sequences"
         seqs.mkdir(exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".tmp", dir=seqs))
+        os.chmod(tmp, DIR_MODE)
         try:
             np.save(tmp / "vertices.npy", vertices)
             np.save(tmp / "root.npy", root)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynsurf.atomic import FILE_MODE
 from dynsurf.data.formats.base import UNITS_PER_METRE, Progress, RawSequence, no_progress
 from dynsurf.errors import InputError, TopologyMismatchError
 
@@ -175,6 +176,7 @@ def write_usd(path: Path, vertices: np.ndarray, faces: np.ndarray, *, fps: float
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, FILE_MODE)
     try:
         if not stage.GetRootLayer().Export(tmp):
             raise OSError(f"USD could not write {path}")

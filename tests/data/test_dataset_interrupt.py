@@ -1,0 +1,39 @@
+"""Ctrl-C in the middle of `dynsurf import --append` leaves the dataset as it was."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from dynsurf.data.formats import write_sequence
+from dynsurf.data.importer import import_sequences
+from tests.data.io_fixtures import leftovers, real, snapshot
+
+
+def test_interrupted_append_keeps_dataset(tmp_path: Path) -> None:
+    v, f = real("samba", 175)
+    frames = tmp_path / "frames"
+    write_sequence(frames, v, f, "ply", name="mesh")  # 175 binary PLY frames: a pool read
+    (a,) = write_sequence(tmp_path / "a.npz", v[:5], f, "npz")
+    ds = tmp_path / "ds"
+    import_sequences([a], ds)
+    before = snapshot(ds)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "dynsurf.cli", "import", str(frames), "-o", str(ds), "--append",
+         "--workers", "2"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # wait until it is reading (a hidden working copy of the dataset exists), then Ctrl-C
+    deadline = time.monotonic() + 60
+    while not leftovers(tmp_path) and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    time.sleep(0.5)  # into the pool read of the frames
+    assert p.poll() is None, "import finished before it could be interrupted"
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err  # typer maps KeyboardInterrupt to exit code 130
+    assert snapshot(ds) == before
+    assert leftovers(tmp_path) == []
