@@ -70,18 +70,15 @@ def spread(idx: np.ndarray, count: int) -> np.ndarray:
     return idx[np.linspace(0, len(idx) - 1, count).round().astype(np.int64)]
 
 
-def _split_figures(
-    orig: np.ndarray, recon: np.ndarray, frame_mean: np.ndarray, frame_max: np.ndarray,
-    hd: dict[int, float], idx: np.ndarray, diag: float,
-) -> dict[str, Any]:
-    a, b = orig[idx].astype(np.float64), recon[idx].astype(np.float64)
-    kg_num = float(((a - b) ** 2).sum())
-    kg_den = float(((a - a.mean(axis=1, keepdims=True)) ** 2).sum())
+def _split_figures(per_frame: dict[str, np.ndarray], hd: dict[int, float], idx: np.ndarray,
+                   diag: float) -> dict[str, Any]:
+    kg_num = float(per_frame["kg_num"][idx].sum())
+    kg_den = float(per_frame["kg_den"][idx].sum())
     h = np.array([hd[int(i)] for i in idx if int(i) in hd])
     out = {
         "frames": int(len(idx)),
-        "mean_error": float(frame_mean[idx].mean()),
-        "max_error": float(frame_max[idx].max()),
+        "mean_error": float(per_frame["mean"][idx].mean()),
+        "max_error": float(per_frame["max"][idx].max()),
         "kg": float(100.0 * np.sqrt(kg_num / kg_den)) if kg_den > 0 else float("nan"),
         "hausdorff": float(h.mean()) if len(h) else None,
         "hausdorff_max": float(h.max()) if len(h) else None,
@@ -91,6 +88,33 @@ def _split_figures(
     for k in ("mean_error", "max_error", "hausdorff", "hausdorff_max"):
         out[f"{k}_pct_diag"] = None if out[k] is None else metrics.pct(out[k], diag)
     return out
+
+
+def frame_figures(
+    model: Model, seq: Any, z: np.ndarray, faces: np.ndarray, hausdorff_at: np.ndarray
+) -> tuple[dict[str, np.ndarray], dict[int, float], float]:
+    """Per-frame error figures of one sequence, decoded in bounded blocks: mean and max
+    vertex error, the two KG sums, Hausdorff at the frames `hausdorff_at`, and the diagonal."""
+    T = len(seq)
+    per = {k: np.zeros(T) for k in ("mean", "max", "kg_num", "kg_den")}
+    want = set(int(t) for t in hausdorff_at)
+    hd: dict[int, float] = {}
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for a in range(0, T, BLOCK):
+        orig = np.asarray(seq.vertices[a : a + BLOCK], np.float32)
+        recon = np.asarray(model.codec.decode(z[a : a + BLOCK]), np.float32)
+        err = metrics.vertex_errors(orig, recon)
+        sl = slice(a, a + len(orig))
+        per["mean"][sl], per["max"][sl] = err.mean(axis=1), err.max(axis=1)
+        per["kg_num"][sl] = (err**2).sum(axis=1)
+        o64 = orig.astype(np.float64)
+        per["kg_den"][sl] = ((o64 - o64.mean(axis=1, keepdims=True)) ** 2).sum(axis=(1, 2))
+        cap_lo = orig.min(axis=1) + seq.root[sl]
+        cap_hi = orig.max(axis=1) + seq.root[sl]
+        lo, hi = np.minimum(lo, cap_lo.min(axis=0)), np.maximum(hi, cap_hi.max(axis=0))
+        for t in sorted(w for w in want if a <= w < a + len(orig)):
+            hd[t] = metrics.hausdorff_one_sided(recon[t - a], orig[t - a], faces)
+    return per, hd, float(np.linalg.norm(hi.astype(np.float64) - lo))
 
 
 def _pooled(parts: list[tuple[dict[str, Any], float]]) -> dict[str, Any] | None:
@@ -158,21 +182,22 @@ def size_figures(model: Model, dataset: Dataset, names: list[str]) -> dict[str, 
 
 
 def _interpolation(
-    model: Model, orig: np.ndarray, recon: np.ndarray, z: np.ndarray, pairs: int, diag: float
+    model: Model, seq: Any, z: np.ndarray, pairs: int, diag: float
 ) -> dict[str, Any] | None:
     T = len(z)
     if T < 3:
         return None
     t = spread(np.arange(T - 2), pairs)
     mid = decode_blocks(model, 0.5 * (z[t] + z[t + 2]))
-    truth = np.asarray(orig[t + 1], np.float32)
-    lerp = 0.5 * (np.asarray(orig[t], np.float64) + orig[t + 2])
+    own = decode_blocks(model, z[t + 1])
+    truth = np.asarray(seq.vertices[t + 1], np.float32)
+    lerp = 0.5 * (np.asarray(seq.vertices[t], np.float64) + seq.vertices[t + 2])
     e_mid = float(metrics.vertex_errors(truth, mid).mean())
     return {
         "pairs": int(len(t)),
         "mean_error": e_mid,
         "mean_error_pct_diag": metrics.pct(e_mid, diag),
-        "reconstruction_mean_error": float(metrics.vertex_errors(truth, recon[t + 1]).mean()),
+        "reconstruction_mean_error": float(metrics.vertex_errors(truth, own).mean()),
         "vertex_lerp_mean_error": float(metrics.vertex_errors(truth, lerp).mean()),
     }
 
@@ -195,30 +220,22 @@ def evaluate(
     interp_rows = []
     for i, name in enumerate(names):
         seq = dataset.sequence(name)
-        orig = np.asarray(seq.vertices, np.float32)
-        z, source = sequence_latents(model, name, orig)
-        recon = decode_blocks(model, z)
-        err = metrics.vertex_errors(orig, recon)  # (T, N)
-        frame_mean, frame_max = err.mean(axis=1), err.max(axis=1)
-        cap_lo = (orig.min(axis=1) + seq.root).min(axis=0)
-        cap_hi = (orig.max(axis=1) + seq.root).max(axis=0)
-        diag = float(np.linalg.norm(cap_hi.astype(np.float64) - cap_lo))
-        idx = split_indices(model, name, len(orig), source)
+        z, source = sequence_latents(model, name, seq.vertices)
+        idx = split_indices(model, name, len(seq), source)
         picks = {s: spread(idx[s], hausdorff_frames) for s in SPLITS if s != "all"}
         h_frames = np.unique(np.concatenate([*picks.values(), np.zeros(0, np.int64)]))
         if len(h_frames) == 0:
             h_frames = spread(idx["all"], hausdorff_frames)
-        hd = {int(t): metrics.hausdorff_one_sided(recon[t], orig[t], dataset.faces)
-              for t in h_frames}
-        entry: dict[str, Any] = {"frames": len(orig), "diagonal": diag, "latents": source}
+        per, hd, diag = frame_figures(model, seq, z, dataset.faces, h_frames)
+        entry: dict[str, Any] = {"frames": len(seq), "diagonal": diag, "latents": source}
         for s in SPLITS:
             if len(idx[s]) == 0:
                 entry[s] = None
                 continue
-            fig = _split_figures(orig, recon, frame_mean, frame_max, hd, idx[s], diag)
+            fig = _split_figures(per, hd, idx[s], diag)
             parts[s].append((fig, diag))
             entry[s] = fig
-        it = _interpolation(model, orig, recon, z, interpolation_pairs, diag)
+        it = _interpolation(model, seq, z, interpolation_pairs, diag)
         if it is not None:
             interp_rows.append(it)
         entry["interpolation"] = it
