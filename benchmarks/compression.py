@@ -66,6 +66,13 @@ def sample_dataset(resolution: str):
     return Dataset.open(path)
 
 
+def spec(label: str) -> tuple[str, int, dict]:
+    """(codec, latent, options) of a label; `LABEL@D` overrides the latent size (sweeps)."""
+    base, _, d = label.partition("@")
+    codec, latent, opts = CODEC_SPECS[base]
+    return codec, int(d) if d else latent, opts
+
+
 def run_one(ds, name: str, label: str, minutes: float, device: str, work: Path) -> dict | None:
     from dynsurf.codec.base import FitConfig
     from dynsurf.codec.evaluate import evaluate
@@ -73,7 +80,7 @@ def run_one(ds, name: str, label: str, minutes: float, device: str, work: Path) 
     from dynsurf.codec.store import load_model
     from dynsurf.codec.train import train_model
 
-    codec, latent, opts = CODEC_SPECS[label]
+    codec, latent, opts = spec(label)
     try:
         get_codec_class(codec)
     except CodecUnavailableError as e:
@@ -81,7 +88,7 @@ def run_one(ds, name: str, label: str, minutes: float, device: str, work: Path) 
         return None
     cfg = FitConfig(latent_dim=latent, seed=0, device=device, options=dict(opts),
                     minutes=minutes if codec != "pca" else None)
-    out = work / f"{name}-{label}.model"
+    out = work / f"{name}-{label.replace('@', '-d')}.model"
     t0 = time.perf_counter()
     train_model(ds, out, codec_name=codec, config=cfg, val_fraction=0.2, overwrite=True)
     train_s = time.perf_counter() - t0
@@ -136,9 +143,12 @@ def plot(rows: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, len(names), figsize=(4.5 * len(names), 4), squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         sub = [r for r in rows if r["dataset"] == name]
-        for codec in dict.fromkeys(r["label"].split("-")[0] for r in sub):
+        def group(r: dict) -> str:
+            return "pca" if r["codec"] == "pca" else r["label"].partition("@")[0]
+
+        for codec in dict.fromkeys(group(r) for r in sub):
             pts = sorted((r["total_bytes"], r["mean_pct_all"], r["label"]) for r in sub
-                         if r["label"].split("-")[0] == codec)
+                         if group(r) == codec)
             ax.plot([p[0] / 1e6 for p in pts], [p[1] for p in pts], "o-", label=codec)
             for x, y, lab in pts:
                 ax.annotate(lab, (x / 1e6, y), fontsize=6)
@@ -161,14 +171,21 @@ def main() -> None:
                     help="training budget per neural codec per dataset")
     ap.add_argument("--codecs", default=DEFAULT_CODECS)
     ap.add_argument("--datasets", default=DEFAULT_DATASETS)
+    ap.add_argument("--latents", default="",
+                    help="latent sizes to sweep for every non-PCA codec, e.g. 16,64,128,256 "
+                    "(the paper's Table 1); labels become CODEC@D")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--out", default=str(RESULTS / "compression.json"))
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT / "src"))
     labels = [c for c in a.codecs.split(",") if c]
-    unknown = set(labels) - set(CODEC_SPECS)
+    unknown = {c.partition("@")[0] for c in labels} - set(CODEC_SPECS)
     if unknown:
         ap.error(f"unknown codec label(s) {sorted(unknown)}; known: {', '.join(CODEC_SPECS)}")
+    if a.latents:
+        sizes = [int(x) for x in a.latents.split(",") if x]
+        labels = [lab if CODEC_SPECS[lab.partition("@")[0]][0] == "pca" else f"{lab}@{d}"
+                  for lab in labels for d in ([None] if lab.startswith("pca") else sizes)]
     RESULTS.mkdir(parents=True, exist_ok=True)
     rows, notes = [], []
     with tempfile.TemporaryDirectory(prefix="dynsurf-bench-") as tmp:
