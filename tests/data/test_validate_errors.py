@@ -96,6 +96,8 @@ def test_fewer_than_two_frames(tmp_path: Path) -> None:
     refused(tmp_path, [tmp_path / "one"], r"one: has 1 frame; a sequence needs at least 2")
     (p,) = write_sequence(tmp_path / "one.npz", v, f, "npz")
     refused(tmp_path, [p], r"one\.npz: has 1 frame")
+    refused(tmp_path, [tmp_path / "one" / "mesh_0.obj"], r"mesh_0\.obj: has 1 frame; .*pass the "
+            "folder")
 
 
 def test_template_that_does_not_match_the_cache(tmp_path: Path) -> None:
