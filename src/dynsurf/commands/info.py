@@ -63,7 +63,10 @@ def _size(n: float) -> str:
 def _print_dataset(d: dict[str, Any]) -> None:
     """A dataset in a few lines: what it is, how big, what to check (warnings)."""
     u = d["units"]
-    box = lambda v: "(" + ", ".join(f"{x:.4g}" for x in v) + ")"  # noqa: E731
+
+    def box(v: list[float]) -> str:
+        return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
     seqs = d["sequences"]
     lines = [
         f"dataset {d['name']}  ({d['path']})",

@@ -126,8 +126,7 @@ def import_sequences(
     say = warn or (lambda _m: None)
 
     def read(i: int) -> RawSequence:
-        raw = read_raw(paths[i], template, progress, workers=workers) \
-            if detect_format(paths[i]) == "mesh_folder" else read_raw(paths[i], template, progress)
+        raw = read_raw(paths[i], template, progress, workers=workers)
         check_errors(raw)
         for note in raw.notes:
             say(f"{seq_names[i]}: {note}")

@@ -97,10 +97,14 @@ def probe_frames(path: str | Path) -> int:
 
 
 def read_raw(path: str | Path, template: str | Path | None = None,
-             progress: Progress = no_progress, **kwargs) -> RawSequence:
+             progress: Progress = no_progress, *, workers: int | None = None) -> RawSequence:
+    """Read one input sequence; `workers` processes read mesh folders (default: CPUs, <= 4)."""
     path = Path(path)
-    reader = READERS[detect_format(path)]
-    return reader(path, None if template is None else Path(template), progress, **kwargs)
+    fmt = detect_format(path)
+    tpl = None if template is None else Path(template)
+    if fmt == "mesh_folder":
+        return read_mesh_folder(path, tpl, progress, workers=workers)
+    return READERS[fmt](path, tpl, progress)
 
 
 def read_sequence(path: str | Path, template: str | Path | None = None
