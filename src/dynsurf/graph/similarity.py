@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -26,11 +27,12 @@ from dynsurf.errors import InputError
 
 #: tile edge (frames) of the fused kernel; fixed so it compiles once
 COMPILED_TILE = 128
-#: tile edge of the eager fallback (bounded memory: 6 * tile^2 * vertex_chunk floats)
-EAGER_TILE = 16
-EAGER_VERTEX_CHUNK = 4096
-#: above this many vertex-pair norms (F^2 Nv / 2 * 2) the compiled kernel pays for itself
-COMPILE_THRESHOLD = 4e9
+#: tile edge of the eager fallback (bounded memory: 3 * tile^2 * vertex_chunk floats)
+EAGER_TILE = 32
+EAGER_VERTEX_CHUNK = 256
+#: above this F^2 * Nv the compiled kernel pays for its one-off compilation (10-60 s on a
+#: loaded 2-core machine; cached afterwards): the eager kernel would need over ~30 s
+COMPILE_THRESHOLD = 6e9
 
 ProgressFn = Callable[[int, int], None]  # (done, total) tiles
 
@@ -54,13 +56,17 @@ def motion_features(
 
     `sequences` yields (T, N, 3) arrays (memory-mapped is fine: read `block` frames at a time).
     """
-    parts = []
-    for verts in sequences:
+    seqs = list(sequences)
+    if not seqs:
+        raise InputError("no sequences to measure")
+    K = seqs[0].shape[1] if vertex_idx is None else len(vertex_idx)
+    out = np.empty((6, sum(v.shape[0] for v in seqs), K), np.float32)  # one allocation
+    o = 0
+    for verts in seqs:
         T = verts.shape[0]
         if T < 2:
             raise InputError(f"a sequence needs at least 2 frames for velocities, has {T}")
-        K = verts.shape[1] if vertex_idx is None else len(vertex_idx)
-        f = np.empty((6, T, K), np.float32)
+        f = out[:, o : o + T]
         for a in range(0, T, block):
             x = np.asarray(verts[a : a + block], dtype=np.float32)
             if vertex_idx is not None:
@@ -68,10 +74,8 @@ def motion_features(
             f[:3, a : a + len(x)] = np.moveaxis(x, 2, 0)
         f[3:, 1:] = f[:3, 1:] - f[:3, :-1]
         f[3:, 0] = f[3:, 1]  # first frame: copy the second frame's (backward) velocity
-        parts.append(f)
-    if not parts:
-        raise InputError("no sequences to measure")
-    return np.concatenate(parts, axis=1)
+        o += T
+    return out
 
 
 def _tile_sum(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -84,9 +88,23 @@ def _tile_sum(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def _eager_tile(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    out = torch.zeros(a.shape[1], b.shape[1], dtype=torch.float64)
-    for k in range(0, a.shape[2], EAGER_VERTEX_CHUNK):
-        out += _tile_sum(a[:, :, k : k + EAGER_VERTEX_CHUNK], b[:, :, k : k + EAGER_VERTEX_CHUNK])
+    """`_tile_sum` in eager PyTorch, vertex chunk by vertex chunk with in-place operations on
+    small reused buffers (cache-resident: ~3x faster than the naive broadcast)."""
+    Ba, Bb, K = a.shape[1], b.shape[1], a.shape[2]
+    kc = min(EAGER_VERTEX_CHUNK, K)
+    d, pos, vel = (torch.empty(Ba, Bb, kc) for _ in range(3))
+    out = torch.zeros(Ba, Bb, dtype=torch.float64)
+    for k in range(0, K, kc):
+        n = min(kc, K - k)
+        dd, acc_p, acc_v = d[:, :, :n], pos[:, :, :n], vel[:, :, :n]
+        for first, acc in ((0, acc_p), (3, acc_v)):
+            torch.sub(a[first, :, None, k : k + n], b[first, None, :, k : k + n], out=acc)
+            acc.square_()
+            for c in (first + 1, first + 2):
+                torch.sub(a[c, :, None, k : k + n], b[c, None, :, k : k + n], out=dd)
+                acc.add_(dd.square_())
+            acc.sqrt_()
+        out += acc_p.add_(acc_v).sum(-1, dtype=torch.float64)
     return out
 
 
@@ -122,28 +140,61 @@ def raw_similarity(
         compiled = _use_compiled(F, K)
     fn = _compiled_tile() if compiled else None
     B = COMPILED_TILE if fn is not None else EAGER_TILE
-    Fp = -(-F // B) * B
-    feat = torch.zeros(6, Fp, K, dtype=torch.float32)
-    feat[:, :F] = torch.from_numpy(np.ascontiguousarray(features))
+    feat = torch.from_numpy(np.ascontiguousarray(features))  # shared memory, no copy
+    nb = -(-F // B)
+    Fp = nb * B
     out = np.zeros((Fp, Fp), np.float32)
-    nb = Fp // B
-    total, done = nb * (nb + 1) // 2, 0
-    with torch.no_grad():
-        for i in range(nb):
-            a = feat[:, i * B : (i + 1) * B]
+    threads = torch.get_num_threads()
+    if fn is None:
+        # the eager kernel's ops are small: OpenMP inside each costs more than it gains (20x
+        # slower with 2 threads on a busy machine), so run single-threaded ops from one
+        # Python thread per core instead (PyTorch releases the GIL inside ops)
+        torch.set_num_threads(1)
+    try:
+        _tiles(feat, out, nb, B, K, fn, progress, workers=threads if fn is None else 1)
+    finally:
+        torch.set_num_threads(threads)
+    out = out[:F, :F]
+    np.fill_diagonal(out, 0.0)  # exact: identical frames (fused kernels may leave ~1e-7)
+    return np.ascontiguousarray(out)
+
+
+def _tiles(feat: torch.Tensor, out: np.ndarray, nb: int, B: int, K: int, fn: Callable | None,
+           progress: ProgressFn | None, workers: int = 1) -> None:
+    def tile(i: int) -> torch.Tensor:
+        t = feat[:, i * B : (i + 1) * B]
+        if t.shape[1] < B:  # pad the last tile: the compiled kernel has one fixed shape
+            t = torch.cat([t, t.new_zeros(6, B - t.shape[1], K)], 1)
+        return t
+
+    def row(i: int) -> int:
+        with torch.no_grad():
+            a = tile(i)
             for j in range(i, nb):
-                b = feat[:, j * B : (j + 1) * B]
-                t = fn(a, b) if fn is not None else _eager_tile(a, b)
+                t = fn(a, tile(j)) if fn is not None else _eager_tile(a, tile(j))
                 blk = t.numpy().astype(np.float32) / K
                 out[i * B : (i + 1) * B, j * B : (j + 1) * B] = blk
                 if j != i:
                     out[j * B : (j + 1) * B, i * B : (i + 1) * B] = blk.T
-                done += 1
+        return nb - i
+
+    total, done = nb * (nb + 1) // 2, 0
+    if workers <= 1:
+        for i in range(nb):
+            done += row(i)
             if progress is not None:
                 progress(done, total)
-    out = out[:F, :F]
-    np.fill_diagonal(out, 0.0)  # exact: identical frames (fused kernels may leave ~1e-7)
-    return np.ascontiguousarray(out)
+        return
+    pool = ThreadPoolExecutor(max_workers=workers)
+    try:
+        for n in pool.map(row, range(nb)):
+            done += n
+            if progress is not None:
+                progress(done, total)
+    except BaseException:  # Ctrl-C: drop the queued rows instead of finishing them
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def normalise(raw: np.ndarray) -> tuple[np.ndarray, float, float]:
