@@ -7,10 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from dynsurf.data.formats import read_sequence, write_sequence
 from dynsurf.data.formats.mesh_folder import list_frames, read_mesh_folder
-from dynsurf.data.formats.obj import parse_obj, read_obj
+from dynsurf.data.formats.obj import format_obj, parse_obj, read_obj
 from dynsurf.data.formats.ply import read_ply
 from dynsurf.errors import InputError
 from tests.data.io_fixtures import real, write_obj_folder
@@ -105,3 +108,13 @@ def test_pool_and_serial_reads_agree(tmp_path: Path) -> None:
     b = read_mesh_folder(tmp_path / "seq", workers=2)
     np.testing.assert_array_equal(a.vertices, b.vertices)
     np.testing.assert_array_equal(b.vertices, v)
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(3, 40), st.just(3)),
+              elements=st.floats(-1e6, 1e6, width=32, allow_subnormal=False)))
+def test_obj_text_round_trip_is_exact_for_any_float32(v: np.ndarray) -> None:
+    f = np.array([[0, 1, 2]], np.int32)
+    fr = parse_obj(format_obj(v, f), Path("p.obj"))
+    np.testing.assert_array_equal(fr.vertices, v)
+    assert fr.faces.tolist() == [[0, 1, 2]]

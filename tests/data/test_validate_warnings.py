@@ -23,7 +23,7 @@ def test_real_captures_raise_no_motion_warning(shared_data: Path, name: str) -> 
 
 
 def test_scrambled_frame_is_named(tmp_path: Path) -> None:
-    v, f = real("samba", 30, start=60)
+    v, f = real("pdance", 20, start=60)
     rng = np.random.default_rng(0)
     v[12] = v[12][rng.permutation(v.shape[1])]
     write_obj_folder(tmp_path / "dance", v, f)
