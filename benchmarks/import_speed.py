@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import tempfile
 import time
@@ -25,6 +26,13 @@ from dynsurf.data.importer import import_sequences
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "samba.npz"
 RESULTS = ROOT / "benchmarks" / "results" / "import_speed.json"
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the reader pool)."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def make_folder(folder: Path, frames: int) -> np.ndarray:
@@ -43,14 +51,18 @@ def make_folder(folder: Path, frames: int) -> np.ndarray:
 def run(frames: int, workers: int | None, folder: Path, expected: np.ndarray, tmp: Path
         ) -> dict:
     out = tmp / f"ds_{workers}"
+    c0 = _cpu()
     t0 = time.perf_counter()
     import_sequences([folder], out, workers=workers, names=["samba"])
     dt = time.perf_counter() - t0
+    cpu = _cpu() - c0  # reader processes are reaped by now, so their CPU time is counted
     seq = Dataset.open(out).sequence("samba")
     err = float(np.abs(seq.captured() - expected).max())
     shutil.rmtree(out)
     return {"workers": workers or min(4, os.cpu_count() or 1), "frames": frames,
-            "seconds": dt, "frames_per_s": frames / dt, "max_abs_error": err}
+            "seconds": dt, "frames_per_s": frames / dt, "cpu_seconds": cpu,
+            "frames_per_cpu_s": frames / cpu, "load_avg_1min": os.getloadavg()[0],
+            "max_abs_error": err}
 
 
 def main() -> None:
@@ -69,10 +81,14 @@ def main() -> None:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"OBJ folder: {args.frames} frames x {expected.shape[1]} vertices, "
           f"{size / 1e6:.0f} MB (generated in {gen:.1f} s); cpu_count={os.cpu_count()}")
-    print(f"{'workers':>8} {'seconds':>8} {'frames/s':>9} {'max err':>9}")
+    print(f"{'workers':>8} {'seconds':>8} {'frames/s':>9} {'cpu s':>7} {'frames/cpu-s':>13} "
+          f"{'load':>5} {'max err':>9}")
     for r in rows:
         print(f"{r['workers']:>8} {r['seconds']:>8.2f} {r['frames_per_s']:>9.1f} "
-              f"{r['max_abs_error']:>9.2e}")
+              f"{r['cpu_seconds']:>7.2f} {r['frames_per_cpu_s']:>13.1f} "
+              f"{r['load_avg_1min']:>5.1f} {r['max_abs_error']:>9.2e}")
+    print("frames/s is wall clock (shared machine: see load); frames/cpu-s is what one idle "
+          "core would do")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({"benchmark": "import_speed", "goal_frames_per_s": 100,
                                    "cpu_count": os.cpu_count(), "folder_bytes": size,
