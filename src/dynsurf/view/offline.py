@@ -154,7 +154,7 @@ def render_run(character: Any, frames: Sequence[PlayerFrame], fps: float,
         cam = orbit_camera(track.targets[i], track.distance, track.azimuth_deg, 12.0)
         yield r.render(f.vertices, frame_colour(character, f), cam, track.ground, track.grid)
         if progress:
-            progress(i + 1)
+            progress(1)
 
 
 # ---------------------------------------------------------------------------- Fig 7 strip

@@ -1,0 +1,86 @@
+"""Offline rendering and export of a synthesised run (real PCA character, low-res sample)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dynsurf.bundle import load_character
+from dynsurf.errors import InputError
+from dynsurf.synth.player import Player
+from dynsurf.synth.script import parse_script
+from dynsurf.view.offline import interpolation_strip, render_run, script_frames
+from tests.synth import conftest as synth_fixtures
+
+sample_model_and_graph = synth_fixtures.sample_model_and_graph
+sample_character = synth_fixtures.sample_character
+
+
+def coloured(img: np.ndarray) -> np.ndarray:
+    """Pixels of the (saturated) character, not the grey ground / sky."""
+    i = img.astype(int)
+    return (i.max(axis=2) - i.min(axis=2)) > 25
+
+
+def test_render_shows_the_character_and_colours_change_at_a_transition(sample_character):
+    ch = load_character(sample_character)
+    p = Player(ch, motion="walk")
+    frames = list(script_frames(p, parse_script("walk 1s, jump 2s", ch.motions)))
+    assert len(frames) == 90
+    images = list(render_run(ch, frames, p.fps, size=(96, 72)))
+    assert len(images) == 90 and images[0].shape == (72, 96, 3)
+    walk = next(i for i, f in enumerate(frames) if f.motion == "walk" and f.state == "play")
+    jump = max(i for i, f in enumerate(frames) if f.motion == "jump" and f.state == "play")
+    blend = [i for i, f in enumerate(frames) if f.state == "blend" and f.source_motion == "walk"]
+    assert blend
+    for i in (walk, jump, blend[len(blend) // 2]):
+        assert coloured(images[i]).mean() > 0.01  # the character is visible
+    cw = images[walk][coloured(images[walk])].mean(axis=0)
+    cj = images[jump][coloured(images[jump])].mean(axis=0)
+    assert cw[2] > cw[0] + 30  # walk: blue
+    assert cj[1] > cj[0] + 20 and cj[1] > cj[2] + 20  # jump: green
+    mid = blend[len(blend) // 2]
+    cb = images[mid][coloured(images[mid])].mean(axis=0)
+    a = frames[mid].blend_weight
+    assert 0.1 < a < 0.9
+    # a blend frame's colour lies between the two motions' colours
+    assert min(cw[2], cj[2]) - 15 < cb[2] < max(cw[2], cj[2]) + 15
+
+
+def test_cli_render_writes_video_and_export_reads_back(sample_character, tmp_path):
+    from dynsurf.cli import app
+    from dynsurf.data.formats import read_sequence
+
+    out, exp = tmp_path / "run.mp4", tmp_path / "run.npz"
+    res = CliRunner().invoke(app, [
+        "render", str(sample_character), "--script", "walk 1s, run 0.5s", "-o", str(out),
+        "--size", "64x48", "--export", str(exp)])
+    assert res.exit_code == 0, res.output
+    import imageio.v2 as iio
+
+    reader = iio.get_reader(out)
+    assert reader.count_frames() == 45
+    assert reader.get_data(0).shape == (48, 64, 3)
+    v, f, _ = read_sequence(exp)
+    ch = load_character(sample_character)
+    assert v.shape == (45, ch.num_vertices, 3) and np.array_equal(f, ch.faces)
+    # world coordinates: the character has travelled
+    assert np.linalg.norm(v[-1].mean(axis=0) - v[0].mean(axis=0)) > 0.3
+    res = CliRunner().invoke(app, ["render", str(sample_character), "--script", "fly 2s",
+                                   "-o", str(tmp_path / "x.gif")])
+    assert res.exit_code != 0 and isinstance(res.exception, InputError)
+    assert "walk, run, jump, dance_a" in str(res.exception)
+    assert not (tmp_path / "x.gif").exists()
+
+
+def test_interpolation_strip_goes_from_blue_to_red(sample_character):
+    ch = load_character(sample_character)
+    img = interpolation_strip(ch, ("walk", 10), ("run", 5), steps=5, size=(300, 90))
+    m = coloured(img)
+    cols = np.nonzero(m.any(axis=0))[0]
+    left = img[:, : cols.min() + 20][m[:, : cols.min() + 20]].mean(axis=0)
+    right = img[:, cols.max() - 20:][m[:, cols.max() - 20:]].mean(axis=0)
+    assert left[2] > left[0] + 30 and right[0] > right[2] + 30
+    with pytest.raises(InputError, match="frames 0..37"):
+        interpolation_strip(ch, ("walk", 99), ("run", 0))
