@@ -149,3 +149,13 @@ def test_ctrl_c_during_training_still_writes_a_usable_model(dataset, tmp_path):
     assert m.meta["training"]["interrupted"] is True
     assert m.meta["training"]["epochs"] == 2
     assert m.latents["walk"].shape == (30, 3)
+
+
+def test_dataset_sequences_unknown_to_the_model_are_encoded_as_holdout(model_path, tmp_path):
+    bigger = build_dataset(tmp_path / "more", pieces=(slice(0, 30), slice(70, 80)),
+                           names=("walk", "extra"))
+    r = evaluate(load_model(model_path), bigger, hausdorff_frames=1, interpolation_pairs=2)
+    extra = r["sequences"]["extra"]
+    assert extra["latents"] == "encoded" and r["sequences"]["walk"]["latents"] == "stored"
+    assert extra["holdout"]["frames"] == 10 and extra["train"] is None
+    assert r["sizes"]["frames"] == 40
