@@ -147,3 +147,16 @@ def test_several_bodies_are_deterministic_and_different(tmp_path) -> None:
     assert np.linalg.norm(v1 - v2, axis=-1).mean() > 0.01  # a different body shape
     for body in a.meta.extra["bodies"]:
         assert 1.4 < body["height_m"] < 2.1
+
+
+def test_interrupted_build_leaves_nothing_behind(tmp_path) -> None:
+    out = tmp_path / "s"
+
+    def stop(done: int, total: int, name: str) -> None:
+        if done == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        build_sample(out, clips="walk,run", resolution="low", progress=stop)
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
