@@ -10,13 +10,15 @@ from pathlib import Path
 
 from dynsurf.data.formats import write_sequence
 from dynsurf.data.importer import import_sequences
-from tests.data.io_fixtures import leftovers, real, snapshot
+from tests.data.io_fixtures import leftovers, real, snapshot, write_obj_folder
 
 
 def test_interrupted_append_keeps_dataset(tmp_path: Path) -> None:
-    v, f = real("samba", 175)
+    v, f = real("samba", 8)
     frames = tmp_path / "frames"
-    write_sequence(frames, v, f, "ply", name="mesh")  # 175 binary PLY frames: a pool read
+    paths = write_obj_folder(frames, v, f)
+    for t in range(len(v), 300):  # 300 OBJ frames (real ones, repeated): a pool read of ~1 s
+        (frames / f"mesh_{t}.obj").write_bytes(paths[t % len(v)].read_bytes())
     (a,) = write_sequence(tmp_path / "a.npz", v[:5], f, "npz")
     ds = tmp_path / "ds"
     import_sequences([a], ds)
@@ -30,7 +32,6 @@ def test_interrupted_append_keeps_dataset(tmp_path: Path) -> None:
     deadline = time.monotonic() + 60
     while not leftovers(tmp_path) and p.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
-    time.sleep(0.5)  # into the pool read of the frames
     assert p.poll() is None, "import finished before it could be interrupted"
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
