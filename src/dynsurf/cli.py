@@ -60,14 +60,23 @@ _register_all()
 
 
 def main() -> None:
+    """Run the CLI: usage errors as click shows them, DynsurfError as one line (exit 2),
+    Ctrl-C as "interrupted" (exit 130)."""
+    from typer import _click
+
     try:
-        app()
+        rc = app(standalone_mode=False)
     except DynsurfError as e:
         typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
         sys.exit(2)
-    except KeyboardInterrupt:
+    except _click.exceptions.ClickException as e:
+        e.show()
+        sys.exit(e.exit_code)
+    except (KeyboardInterrupt, _click.exceptions.Abort):
+        rc = 130
+    if rc == 130:
         typer.secho("interrupted", fg=typer.colors.YELLOW, err=True)
-        sys.exit(130)
+    sys.exit(rc if isinstance(rc, int) else 0)
 
 
 if __name__ == "__main__":
