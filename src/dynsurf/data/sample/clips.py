@@ -145,7 +145,7 @@ def read_clip(name: str, path: Path | None = None) -> RawClip:
             rots.append(Rotation.from_quat(q[:, [1, 2, 3, 0]] / n[:, None]))  # w,x,y,z -> x,y,z,w
         else:
             hinge[cname] = a[:, col].copy()
-            rots.append(Rotation.from_rotvec(np.outer(a[:, col], [0.0, 0.0, 1.0])))
+            rots.append(_hinge_rotations(a[:, col]))
     return RawClip(name, path, loop, times, a[:, 1:4].copy(), rots, hinge)
 
 
@@ -155,7 +155,11 @@ def _heading(r: Rotation) -> float:
     return float(np.arctan2(-f[2], f[0]))
 
 
-def _close_loop(raw: RawClip) -> tuple[list[Rotation], dict[str, np.ndarray], np.ndarray, float]:
+def _hinge_rotations(angles: np.ndarray) -> Rotation:
+    return Rotation.from_rotvec(np.outer(angles, [0.0, 0.0, 1.0]))
+
+
+def _close_loop(raw: RawClip) -> tuple[list[Rotation], np.ndarray, float]:
     """Spread the end-to-start mismatch of a cyclic clip over its cycle (linearly in time),
     so that its last frame equals its first (up to the root's travel). The root's heading
     drift is removed too, and its travel direction turned with it."""
@@ -163,19 +167,13 @@ def _close_loop(raw: RawClip) -> tuple[list[Rotation], dict[str, np.ndarray], np
     rots, worst = [], 0.0
     for cname, r in zip(CHANNEL_NAMES, raw.rotations, strict=True):
         if cname in raw.hinge:
-            rots.append(r)
+            h = raw.hinge[cname]
+            worst = max(worst, float(np.degrees(abs(h[0] - h[-1]))))
+            rots.append(_hinge_rotations(h + (h[0] - h[-1]) * s))
             continue
         residual = r[0] * r[-1].inv()  # world-side correction that maps the end onto the start
         worst = max(worst, float(np.degrees(residual.magnitude())))
-        corr = Rotation.from_rotvec(np.outer(s, residual.as_rotvec()))
-        rots.append(corr * r)
-    hinge = {}
-    for cname, h in raw.hinge.items():
-        worst = max(worst, float(np.degrees(abs(h[0] - h[-1]))))
-        hinge[cname] = h + (h[0] - h[-1]) * s
-    for i, cname in enumerate(CHANNEL_NAMES):
-        if cname in hinge:
-            rots[i] = Rotation.from_rotvec(np.outer(hinge[cname], [0.0, 0.0, 1.0]))
+        rots.append(Rotation.from_rotvec(np.outer(s, residual.as_rotvec())) * r)
     # root travel: turn each step by the root's heading correction; close the height
     dpsi = _heading(raw.rotations[0][0]) - _heading(raw.rotations[0][-1])
     dpsi = (dpsi + np.pi) % (2 * np.pi) - np.pi
@@ -183,7 +181,7 @@ def _close_loop(raw: RawClip) -> tuple[list[Rotation], dict[str, np.ndarray], np
     steps = turn.apply(np.diff(raw.root_pos, axis=0))
     pos = np.concatenate([raw.root_pos[:1], raw.root_pos[:1] + np.cumsum(steps, axis=0)])
     pos[:, 1] += (raw.root_pos[0, 1] - pos[-1, 1]) * s
-    return rots, hinge, pos, worst
+    return rots, pos, worst
 
 
 def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
@@ -194,7 +192,7 @@ def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
     duration = float(raw.times[-1])
     source_fps = (len(raw.times) - 1) / duration
     if raw.loop == "wrap":
-        rots, _, pos, worst = _close_loop(raw)
+        rots, pos, worst = _close_loop(raw)
         # an integer number of frames per cycle; the frame at the cycle's end (a duplicate of
         # frame 0) is left out
         n = max(2, int(round(duration * fps)))
