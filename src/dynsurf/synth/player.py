@@ -175,11 +175,13 @@ class Player:
                                     motion, "step")
         self._next: _Key | None = None
         self._key_time = 0  # index of self._prev on the captured clock
+        self._snapshot: tuple | None = None
         self.transitions_taken = 0
 
     def request(self, motion: str) -> None:
         """Go to `motion` through the cheapest transition; it then loops there."""
         self._check_motion(motion)
+        self._rewind_lookahead()
         self._target_node = None
         self._target = None if motion == self.current_motion and not self._queue else motion
 
@@ -187,6 +189,7 @@ class Player:
         """Go to a given graph node: route into its motion, then play on until reaching it."""
         if not 0 <= int(node) < self.graph.num_nodes:
             raise InputError(f"node {node} is not in the graph (0 .. {self.graph.num_nodes - 1})")
+        self._rewind_lookahead()
         self._target_node = int(node)
         self._target = self._motion_of(int(node))
 
@@ -399,7 +402,22 @@ class Player:
         last = self._offsets[m] + self.character.frames(m) - 1
         return self._node >= last or self._in_motion >= self.character.frames(m) - 1
 
+    def _rewind_lookahead(self) -> None:
+        """Forget a key generated ahead only as the interpolation partner of the frames shown
+        so far (output faster than capture), so a request shapes the very next output frame
+        instead of the one after it. Not while following a path (its actions fire inside key
+        generation and must not be lost)."""
+        if self._next is None or self._snapshot is None or self._follower is not None:
+            return
+        node, root, queue, in_motion, blend_motions, taken = self._snapshot
+        self._node, self._root, self._queue = node, root, queue
+        self._in_motion, self._blend_motions, self.transitions_taken = (
+            in_motion, blend_motions, taken)
+        self._next = None
+
     def _generate_key(self) -> _Key:
+        self._snapshot = (self._node, self._root.copy(), deque(self._queue), self._in_motion,
+                          getattr(self, "_blend_motions", None), self.transitions_taken)
         if self._follower is not None:
             self._steer()
             if self._action_finished():
