@@ -2,22 +2,9 @@
 
 from __future__ import annotations
 
-import socket
 from pathlib import Path
 
 import typer
-
-
-def serve_message(url: str, host: str, port: int) -> str:
-    """What to tell the user: the URL, and how to reach it from another machine."""
-    lines = [f"dynsurf viewer: open {url} in a browser (Ctrl-C to stop)"]
-    if host in ("127.0.0.1", "localhost", "::1"):
-        lines.append(
-            f"  on a remote machine? forward the port first: "
-            f"ssh -L {port}:localhost:{port} {socket.gethostname()}  then open "
-            f"http://localhost:{port}"
-        )
-    return "\n".join(lines)
 
 
 def register(app: typer.Typer) -> None:
@@ -35,7 +22,7 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Animate a character in the browser: motion buttons, blends coloured, path following."""
-        from dynsurf.view.viewer import Viewer
+        from dynsurf.view.viewer import Viewer, serve_message
         from dynsurf.view.viewer_source import open_source
 
         source = open_source(path, fps=fps)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import socket
 import sys
 import threading
 import time
@@ -38,6 +39,18 @@ from dynsurf.view.viewer_source import AnimationSource
 READOUT_PERIOD_S = 0.25  # how often the text readouts are refreshed
 CIRCLE_RADIUS = 2.0  # of the "walk in circles" path, in character heights
 CAMERA_LAG_S = 0.4  # how far behind the character the following view trails
+
+
+def serve_message(url: str, host: str, port: int) -> str:
+    """What to tell the user: the URL, and how to reach it from another machine."""
+    lines = [f"dynsurf viewer: open {url} in a browser (Ctrl-C to stop)"]
+    if host in ("127.0.0.1", "localhost", "::1"):
+        lines.append(
+            f"  on a remote machine? forward the port first: "
+            f"ssh -L {port}:localhost:{port} {socket.gethostname()}  then open "
+            f"http://localhost:{port}"
+        )
+    return "\n".join(lines)
 
 
 def _quiet() -> contextlib.AbstractContextManager[object]:

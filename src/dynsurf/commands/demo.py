@@ -1,0 +1,119 @@
+"""`dynsurf demo`: build the sample character end to end (cached) and show it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from dynsurf.demo import DEMO_SCRIPT, StageResult
+
+
+class RichReporter:
+    """One line per stage, with a progress bar while it builds."""
+
+    def __init__(self) -> None:
+        from rich.console import Console
+
+        self.console = Console()
+        self._progress: Any = None
+        self._task: Any = None
+
+    def stage_start(self, index: int, total: int, name: str, what: str) -> None:
+        from rich.progress import (
+            BarColumn,
+            Progress,
+            SpinnerColumn,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        self.console.print(f"[bold][{index}/{total}] {name}[/bold]  {what}")
+        self._progress = Progress(
+            SpinnerColumn(),
+            TextColumn("  {task.description:<28}"),
+            BarColumn(),
+            TimeElapsedColumn(),
+            console=self.console,
+            transient=True,
+        )
+        self._progress.start()
+        self._task = self._progress.add_task("checking", total=None)
+
+    def stage_progress(self, done: float, total: float, note: str = "") -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, completed=done, total=total, description=note)
+
+    def stage_end(self, result: StageResult) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+            self._progress = None
+        if result.status == "cached":
+            self.console.print(f"      [green]cached[/green]  {result.path}")
+        else:
+            self.console.print(
+                f"      [cyan]built[/cyan] in {result.seconds:.1f} s ({result.reason})  "
+                f"{result.path}"
+            )
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("demo")
+    def demo(
+        quick: bool = typer.Option(
+            False, "--quick", help="Low-resolution sample (walk, run, jump, dance_a), short "
+            "training: a minute or so."
+        ),
+        headless: bool = typer.Option(
+            False, "--headless", help="Render DIR/demo.mp4 instead of opening the viewer."
+        ),
+        out: Path = typer.Option(Path("dynsurf-demo"), "--out", help="Working directory."),
+        minutes: float = typer.Option(
+            None, "--minutes", help="Training budget in minutes (default 2; 0.5 with --quick)."
+        ),
+        codec: str = typer.Option(None, "--codec", help="Codec to train (default: dynsurf)."),
+        clips: str = typer.Option(
+            None, "--clips", help="Sample clips (default walk,run,jump,dance_a,kick,spin)."
+        ),
+        script: str = typer.Option(
+            DEMO_SCRIPT, "--script", help="With --headless: what the video shows."
+        ),
+        video_size: str = typer.Option("640x480", "--size", help="With --headless: WxH."),
+        port: int = typer.Option(8080, "--port", help="Viewer port."),
+        host: str = typer.Option("127.0.0.1", "--host", help="Viewer interface."),
+        rebuild: list[str] = typer.Option(
+            [], "--rebuild", help="Rebuild this stage (and what follows) even if cached: "
+            "dataset, model, graph, character, video. Repeatable."
+        ),
+    ) -> None:
+        """Sample a character, train, build its motion graph and bundle, then play it in the
+        browser (or render demo.mp4). Every stage is cached in --out."""
+        from dynsurf.commands.render import parse_size
+        from dynsurf.demo import DemoConfig, run_demo
+
+        reporter = RichReporter()
+        cfg = DemoConfig(
+            out=out, quick=quick, headless=headless, minutes=minutes, codec=codec,
+            clips=clips, script=script, video_size=parse_size(video_size),
+            rebuild=tuple(rebuild),
+        )
+        result = run_demo(cfg, reporter)
+        total = sum(r.seconds for r in result.stages.values())
+        reporter.console.print(f"[bold]ready[/bold] in {total:.1f} s: {result.character}")
+        if headless:
+            reporter.console.print(f"video: {result.video}")
+            return
+        from dynsurf.view.viewer import Viewer, serve_message
+        from dynsurf.view.viewer_source import open_source
+
+        viewer = Viewer(open_source(result.character), host=host, port=port,
+                        title="dynsurf demo")
+        typer.echo(serve_message(viewer.url, viewer.host, viewer.port))
+        viewer.start()
+        try:
+            viewer.wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            viewer.stop()

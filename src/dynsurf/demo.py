@@ -1,0 +1,387 @@
+"""`dynsurf demo` as a library call: sample → train → graph → bundle (→ video), cached.
+
+Layout of the demo directory (default ``./dynsurf-demo``)::
+
+    DIR/demo.json     what each stage was built from (parameters, inputs' fingerprints)
+    DIR/dataset/      the sample character's motions        (dynsurf sample)
+    DIR/model/        the trained codec and latents         (dynsurf train)
+    DIR/graph/        the motion graph                      (dynsurf graph)
+    DIR/character/    the character bundle                  (dynsurf bundle)
+    DIR/demo.mp4      with --headless: a scripted animation (dynsurf render)
+
+A stage is reused when its output is still the one recorded (same files, sizes and
+modification times), its manifest opens, its parameters are unchanged and each of its inputs is
+still the output it was built from; otherwise it is rebuilt, and so is everything after it.
+Each stage's library writes atomically and `demo.json` is rewritten after every stage, so an
+interrupted demo resumes at the stage it was in."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dynsurf.atomic import atomic_write_json
+from dynsurf.errors import FormatError, InputError
+
+FORMAT_NAME = "dynsurf.demo"
+FORMAT_VERSION = 1
+STAGES = ("dataset", "model", "graph", "character", "video")
+
+#: full demo: the four motions of the paper's figures plus two that show off transitions
+FULL_CLIPS = "walk,run,jump,dance_a,kick,spin"
+QUICK_CLIPS = "walk,run,jump,dance_a"
+DEMO_SCRIPT = "walk 3s, run 3s, jump, walk 2s, dance_a 3s, walk 2s"
+#: the graph measures similarity on this many (seeded, random) vertices: the full mesh takes
+#: minutes on two cores for the same transitions
+GRAPH_VERTICES = 2000
+
+
+@dataclass
+class DemoConfig:
+    """What the demo builds. `None` fields take the mode's default (see `resolved`)."""
+
+    out: Path = Path("dynsurf-demo")
+    quick: bool = False  # low-resolution sample, short training
+    headless: bool = False  # render DIR/demo.mp4 instead of serving the viewer
+    minutes: float | None = None  # training budget (default 2, or 0.5 with quick)
+    codec: str | None = None  # default: the registry's default codec
+    clips: str | None = None
+    seed: int = 0
+    script: str = DEMO_SCRIPT
+    video_size: tuple[int, int] = (640, 480)
+    rebuild: tuple[str, ...] = ()  # stages to rebuild even if cached
+
+    def resolved(self) -> DemoConfig:
+        from dynsurf.codec.registry import DEFAULT_CODEC
+
+        c = DemoConfig(**asdict(self))
+        c.out = Path(self.out)
+        c.minutes = self.minutes if self.minutes is not None else (0.5 if self.quick else 2.0)
+        c.codec = self.codec or DEFAULT_CODEC
+        c.clips = self.clips or (QUICK_CLIPS if self.quick else FULL_CLIPS)
+        c.video_size = tuple(self.video_size)  # type: ignore[assignment]
+        c.rebuild = tuple(self.rebuild)
+        for s in c.rebuild:
+            if s not in STAGES:
+                raise InputError(f"--rebuild {s!r}: stages are {', '.join(STAGES)}")
+        if c.minutes <= 0:
+            raise InputError(f"--minutes must be positive, got {c.minutes}")
+        return c
+
+    @property
+    def resolution(self) -> str:
+        return "low" if self.quick else "full"
+
+
+@dataclass
+class StageResult:
+    name: str
+    path: Path
+    status: str  # "built" | "cached"
+    seconds: float
+    reason: str = ""  # why it was (re)built
+
+
+@dataclass
+class DemoResult:
+    out: Path
+    stages: dict[str, StageResult] = field(default_factory=dict)
+
+    @property
+    def character(self) -> Path:
+        return self.stages["character"].path
+
+    @property
+    def video(self) -> Path | None:
+        r = self.stages.get("video")
+        return r.path if r else None
+
+
+class Reporter:
+    """Progress hooks; the default is silent. `dynsurf demo` passes a rich one."""
+
+    def stage_start(self, index: int, total: int, name: str, what: str) -> None: ...
+
+    def stage_progress(self, done: float, total: float, note: str = "") -> None: ...
+
+    def stage_end(self, result: StageResult) -> None: ...
+
+
+# ------------------------------------------------------------------ fingerprints & records
+
+
+def fingerprint(path: Path) -> str | None:
+    """Identity of a stage's output: every file's relative path, size and mtime (cheap, and
+    changes whenever anything rewrites it). None if it does not exist."""
+    if not path.exists():
+        return None
+    h = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    for p in files:
+        st = p.stat()
+        rel = p.name if p == path else str(p.relative_to(path))
+        h.update(f"{rel}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:20]
+
+
+def _read_records(out: Path) -> dict[str, Any]:
+    f = out / "demo.json"
+    if not f.is_file():
+        return {}
+    try:
+        d = json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise FormatError(f"{f}: unreadable demo record ({e}); delete it to rebuild") from e
+    if d.get("format") != FORMAT_NAME or d.get("version") != FORMAT_VERSION:
+        return {}  # another version's record: rebuild everything
+    return dict(d.get("stages", {}))
+
+
+def _write_records(out: Path, records: dict[str, Any]) -> None:
+    atomic_write_json(
+        out / "demo.json", {"format": FORMAT_NAME, "version": FORMAT_VERSION, "stages": records}
+    )
+
+
+def _check_out_dir(out: Path) -> None:
+    """Refuse to take over a non-empty directory that is not a demo directory."""
+    if out.exists() and not out.is_dir():
+        raise InputError("the demo output must be a directory", path=out)
+    if out.is_dir() and not (out / "demo.json").exists():
+        stray = [p.name for p in out.iterdir() if p.name not in STAGE_PATHS.values()]
+        if stray:
+            raise InputError(
+                f"not a dynsurf demo directory and not empty (has {', '.join(sorted(stray)[:3])}"
+                "); choose another --out",
+                path=out,
+            )
+
+
+STAGE_PATHS = {
+    "dataset": "dataset",
+    "model": "model",
+    "graph": "graph",
+    "character": "character",
+    "video": "demo.mp4",
+}
+STAGE_INPUTS = {
+    "dataset": (),
+    "model": ("dataset",),
+    "graph": ("model",),
+    "character": ("model", "graph"),
+    "video": ("character",),
+}
+
+
+# ------------------------------------------------------------------ the stages
+
+
+def _validate(name: str, path: Path) -> None:
+    """Open the output's manifest (cheaply): raises if it is not a valid artifact."""
+    if name == "dataset":
+        from dynsurf.data.dataset import Dataset
+
+        Dataset.open(path)
+    elif name == "model":
+        from dynsurf.codec.store import read_model_json
+
+        read_model_json(path)
+    elif name == "graph":
+        from dynsurf.graph.store import read_manifest
+
+        read_manifest(path)
+    elif name == "character":
+        from dynsurf.bundle import read_manifest
+
+        read_manifest(path)
+    elif not (path.is_file() and path.stat().st_size > 0):
+        raise FormatError(f"{path}: missing or empty")
+
+
+def stage_params(name: str, c: DemoConfig) -> dict[str, Any]:
+    """The parameters a stage's output depends on (besides its inputs)."""
+    if name == "dataset":
+        return {"clips": c.clips, "resolution": c.resolution, "fps": 30.0, "seed": c.seed}
+    if name == "model":
+        return {"codec": c.codec, "minutes": c.minutes, "seed": c.seed}
+    if name == "graph":
+        return {"vertices": GRAPH_VERTICES, "seed": c.seed}
+    if name == "character":
+        return {}
+    return {"script": c.script, "size": list(c.video_size)}
+
+
+def _build(name: str, c: DemoConfig, path: Path, report: Reporter) -> None:
+    out = c.out
+    if name == "dataset":
+        from dynsurf.data.sample.generate import build_sample
+
+        def posing(done: int, total: int, seq: str) -> None:
+            report.stage_progress(done, total, f"posing {seq}" if seq else "writing")
+
+        build_sample(
+            path, clips=str(c.clips), resolution=c.resolution, seed=c.seed, overwrite=True,
+            progress=posing,
+        )
+    elif name == "model":
+        from dynsurf.codec.base import FitConfig
+        from dynsurf.codec.train import train_model
+
+        t0 = time.perf_counter()
+        budget = 60.0 * float(c.minutes or 1.0)
+
+        def trained(rec: dict[str, Any]) -> None:
+            err = rec.get("val_error") or rec.get("train_error")
+            note = f"epoch {rec.get('epoch')}" + (f", error {err:.3g}" if err else "")
+            report.stage_progress(min(time.perf_counter() - t0, budget), budget, note)
+
+        train_model(
+            out / "dataset", path, codec_name=str(c.codec),
+            config=FitConfig(minutes=c.minutes, seed=c.seed), overwrite=True, progress=trained,
+        )
+    elif name == "graph":
+        from dynsurf.graph.build import GraphParams, build_graph, open_input
+        from dynsurf.graph.store import save_graph
+
+        def graphed(stage: str, done: int, total: int) -> None:
+            report.stage_progress(done, max(total, 1), stage)
+
+        src = open_input(out / "model")
+        vertices = GRAPH_VERTICES if src.num_vertices > GRAPH_VERTICES else None
+        result = build_graph(src, GraphParams(vertices=vertices, seed=c.seed), graphed)
+        save_graph(result.graph, path, overwrite=True)
+    elif name == "character":
+        from dynsurf.bundle import build_bundle
+
+        build_bundle(out / "model", out / "graph", path, overwrite=True)
+    else:
+        render_demo_video(out / "character", path, c.script, c.video_size, report)
+
+
+def render_demo_video(
+    character: Path, path: Path, script: str, size: tuple[int, int], report: Reporter
+) -> int:
+    """Render the scripted animation to `path` (mp4); returns the number of frames."""
+    from dynsurf.bundle import load_character
+    from dynsurf.synth.player import Player
+    from dynsurf.synth.script import parse_script
+    from dynsurf.view.offline import render_run, script_frames
+    from dynsurf.view.video import write_frames
+
+    ch = load_character(character)
+    actions = parse_script(script, ch.motions)
+    player = Player(ch, motion=actions[0].motion)
+    frames = list(script_frames(player, actions))
+    done = [0]
+
+    def rendered(n: int) -> None:
+        done[0] += n
+        report.stage_progress(done[0], len(frames), "rendering")
+
+    images = render_run(ch, frames, player.fps, size=size, progress=rendered)
+    return write_frames(path, images, player.fps, overwrite=True)
+
+
+STAGE_TITLES = {
+    "dataset": "sample the character",
+    "model": "train the codec",
+    "graph": "build the motion graph",
+    "character": "bundle the character",
+    "video": "render demo.mp4",
+}
+
+
+def _describe(name: str, c: DemoConfig) -> str:
+    if name == "dataset":
+        return f"{c.resolution} resolution, clips {c.clips}"
+    if name == "model":
+        return f"codec {c.codec}, budget {c.minutes:g} min"
+    if name == "video":
+        w, h = c.video_size
+        return f'{w}x{h}, script "{c.script}"'
+    if name == "graph":
+        return f"similarity on {GRAPH_VERTICES} vertices at most"
+    return ""
+
+
+def run_demo(config: DemoConfig, report: Reporter | None = None) -> DemoResult:
+    """Build (or reuse) every stage of the demo in `config.out`; returns what was done."""
+    c = config.resolved()
+    report = report or Reporter()
+    out = c.out
+    _check_out_dir(out)
+    out.mkdir(parents=True, exist_ok=True)
+    records = _read_records(out)
+    stages = [s for s in STAGES if s != "video" or c.headless]
+    result = DemoResult(out=out)
+    for i, name in enumerate(stages, start=1):
+        path = out / STAGE_PATHS[name]
+        params = stage_params(name, c)
+        inputs = {up: fingerprint(out / STAGE_PATHS[up]) for up in STAGE_INPUTS[name]}
+        detail = _describe(name, c)
+        what = STAGE_TITLES[name] + (f" ({detail})" if detail else "")
+        report.stage_start(i, len(stages), name, what)
+        t0 = time.perf_counter()
+        reason = _stale(name, path, params, inputs, records.get(name), name in c.rebuild)
+        if reason:
+            records.pop(name, None)
+            _write_records(out, records)  # forget the old output before replacing it
+            _build(name, c, path, report)
+            _validate(name, path)
+            records[name] = {
+                "params": params,
+                "inputs": inputs,
+                "output": fingerprint(path),
+                "seconds": round(time.perf_counter() - t0, 3),
+                "built_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            }
+            _write_records(out, records)
+        status = "built" if reason else "cached"
+        res = StageResult(name, path, status, time.perf_counter() - t0, reason)
+        result.stages[name] = res
+        report.stage_end(res)
+    return result
+
+
+def _stale(
+    name: str,
+    path: Path,
+    params: dict[str, Any],
+    inputs: dict[str, str | None],
+    record: dict[str, Any] | None,
+    forced: bool,
+) -> str:
+    """Why the stage must be (re)built, or "" if its output can be reused."""
+    if forced:
+        return "--rebuild"
+    if record is None:
+        return "not built yet" if not path.exists() else "no record of how it was built"
+    if record.get("params") != params:
+        changed = sorted(
+            k for k in set(params) | set(record.get("params", {}))
+            if params.get(k) != record.get("params", {}).get(k)
+        )
+        return f"parameters changed ({', '.join(changed)})"
+    if record.get("inputs") != inputs:
+        return "its input changed"
+    if record.get("output") != fingerprint(path):
+        return "its output was modified or removed"
+    try:
+        _validate(name, path)
+    except Exception as e:  # noqa: BLE001 - any failure to open means rebuild
+        return f"its output does not open ({e})"
+    return ""
+
+
+def stage_summary(result: DemoResult) -> list[tuple[str, str, str, str]]:
+    """(stage, status, seconds, path) rows for a table."""
+    return [
+        (r.name, r.status + (f" ({r.reason})" if r.reason else ""), f"{r.seconds:.1f}",
+         str(r.path))
+        for r in result.stages.values()
+    ]
+

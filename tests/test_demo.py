@@ -1,0 +1,107 @@
+"""`dynsurf demo --quick --headless`: every stage for real (sample, default codec, graph,
+bundle, video), at the smallest honest settings: a 6-second training budget and a tiny video."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from dynsurf.demo import DemoConfig, run_demo
+from dynsurf.errors import InputError
+
+SCRIPT = "walk 1s, run 1s, jump 10f"
+SIZE = (96, 72)
+
+
+def quick_config(out: Path) -> DemoConfig:
+    return DemoConfig(out=out, quick=True, headless=True, minutes=0.1, script=SCRIPT,
+                      video_size=SIZE)
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, str]]:
+    out = tmp_path_factory.mktemp("demo") / "dynsurf-demo"
+    result = run_demo(quick_config(out))
+    return out, {n: r.status for n, r in result.stages.items()}
+
+
+def test_first_run_builds_every_stage_in_the_documented_layout(demo_dir) -> None:
+    import imageio.v2 as iio2
+
+    from dynsurf.bundle import load_character
+    from dynsurf.codec.registry import DEFAULT_CODEC
+    from dynsurf.codec.store import read_model_json
+
+    out, statuses = demo_dir
+    assert statuses == dict.fromkeys(("dataset", "model", "graph", "character", "video"), "built")
+    for d in ("dataset", "model", "graph", "character"):
+        assert (out / d).is_dir()
+    ch = load_character(out / "character")
+    assert {"walk", "run", "jump", "dance_a"} <= set(ch.motions)
+    assert read_model_json(out / "model")["codec"]["name"] == DEFAULT_CODEC
+    reader = iio2.get_reader(out / "demo.mp4")
+    try:
+        frame = reader.get_data(0)
+        n = reader.count_frames()
+    finally:
+        reader.close()
+    assert frame.shape[:2] == (SIZE[1], SIZE[0])
+    assert n >= 2 * 30  # walk 1 s + run 1 s at 30 fps, then the jump
+    rec = json.loads((out / "demo.json").read_text())
+    assert rec["stages"]["model"]["params"]["minutes"] == 0.1
+
+
+def test_second_run_reuses_everything_in_seconds(demo_dir) -> None:
+    out, _ = demo_dir
+    t = time.perf_counter()
+    result = run_demo(quick_config(out))
+    elapsed = time.perf_counter() - t
+    assert {r.status for r in result.stages.values()} == {"cached"}
+    assert elapsed < 5.0
+
+
+def test_the_cli_reuses_the_cache(demo_dir) -> None:
+    out, _ = demo_dir
+    r = subprocess.run(
+        [sys.executable, "-m", "dynsurf.cli", "demo", "--quick", "--headless", "--out", str(out),
+         "--minutes", "0.1", "--script", SCRIPT, "--size", f"{SIZE[0]}x{SIZE[1]}"],
+        capture_output=True, text=True, timeout=120, env=dict(os.environ, COLUMNS="200"),
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count("cached") == 5, r.stdout
+    assert "demo.mp4" in r.stdout
+
+
+def test_a_changed_stage_rebuilds_it_and_what_depends_on_it(demo_dir) -> None:
+    out, _ = demo_dir
+    # someone rewrites the graph (same content, new file): the graph is no longer the one
+    # recorded, so it is rebuilt, and so are the bundle and the video made from it
+    manifest = out / "graph" / "graph.json"
+    manifest.write_text(manifest.read_text())
+    result = run_demo(quick_config(out))
+    status = {n: r.status for n, r in result.stages.items()}
+    assert status == {"dataset": "cached", "model": "cached", "graph": "built",
+                      "character": "built", "video": "built"}
+    assert "modified" in result.stages["graph"].reason
+    assert result.stages["character"].reason == "its input changed"
+    # a new parameter for the last stage rebuilds only that stage
+    cfg = quick_config(out)
+    cfg.script = "walk 1s"
+    again = run_demo(cfg)
+    assert [n for n, r in again.stages.items() if r.status == "built"] == ["video"]
+    assert "script" in again.stages["video"].reason
+
+
+def test_refuses_a_directory_that_is_not_a_demo(tmp_path: Path) -> None:
+    (tmp_path / "thesis.tex").write_text("precious")
+    with pytest.raises(InputError, match="not a dynsurf demo directory"):
+        run_demo(quick_config(tmp_path))
+    assert (tmp_path / "thesis.tex").read_text() == "precious"
+    with pytest.raises(InputError, match="--rebuild"):
+        run_demo(DemoConfig(out=tmp_path / "new", rebuild=("everything",)))
