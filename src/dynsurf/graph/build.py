@@ -37,6 +37,7 @@ class GraphParams:
     seed: int = 0
     cyclic_factor: float = 2.0
     radius: int | None = None  # candidate neighbourhood in frames; None: max(2, b_min // 2)
+    row_stride: int | None = None  # best target per clip of every k-th frame (0: off)
     max_cost: float | None = None  # drop transitions whose C_d / C_l exceeds this
     exhaustive: bool = False  # DTW at every pair (small inputs only: for measuring)
 
@@ -261,7 +262,8 @@ def build_graph(
     if params.exhaustive:
         cu, cv = exhaustive_pairs(ix.seq_id, ix.seq_start, ix.seq_end, b_min)
     else:
-        cu, cv = candidate_pairs(S, ix.seq_id, ix.seq_start, ix.seq_end, b_min, radius)
+        cu, cv = candidate_pairs(S, ix.seq_id, ix.seq_start, ix.seq_end, b_min, radius,
+                                 params.row_stride)
     timings["candidates_s"] = time.perf_counter() - t
     t = time.perf_counter()
     res = best_transitions(S, cu, cv, ix.seq_start, ix.seq_end, alpha, (b_min, b_max),
@@ -339,8 +341,11 @@ def build_graph(
             "velocity": "backward difference; first frame copies the second's",
         },
         "candidates": {
-            "rule": "exhaustive" if params.exhaustive else "local minima of diagonal cost",
+            "rule": "exhaustive" if params.exhaustive else (
+                "local minima of diagonal window cost"
+                + ("" if params.row_stride == 0 else " + best target per clip per frame row")),
             "radius": radius,
+            "row_stride": radius if params.row_stride is None else params.row_stride,
             "evaluated": int(len(cu)),
             "finite": int(np.isfinite(res.cost).sum()),
             "kept": int(len(tu)),

@@ -40,9 +40,12 @@ def diagonal_window_cost(
 
 def candidate_pairs(
     S: np.ndarray, seq_id: np.ndarray, seq_start: np.ndarray, seq_end: np.ndarray,
-    b0: int, radius: int,
+    b0: int, radius: int, row_stride: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(u, v) arrays of candidate transitions: local minima of M, playback pairs excluded."""
+    """(u, v) arrays of candidate transitions, playback pairs excluded: the local minima of
+    M, plus -- unless `row_stride` is 0 -- for every `row_stride`-th source frame its best
+    target in each sequence (so that a route can leave soon from anywhere; default stride
+    `radius`)."""
     M = diagonal_window_cost(S, seq_id, seq_start, seq_end, b0)
     for a in np.unique(seq_start):  # playback pairs inside each sequence
         b = int(seq_end[a]) + 1
@@ -54,6 +57,19 @@ def candidate_pairs(
     M[~finite] = big  # in place: keeps peak memory at a few F x F arrays
     lm = minimum_filter(M, size=2 * radius + 1, mode="nearest")
     u, v = np.nonzero(finite & (lm >= M))
+    del lm
+    stride = radius if row_stride is None else row_stride
+    if stride > 0:
+        rows = np.arange(0, M.shape[0], stride)
+        ru, rv = [u], [v]
+        for a in np.unique(seq_start):
+            b = int(seq_end[a]) + 1
+            best = np.argmin(M[rows, a:b], axis=1)
+            ok = finite[rows, a + best]
+            ru.append(rows[ok])
+            rv.append(a + best[ok])
+        key = np.unique(np.concatenate(ru).astype(np.int64) * M.shape[0] + np.concatenate(rv))
+        u, v = key // M.shape[0], key % M.shape[0]
     return u.astype(np.int64), v.astype(np.int64)
 
 
