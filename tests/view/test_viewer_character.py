@@ -1,0 +1,66 @@
+"""The viewer driving a real character's Player, in a real headless Chromium."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dynsurf.view.viewer import Viewer
+from dynsurf.view.viewer_source import PlayerSource, open_source
+from tests.view.conftest import (
+    free_port,
+    nearest_palette_colour,
+    open_viewer_page,
+    scene_pixels,
+    wait_until,
+)
+
+
+def test_character_in_the_browser(browser, small_character: Path) -> None:
+    source = open_source(small_character)
+    assert isinstance(source, PlayerSource)
+    assert source.motions == ["walk", "run", "jump", "dance_a"]
+    with Viewer(source, port=free_port()) as v:
+        page = open_viewer_page(browser, v.url)
+        other = None
+        try:
+            # drawn, in the walk colour
+            def mostly(motion: str) -> bool:
+                c = nearest_palette_colour(scene_pixels(page), v.colours)
+                rest = max(n for m, n in c.items() if m != motion)
+                return c[motion] > 400 and c[motion] > 4 * max(rest, 1)
+
+            wait_until(lambda: mostly("walk"), 20, "walk drawn in its colour", v)
+
+            # a motion button: the Player blends into run; colours mix by the blend weight
+            shown_before = len(v.history)
+            page.get_by_role("button", name="run", exact=True).click()
+            wait_until(lambda: v.current_motion == "run", 10, "the Player to reach run", v)
+            page.get_by_text("Motion: run").first.wait_for(timeout=10_000)
+            blends = [h for h in list(v.history)[shown_before:] if h[0] == "blend"]
+            assert blends, "the switch to run played no blend frames"
+            walk, run = v.colours["walk"], v.colours["run"]
+            for _state, src, tgt, w, colour in blends:
+                if (src, tgt) == ("walk", "run"):
+                    np.testing.assert_allclose(colour, (1 - w) * walk + w * run, atol=1.0)
+            wait_until(lambda: mostly("run") or v.current_motion != "run", 10, "run's colour", v)
+
+            # every browser sees the one shared character
+            other = open_viewer_page(browser, v.url)
+            other.get_by_text(f"Motion: {v.current_motion}").first.wait_for(timeout=10_000)
+
+            # path mode: round and round a circle, in walk
+            page.get_by_role("button", name="Walk in circles").click()
+            wait_until(lambda: source.following, 10, "the Player to follow the circle", v)
+            page.get_by_role("button", name="Stop circling").wait_for(timeout=10_000)
+            start = source.player.position.copy()
+            time.sleep(1.5)
+            assert np.linalg.norm(source.player.position - start) > 0.3  # it travels
+            assert v.stats.fps > 20, v.stats
+            assert v.error is None
+        finally:
+            page.close()
+            if other is not None:
+                other.close()
