@@ -141,3 +141,17 @@ def test_sixty_fps_interpolates_midpoints(character):
             pos = (a.position + b.position) / 2
             assert np.allclose(f60[2 * k + 1].vertices, mid + pos.astype(np.float32), atol=1e-4)
             assert np.isclose(f60[2 * k + 1].time, (2 * k + 1) / 60)
+
+
+def test_request_at_sixty_fps_shapes_the_very_next_frame(character):
+    g = character.graph
+    p = Player(character, fps=60, motion="walk")
+    for _ in range(6):  # the 6th frame (t = 2.5 captured frames) was interpolated towards a
+        p.step()        # look-ahead key, which the request must not let through
+    p.request("dance_a")
+    route = g.transition(p._node, "dance_a")
+    f = p.step()
+    if route[0].kind == "step":
+        assert f.state == "play" and f.node == route[0].dst
+    else:
+        assert f.state == "blend" and f.target_motion == "dance_a"

@@ -80,8 +80,7 @@ def register(app: typer.Typer) -> None:
             raise InputError("give -o OUTPUT (video, image or frames folder) and/or --export")
         if output is not None:
             output_kind(output)  # refuse an unknown output type before any work
-        modes = sum(x is not None for x in (script if not path else None, path, interpolate))
-        if modes == 0:
+        if not (script or path or interpolate):
             raise InputError("nothing to render: give --script, --path or --interpolate")
         if interpolate is not None and (script or path):
             raise InputError("--interpolate makes a still strip; it does not combine with "
@@ -109,7 +108,7 @@ def register(app: typer.Typer) -> None:
             if action:
                 raise InputError("--action needs --path (use the script for timed actions)")
             gen = script_frames(player, actions)
-        frames = list(tqdm(gen, desc="synthesise", unit="frame", leave=False))
+        frames = list(tqdm(gen, desc="synthesise", unit="frame", leave=False, mininterval=0.5))
         if not frames:
             raise InputError("the script produced no frames")
         if export is not None:
@@ -129,7 +128,8 @@ def register(app: typer.Typer) -> None:
             )
             typer.echo(f"exported {len(frames)} frames to {written[0]}")
         if output is not None:
-            with tqdm(total=len(frames), desc="render", unit="frame", leave=False) as bar:
+            with tqdm(total=len(frames), desc="render", unit="frame", leave=False,
+                      mininterval=0.5) as bar:
                 images = render_run(ch, frames, out_fps, size=(w, h), progress=bar.update)
                 if output_kind(output) == "png":
                     write_image(output, next(iter(images)), overwrite=overwrite)
