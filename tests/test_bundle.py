@@ -43,7 +43,8 @@ def test_info_breaks_the_size_down(sample_character):
     s = d["sizes"]
     parts = ("decoder_bytes", "latent_bytes", "graph_bytes", "faces_bytes", "root_bytes")
     assert all(s[k] > 0 for k in parts)
-    assert s["total_bytes"] == sum(s[k] for k in parts)
+    assert s["total_bytes"] == sum(s[k] for k in parts) + s["encoder_bytes"]
+    assert s["encoder_bytes"] == 0  # PCA has no encoder weights
     assert s["latent_bytes"] >= d["frames"] * d["latent_dim"] * 4
     from dynsurf.cli import app
 

@@ -50,7 +50,10 @@ def _sha256(path: Path) -> str:
 
 
 def _role(rel: str) -> str:
-    return _ROLES.get(rel.split("/", 1)[0], "other")
+    head, _, rest = rel.partition("/")
+    if head == "codec" and rest.startswith("encoder"):
+        return "encoder"  # shipped only because the codec's `load` wants it; not decoder size
+    return _ROLES.get(head, "other")
 
 
 def _dir_bytes(path: Path) -> int:
@@ -157,12 +160,14 @@ def check_graph_matches(model: Any, graph: Any, graph_path: Path) -> None:
         )
 
 
-def _save_decoder(codec: Any, directory: Path) -> None:
-    """Write only what decoding needs when the codec can; otherwise its full save."""
+def _write_decoder(codec: Any, model_codec_dir: Path, directory: Path) -> None:
+    """Only what decoding needs when the codec can write that (`save_decoder`); otherwise the
+    model's codec files verbatim (byte-identical; an `encoder*` file among them is accounted
+    separately from the decoder)."""
     if hasattr(codec, "save_decoder"):
         codec.save_decoder(directory)
     else:
-        codec.save(directory)
+        shutil.copytree(model_codec_dir, directory, dirs_exist_ok=True)
 
 
 def build_bundle(
@@ -184,7 +189,7 @@ def build_bundle(
     codec_cls = get_codec_class(model.codec_name)
     with atomic_dir(out, overwrite=overwrite) as tmp:
         (tmp / "codec").mkdir()
-        _save_decoder(model.codec, tmp / "codec")
+        _write_decoder(model.codec, model_path / "codec", tmp / "codec")
         np.savez(tmp / "latents.npz", **{n: model.latents[n].astype(np.float32) for n in names})
         np.savez(tmp / "roots.npz", **{n: model.roots[n].astype(np.float32) for n in names})
         np.save(tmp / "faces.npy", np.ascontiguousarray(model.faces, np.int32))
@@ -204,7 +209,6 @@ def build_bundle(
         by_role: dict[str, int] = {}
         for f in files.values():
             by_role[f["role"]] = by_role.get(f["role"], 0) + f["bytes"]
-        model_codec_bytes = _dir_bytes(model_path / "codec")
         sizes = {
             "decoder_bytes": by_role.get("decoder", 0),
             "decoder_parameter_bytes": int(model.codec.nbytes()),
@@ -212,9 +216,12 @@ def build_bundle(
             "graph_bytes": by_role.get("graph", 0),
             "faces_bytes": by_role.get("faces", 0),
             "root_bytes": by_role.get("roots", 0),
-            "encoder_bytes_excluded": max(0, model_codec_bytes - by_role.get("decoder", 0)),
+            "encoder_bytes": by_role.get("encoder", 0),
         }
         sizes["total_bytes"] = sum(f["bytes"] for f in files.values())
+        sizes["encoder_bytes_not_shipped"] = max(
+            0, _dir_bytes(model_path / "codec") - by_role.get("decoder", 0)
+            - by_role.get("encoder", 0))
         mj = model.meta
         manifest = {
             "format": CHARACTER_FORMAT,
@@ -365,7 +372,8 @@ def describe(path: str | Path) -> dict[str, Any]:
             "root_bytes": s.get("root_bytes"),
             "total_bytes": s.get("total_bytes"),
             "decoder_parameter_bytes": s.get("decoder_parameter_bytes"),
-            "encoder_bytes_excluded": s.get("encoder_bytes_excluded"),
+            "encoder_bytes": s.get("encoder_bytes"),
+            "encoder_bytes_not_shipped": s.get("encoder_bytes_not_shipped"),
         },
         "size_on_disk_bytes": _dir_bytes(path),
     }

@@ -27,4 +27,6 @@ def register(app: typer.Typer) -> None:
             f"{s['total_bytes'] / mb:.2f} MB (decoder {s['decoder_bytes'] / mb:.2f}, latents "
             f"{s['latent_bytes'] / mb:.3f}, graph {s['graph_bytes'] / mb:.3f}, faces "
             f"{s['faces_bytes'] / mb:.3f}, roots {s['root_bytes'] / mb:.3f} MB)"
+            + (f"; the codec also needs its encoder file to load ({s['encoder_bytes'] / mb:.2f}"
+               " MB, not counted as decoder)" if s.get("encoder_bytes") else "")
         )
