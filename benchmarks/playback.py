@@ -65,7 +65,7 @@ def run(ch, fps: float, seconds: float) -> dict:
             k += 1
             p.request(target)
             # the newest key already generated is where the route starts
-            route = ch.graph.transition(p._node, target)
+            route = ch.graph.transition(p.node, target)
             pending = [0, target, route[0] if route else None, False]
         t0 = time.perf_counter()
         f = p.step()

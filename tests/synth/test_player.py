@@ -149,9 +149,22 @@ def test_request_at_sixty_fps_shapes_the_very_next_frame(character):
     for _ in range(6):  # the 6th frame (t = 2.5 captured frames) was interpolated towards a
         p.step()        # look-ahead key, which the request must not let through
     p.request("dance_a")
-    route = g.transition(p._node, "dance_a")
+    route = g.transition(p.node, "dance_a")
     f = p.step()
     if route[0].kind == "step":
         assert f.state == "play" and f.node == route[0].dst
     else:
         assert f.state == "blend" and f.target_motion == "dance_a"
+
+
+def test_request_frame_reaches_that_node(character):
+    target = character.frame_offsets()["jump"] + 30
+    p = Player(character, motion="walk")
+    p.step()
+    p.request_frame(target)
+    nodes = [p.step().node for _ in range(200)]
+    assert target in nodes
+    after = nodes[nodes.index(target):]
+    assert all(character.graph.motion_of(n) == "jump" for n in after[:5])
+    with pytest.raises(InputError, match="not in the graph"):
+        p.request_frame(10_000)

@@ -128,6 +128,22 @@ class Player:
         return list(self._motions)
 
     @property
+    def node(self) -> int:
+        """Graph node of the newest key (where routing continues from)."""
+        return int(self._node)
+
+    def speed(self, motion: str) -> float:
+        """Mean horizontal root speed of a motion, units per second."""
+        return self._travel[motion] / max(1, self.character.frames(motion) - 1) * self.source_fps
+
+    def path_seconds(self) -> float | None:
+        """Expected time to cover the path being followed at its motion's speed."""
+        if self._follower is None:
+            return None
+        m = self._follow_motion or self.current_motion
+        return self._follower.path.length / max(self.speed(m), 1e-9)
+
+    @property
     def current_motion(self) -> str:
         return self._motion_of(self._node)
 

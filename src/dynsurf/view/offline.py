@@ -42,7 +42,7 @@ def clip_played(player: Player, motion: str) -> bool:
         return False
     ch = player.character
     last = ch.frame_offsets()[motion] + ch.frames(motion) - 1
-    return player.frames_in_motion >= ch.frames(motion) - 1 or player._node >= last
+    return player.frames_in_motion >= ch.frames(motion) - 1 or player.node >= last
 
 
 def script_frames(player: Player, actions: Sequence[Action]) -> Iterator[PlayerFrame]:
@@ -75,12 +75,7 @@ def path_frames(player: Player, points: np.ndarray, actions: Sequence[tuple[floa
                 ) -> Iterator[PlayerFrame]:
     """Follow a ground polyline until its end (or a time cap well beyond the expected time)."""
     player.follow(points, actions, motion=motion)
-    f = player._follower
-    assert f is not None
-    ch = player.character
-    m = player._follow_motion or player.current_motion
-    speed = player._travel[m] / max(1, ch.frames(m) - 1) * player.source_fps
-    limit = max_seconds or (3.0 * f.path.length / max(speed, 1e-9) + 10.0)
+    limit = max_seconds or (3.0 * (player.path_seconds() or 0.0) + 10.0)
     for _ in range(int(limit * player.fps)):
         yield player.step()
         if player.path_done:
