@@ -166,4 +166,16 @@ def test_weight_quantisation_sums_to_one_exactly():
 def test_auto_bones_grows_with_size_within_bounds():
     sizes = [100, 3030, 9971, 13718, 200_000]
     ks = [auto_bones(n) for n in sizes]
-    assert ks == sorted(ks) and ks[0] <= 100 // 8 and 16 <= ks[1] and ks[-1] == 64
+    assert ks == sorted(ks) and ks[0] <= 100 // 8 and ks[1] >= 16 and ks[-1] == 64
+
+
+def test_tiny_capture_fits_and_round_trips(pdance, tmp_path):
+    """Few frames and few vertices (real ones): automatic bones and latent stay valid."""
+    train, _, _, faces = pdance
+    small = np.ascontiguousarray(train[:3, :60])
+    c = DynsurfCodec.fit(small, None, faces, FitConfig(latent_dim=128, epochs=2))
+    assert c.num_vertices == 60 and 1 <= c.latent_dim <= 2 and c.num_bones <= 60 // 8
+    rec = c.decode(c.encode(small))
+    assert _mean_err(rec, small) < 0.5 * _mean_err(small, small.mean(0)[None])
+    c.save(tmp_path)
+    np.testing.assert_array_equal(DynsurfCodec.load(tmp_path).decode(c.encode(small)), rec)

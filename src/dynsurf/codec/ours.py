@@ -202,10 +202,13 @@ class DynsurfCodec(Codec):
                 if val is not None:
                     val_err = float(skin_error(skin, val, solve_bones(skin, val)).mean())
                 monitored = train_err if val_err is None else val_err
+                # errors of the skin with per-frame free bones (the floor the latent then
+                # approaches); the codec's own errors come with the final record
                 rec = {
                     "epoch": done, "epochs": sweeps,
                     "elapsed_s": elapsed0 + time.monotonic() - t0,
-                    "train_error": train_err, "val_error": val_err, "stage": "skin",
+                    "train_error": train_err, "val_error": None, "skin_val_error": val_err,
+                    "stage": "skin",
                 }
                 history.append(rec)
                 gain = (best_err - monitored) / best_err if math.isfinite(best_err) else 1.0

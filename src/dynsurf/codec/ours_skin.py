@@ -17,6 +17,7 @@ Arrays over frames are processed in blocks so memory stays bounded for long capt
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,7 +77,9 @@ def init_skin(frames: np.ndarray, num_bones: int, joints: int, seed: int) -> Ski
     T, N, _ = frames.shape
     step = max(1, T // 64)
     feat = np.asarray(frames[::step], np.float64).transpose(1, 0, 2).reshape(N, -1)
-    _, labels = kmeans2(feat, num_bones, minit="++", seed=np.random.default_rng(seed), iter=20)
+    with warnings.catch_warnings():  # an empty cluster just leaves a bone unused
+        warnings.simplefilter("ignore")
+        _, labels = kmeans2(feat, num_bones, minit="++", seed=np.random.default_rng(seed), iter=20)
     rest = np.asarray(frames, np.float64).mean(axis=0)
     index = np.repeat(labels[:, None], joints, axis=1)
     # the spare slots point at other bones with zero weight so that indices stay distinct
