@@ -80,6 +80,8 @@ def run_build(dataset: Path, out: Path) -> dict:
         lat_ne.append(time.perf_counter() - a)
     lat, lat_ne = np.array(lat) * 1e6, np.array(lat_ne) * 1e6
     st = r.stats
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before the check below
+    kernel_check = _kernel_check(src, r)
     return {
         "frames": g.num_nodes,
         "motions": len(g.motions),
@@ -87,7 +89,7 @@ def run_build(dataset: Path, out: Path) -> dict:
         "similarity_vertices": st["similarity"]["vertices"],
         "wall_s": wall,
         "timings": st["timings"],
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "peak_rss_mb": peak,
         "candidates": st["candidates"],
         "edges_before": st["edges_before"],
         "edges_after": st["edges_after"],
@@ -99,7 +101,26 @@ def run_build(dataset: Path, out: Path) -> dict:
                           "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
         "next_edge_us": {"mean": float(lat_ne.mean()), "p99": float(np.percentile(lat_ne, 99))},
         "graph_bytes": sum(p.stat().st_size for p in out.iterdir()),
+        "kernel": kernel_check,
     }
+
+
+def _kernel_check(src, r) -> dict:
+    """Which similarity kernel the build used; for the fused one, its agreement with the
+    eager kernel on 96 random frames (raw values, max relative difference)."""
+    from dynsurf.graph.similarity import _use_compiled, motion_features, raw_similarity
+
+    F, K = r.graph.num_nodes, src.num_vertices
+    if not _use_compiled(F, K):
+        return {"kernel": "eager"}
+    feats = motion_features(src.sequences())
+    idx = np.sort(np.random.default_rng(1).choice(F, 96, replace=False))
+    eager = raw_similarity(np.ascontiguousarray(feats[:, idx]), compiled=False)
+    lo, hi = r.stats["similarity"]["raw_min"], r.stats["similarity"]["raw_max"]
+    fused = r.similarity[np.ix_(idx, idx)].astype(np.float64) * (hi - lo) + lo
+    off = ~np.eye(len(idx), dtype=bool)
+    rel = np.abs(fused[off] - eager[off]) / np.abs(eager[off])
+    return {"kernel": "fused", "max_rel_diff_vs_eager": float(rel.max())}
 
 
 def optimality(n_clips: int = 6) -> dict:
@@ -123,7 +144,7 @@ def optimality(n_clips: int = 6) -> dict:
         ex = build_graph(src, GraphParams(exhaustive=True))
         ex_s = time.perf_counter() - t
         rows = []
-        for radius, stride in ((1, 0), (5, 0), (10, 0), (5, None), (5, 1)):
+        for radius, stride in ((1, 0), (5, 0), (10, 0), (5, 5), (5, 2), (5, 1)):
             t = time.perf_counter()
             ca = build_graph(src, GraphParams(radius=radius, row_stride=stride))
             ca_s = time.perf_counter() - t

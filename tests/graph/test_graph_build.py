@@ -154,3 +154,27 @@ def test_not_a_model_or_dataset(tmp_path):
 
     with pytest.raises(FormatError, match="not a dynsurf model or dataset"):
         open_input(tmp_path)
+
+
+def test_stranded_motions_are_reported(low_res_sample, tmp_path):
+    """With a cost bound nothing passes, the (cyclic) clips only loop: every motion is
+    unreachable from the others, and the build says so, and why."""
+    from typer.testing import CliRunner
+
+    from dynsurf.cli import app
+    from dynsurf.graph.motion_graph import UnreachableError
+    from dynsurf.graph.store import describe, save_graph
+
+    r = build_graph(open_input(low_res_sample), GraphParams(max_cost=1e-9))
+    rep = r.stats["reachability"]
+    assert not rep["all_reachable"]
+    walk = next(p for p in rep["problems"] if p["motion"] == "walk" and "unreachable_from" in p)
+    assert set(walk["unreachable_from"]) == {"run", "jump", "dance_a"}
+    assert "cost bound" in walk["why"]
+    with pytest.raises(UnreachableError, match="'run' cannot be reached"):
+        r.graph.transition(0, "run")
+    out = save_graph(r.graph, tmp_path / "g")
+    assert any("walk" in w and "cannot be reached" in w for w in describe(out)["warnings"])
+    res = CliRunner().invoke(app, ["graph", str(low_res_sample), "-o", str(tmp_path / "g2"),
+                                   "--max-cost", "1e-9"])
+    assert res.exit_code == 0 and "warning: motion 'walk'" in res.output

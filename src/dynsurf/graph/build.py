@@ -37,7 +37,8 @@ class GraphParams:
     seed: int = 0
     cyclic_factor: float = 2.0
     radius: int | None = None  # candidate neighbourhood in frames; None: max(2, b_min // 2)
-    row_stride: int | None = None  # best target per clip of every k-th frame (0: off)
+    row_stride: int | None = None  # best target per clip of every k-th frame (0: off);
+    # None: max(1, radius // 2)
     max_cost: float | None = None  # drop transitions whose C_d / C_l exceeds this
     exhaustive: bool = False  # DTW at every pair (small inputs only: for measuring)
 
@@ -259,11 +260,12 @@ def build_graph(
     # 2. candidate transitions and their DTW (Sec 4.4)
     t = time.perf_counter()
     radius = params.radius if params.radius is not None else max(2, b_min // 2)
+    row_stride = params.row_stride if params.row_stride is not None else max(1, radius // 2)
     if params.exhaustive:
         cu, cv = exhaustive_pairs(ix.seq_id, ix.seq_start, ix.seq_end, b_min)
     else:
         cu, cv = candidate_pairs(S, ix.seq_id, ix.seq_start, ix.seq_end, b_min, radius,
-                                 params.row_stride)
+                                 row_stride)
     timings["candidates_s"] = time.perf_counter() - t
     t = time.perf_counter()
     res = best_transitions(S, cu, cv, ix.seq_start, ix.seq_end, alpha, (b_min, b_max),
@@ -345,7 +347,7 @@ def build_graph(
                 "local minima of diagonal window cost"
                 + ("" if params.row_stride == 0 else " + best target per clip per frame row")),
             "radius": radius,
-            "row_stride": radius if params.row_stride is None else params.row_stride,
+            "row_stride": row_stride,
             "evaluated": int(len(cu)),
             "finite": int(np.isfinite(res.cost).sum()),
             "kept": int(len(tu)),
@@ -388,10 +390,13 @@ def _best_exit(
     tr: DTWResult, alpha: float, b_min: int, b_max: int,
     loop: DTWResult | None, pair: tuple[int, int] | None,
 ) -> tuple[tuple[int, int], DTWResult] | None:
-    """Cheapest transition leaving the tail (last b_max frames) of a non-cyclic clip, among the
+    """Cheapest transition leaving the tail of a non-cyclic clip, among the
     evaluated candidates, the (rejected) loop, and the best diagonal match of each tail frame
     in every other clip."""
-    lo = max(start, end - b_max + 1)
+    # the tail: the last third, or the last b_max frames if shorter, and at least the last
+    # frame able to start a window -- a short clip still plays most of itself before it exits
+    lo = min(max(start + (2 * (end - start + 1)) // 3, end - b_max + 1), end - b_min + 1)
+    lo = max(lo, start)
     from_tail = np.nonzero((tu >= lo) & (tu <= end))[0]
     best: tuple[float, tuple[int, int], DTWResult] | None = None
     if len(from_tail):

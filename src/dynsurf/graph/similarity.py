@@ -108,20 +108,16 @@ def _eager_tile(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return out
 
 
-_compiled: Callable | None = None
-
-
-def _compiled_tile() -> Callable | None:
-    global _compiled
-    if _compiled is None:
-        try:
-            fn = torch.compile(_tile_sum, dynamic=False)
-            probe = torch.zeros(6, COMPILED_TILE, 8)
-            fn(probe, probe)
-            _compiled = fn
-        except Exception:  # no C++ toolchain, unsupported platform: fall back to eager
-            _compiled = False  # type: ignore[assignment]
-    return _compiled or None
+def _compiled_tile(K: int) -> Callable | None:
+    """The fused kernel for K vertices, compiled now (one shape: a probe call on a full tile
+    compiles it); None when compilation is not possible here (no C++ toolchain...)."""
+    try:
+        fn = torch.compile(_tile_sum, dynamic=False)
+        probe = torch.zeros(6, COMPILED_TILE, K)
+        fn(probe, probe)
+        return fn
+    except Exception:  # fall back to the eager kernel
+        return None
 
 
 def _use_compiled(F: int, K: int) -> bool:
@@ -138,7 +134,7 @@ def raw_similarity(
     _, F, K = features.shape
     if compiled is None:
         compiled = _use_compiled(F, K)
-    fn = _compiled_tile() if compiled else None
+    fn = _compiled_tile(K) if compiled else None
     B = COMPILED_TILE if fn is not None else EAGER_TILE
     feat = torch.from_numpy(np.ascontiguousarray(features))  # shared memory, no copy
     nb = -(-F // B)
