@@ -67,6 +67,13 @@ def test_cli_render_writes_video_and_export_reads_back(sample_character, tmp_pat
     assert v.shape == (45, ch.num_vertices, 3) and np.array_equal(f, ch.faces)
     # world coordinates: the character has travelled
     assert np.linalg.norm(v[-1].mean(axis=0) - v[0].mean(axis=0)) > 0.3
+    folder = tmp_path / "meshes_obj"
+    res = CliRunner().invoke(app, ["render", str(sample_character), "--path", "0,0; 2,0",
+                                   "--motion", "walk", "--export", str(folder)])
+    assert res.exit_code == 0, res.output
+    v2, _, names = read_sequence(folder)
+    assert len(names) == len(v2) > 10 and names[0].endswith(".obj")
+    assert np.linalg.norm(v2[-1].mean(axis=0)[[0, 2]] - v2[0].mean(axis=0)[[0, 2]]) > 1.0
     res = CliRunner().invoke(app, ["render", str(sample_character), "--script", "fly 2s",
                                    "-o", str(tmp_path / "x.gif")])
     assert res.exit_code != 0 and isinstance(res.exception, InputError)

@@ -123,7 +123,8 @@ def register(app: typer.Typer) -> None:
                     fmt = tag
             written = write_sequence(
                 export, np.stack([f.vertices for f in frames]), ch.faces, fmt, fps=out_fps,
-                name=ch.meta.get("name") or "character", up_axis=ch.up_axis, units=ch.units,
+                name=Path(ch.meta.get("name") or "character").stem, up_axis=ch.up_axis,
+                units=ch.units,
                 overwrite=overwrite,
             )
             typer.echo(f"exported {len(frames)} frames to {written[0]}")
