@@ -22,6 +22,7 @@ import numpy as np
 
 # back-pointer codes
 _START, _UP, _LEFT, _DIAG = 0, 1, 2, 3
+_I8 = [np.int8(k) for k in range(4)]
 
 
 @dataclass
@@ -44,52 +45,71 @@ class DTWResult:
         return self.warp_u[a:b], self.warp_v[a:b]
 
 
+def _padded(S: np.ndarray, Bu: int, Bv: int) -> np.ndarray:
+    """S with Bu - 1 rows below and Bv - 1 columns to the left (inf), so that every window
+    [u, u + Bu) x (v - Bv, v] is a plain block."""
+    F = S.shape[0]
+    out = np.full((F + Bu - 1, F + Bv - 1), np.inf, np.float32)
+    out[:F, Bv - 1 :] = S
+    return out
+
+
 def _cost_cube(
-    S: np.ndarray, u: np.ndarray, v: np.ndarray, seq_end: np.ndarray, seq_start: np.ndarray,
+    Sp: np.ndarray, u: np.ndarray, v: np.ndarray, seq_end: np.ndarray, seq_start: np.ndarray,
     Bu: int, Bv: int,
 ) -> np.ndarray:
-    """C[k, i, j] = S[u_k + i, v_k - Bv + 1 + j], inf where a frame leaves its sequence."""
-    rows = u[:, None] + np.arange(Bu)[None, :]  # (K, Bu)
-    cols = v[:, None] - Bv + 1 + np.arange(Bv)[None, :]  # (K, Bv)
-    row_ok = rows <= seq_end[u][:, None]
-    col_ok = cols >= seq_start[v][:, None]
-    rows = np.where(row_ok, rows, u[:, None])
-    cols = np.where(col_ok, cols, v[:, None])
-    C = S[rows[:, :, None], cols[:, None, :]].astype(np.float32)
-    C[~(row_ok[:, :, None] & col_ok[:, None, :])] = np.inf
+    """C[i, j, k] = S[u_k + i, v_k - Bv + 1 + j], inf where a frame leaves its sequence, from
+    the padded matrix `Sp`. Cell-major layout: each cell's K pairs are contiguous, so the
+    programme below works on plain strided views instead of fancy indexing."""
+    windows = np.lib.stride_tricks.sliding_window_view(Sp, (Bu, Bv))
+    C = np.ascontiguousarray(windows[u, v].transpose(1, 2, 0))  # top-left: S[u, v - Bv + 1]
+    rows = u[None, :] + np.arange(Bu)[:, None]  # (Bu, K)
+    cols = v[None, :] - Bv + 1 + np.arange(Bv)[:, None]  # (Bv, K)
+    inf = np.float32(np.inf)
+    np.copyto(C, inf, where=(rows > seq_end[u][None, :])[:, None, :])
+    np.copyto(C, inf, where=(cols < seq_start[v][None, :])[None, :, :])
     return C
 
 
 def _solve_chunk(
     C: np.ndarray, alpha: float, bu: tuple[int, int], bv: tuple[int, int]
 ) -> tuple[np.ndarray, ...]:
-    K, Bu, Bv = C.shape
-    W = C + np.float32(alpha)  # per-cell cost: similarity + alpha per frame of blend
-    D = np.full((K, Bu + 1, Bv + 1), np.inf, np.float32)  # padded: D[:, i+1, j+1] is cell (i,j)
-    P = np.zeros((K, Bu, Bv), np.int8)
+    Bu, Bv, K = C.shape
+    W = (C + np.float32(alpha)).reshape(Bu * Bv, K)  # per cell: similarity + alpha per frame
+    D3 = np.full((Bu + 1, Bv + 1, K), np.inf, np.float32)  # padded: D3[i+1, j+1] is (i, j)
+    P3 = np.zeros((Bu, Bv, K), np.int8)
     J0 = Bv - bv[0]  # allowed starts: (0, j) for j <= J0, i.e. b_v = Bv - j >= bv_min
+    W3 = W.reshape(Bu, Bv, K)
     # row 0: free start for j <= J0; beyond, the path must have come from the left
-    D[:, 1, 1 : J0 + 2] = W[:, 0, : J0 + 1]
-    P[:, 0, : J0 + 1] = _START
+    D3[1, 1 : J0 + 2] = W3[0, : J0 + 1]
+    P3[0, : J0 + 1] = _START
     if Bv > J0 + 1:
-        D[:, 1, J0 + 2 :] = D[:, 1, J0 + 1 : J0 + 2] + np.cumsum(W[:, 0, J0 + 1 :], axis=1)
-        P[:, 0, J0 + 1 :] = _LEFT
+        D3[1, J0 + 2 :] = D3[1, J0 + 1 : J0 + 2] + np.cumsum(W3[0, J0 + 1 :], axis=0)
+        P3[0, J0 + 1 :] = _LEFT
+    D = D3.reshape(-1, K)
+    P = P3.reshape(-1, K)
+    R = Bv + 1  # padded row length
     for d in range(1, Bu + Bv - 1):  # anti-diagonals i + j = d, rows i >= 1
-        i = np.arange(max(1, d - Bv + 1), min(Bu - 1, d) + 1)
-        if len(i) == 0:
+        i0, i1 = max(1, d - Bv + 1), min(Bu - 1, d)
+        if i1 < i0:
             continue
-        j = d - i
-        up = D[:, i, j + 1]
-        left = D[:, i + 1, j]
-        diag = D[:, i, j]
-        best = np.minimum(np.minimum(up, left), diag)
-        choice = np.where(diag <= best, _DIAG, np.where(up <= best, _UP, _LEFT)).astype(np.int8)
-        D[:, i + 1, j + 1] = W[:, i, j] + best
-        P[:, i, j] = choice
-    ends = D[:, bu[0] : bu[1] + 1, Bv]  # cells (i, Bv-1), b_u = i + 1 in [bu_min, bu_max]
-    iend = np.argmin(ends, axis=1) + bu[0] - 1
-    cost = ends[np.arange(K), iend - bu[0] + 1]
-    return cost, iend, P
+        n = i1 - i0 + 1
+        # cell (i, d - i): padded index (i + 1) R + d - i + 1 = R + d + 1 + i (R - 1)
+        p0 = R + d + 1 + i0 * (R - 1)
+        here = slice(p0, p0 + (n - 1) * (R - 1) + 1, R - 1)
+        up = D[p0 - R : p0 - R + (n - 1) * (R - 1) + 1 : R - 1]
+        left = D[p0 - 1 : p0 - 1 + (n - 1) * (R - 1) + 1 : R - 1]
+        diag = D[p0 - R - 1 : p0 - R - 1 + (n - 1) * (R - 1) + 1 : R - 1]
+        best = np.minimum(up, left)
+        np.minimum(best, diag, out=best)
+        w0 = d + i0 * (Bv - 1)  # unpadded index of (i, d - i): i Bv + d - i
+        cells = slice(w0, w0 + (n - 1) * (Bv - 1) + 1, Bv - 1)
+        P[cells] = np.where(diag <= best, _I8[_DIAG], np.where(up <= best, _I8[_UP], _I8[_LEFT]))
+        np.add(W[cells], best, out=D[here])
+    ends = D3[bu[0] : bu[1] + 1, Bv]  # cells (i, Bv-1), b_u = i + 1 in [bu_min, bu_max]
+    iend = np.argmin(ends, axis=0) + bu[0] - 1
+    cost = ends[iend - bu[0] + 1, np.arange(K)]
+    return cost, iend, P3
 
 
 def _backtrack(
@@ -98,7 +118,7 @@ def _backtrack(
     """Follow the back-pointers of all finite pairs at once. Returns per pair the path length,
     start column and exact (float64) C_d, and the warps of the ok pairs flattened pair by pair
     in forward order."""
-    K, Bu, Bv = P.shape
+    Bu, Bv, K = P.shape
     ar = np.arange(K)
     ii = iend.copy()
     jj = np.full(K, Bv - 1)
@@ -108,7 +128,7 @@ def _backtrack(
         steps_i.append(ii.copy())
         steps_j.append(jj.copy())
         steps_alive.append(alive.copy())
-        p = P[ar, np.maximum(ii, 0), np.maximum(jj, 0)]
+        p = P[np.maximum(ii, 0), np.maximum(jj, 0), ar]
         alive &= p != _START
         ii = ii - ((p == _UP) | (p == _DIAG))
         jj = jj - ((p == _LEFT) | (p == _DIAG))
@@ -121,7 +141,7 @@ def _backtrack(
     length = A.sum(1).astype(np.int32)
     j0 = Q[ar, A.argmax(1)]  # start column of each path (its first live step)
     Rc, Qc = np.maximum(R, 0), np.maximum(Q, 0)
-    cd = np.where(A, C[ar[:, None], Rc, Qc].astype(np.float64), 0.0).sum(1)
+    cd = np.where(A, C[Rc, Qc, ar[:, None]].astype(np.float64), 0.0).sum(1)
     warp_u = R[A].astype(np.int32)
     warp_v = (Q - j0[:, None])[A].astype(np.int32)
     return length, j0, cd, warp_u, warp_v
@@ -144,6 +164,8 @@ def best_transitions(
     `seq_start[f]`, `seq_end[f]` are the first and last global frame of frame f's sequence;
     windows never leave their sequence (pairs where none fits get cost inf). `bu`, `bv` are
     inclusive (min, max) window lengths in frames."""
+    if bu[0] < 1 or bv[0] < 2 or bu[0] > bu[1] or bv[0] > bv[1]:
+        raise ValueError(f"window bounds {bu}, {bv}: need 1 <= min <= max and b_v >= 2")
     u = np.asarray(u, np.int64)
     v = np.asarray(v, np.int64)
     n = len(u)
@@ -155,9 +177,10 @@ def best_transitions(
     b_v = np.zeros(n, np.int32)
     flat_u: list[np.ndarray] = []
     flat_v: list[np.ndarray] = []
+    Sp = _padded(S, Bu, Bv) if n else S
     for a in range(0, n, chunk):
         uu, vv = u[a : a + chunk], v[a : a + chunk]
-        C = _cost_cube(S, uu, vv, seq_end, seq_start, Bu, Bv)
+        C = _cost_cube(Sp, uu, vv, seq_end, seq_start, Bu, Bv)
         cst, iend, P = _solve_chunk(C, alpha, bu, bv)
         ok = np.isfinite(cst)
         length, j0, cd, wu, wv = _backtrack(P, C, iend, ok)
