@@ -30,13 +30,16 @@ class Fragments:
 
 
 def rasterize(
-    xy: np.ndarray, depth: np.ndarray, faces: np.ndarray, width: int, height: int
+    xy: np.ndarray, depth: np.ndarray, faces: np.ndarray, width: int, height: int,
+    *, coverage_only: bool = False,
 ) -> Fragments:
     """Rasterise triangles given in pixel coordinates.
 
     `xy` (N, 2): vertex positions in pixels (x right, y down; pixel centres at +0.5);
     `depth` (N,): positive view-space depth (triangles with a vertex at depth <= 0 are
-    dropped). Both windings are drawn; the z-buffer resolves visibility."""
+    dropped). Both windings are drawn; the z-buffer resolves visibility. With
+    `coverage_only` just the covered pixels are found (face = 0 where covered, no depth test,
+    no barycentrics): enough for a shadow mask."""
     xy = np.asarray(xy, np.float64)
     depth = np.asarray(depth, np.float64)
     faces = np.asarray(faces, np.int64)
@@ -61,7 +64,8 @@ def rasterize(
     ids = np.nonzero(keep)[0]
 
     npx = width * height
-    best = np.full(npx, np.iinfo(np.int64).max, np.int64)
+    covered = np.zeros(npx, bool) if coverage_only else None
+    best = np.full(0 if coverage_only else npx, np.iinfo(np.int64).max, np.int64)
     zmax = float(tz[ids].max()) if len(ids) else 1.0
     counts = (bw[ids] * bh[ids]).astype(np.int64)
     # candidate records for all batches, kept only for pixels that pass the edge test
@@ -90,6 +94,10 @@ def rasterize(
         b1 = ((x2[t] - cx) * (y0[t] - cy) - (x0[t] - cx) * (y2[t] - cy)) * inv
         b2 = 1.0 - b0 - b1
         inside = (b0 >= 0) & (b1 >= 0) & (b2 >= 0)
+        if coverage_only:
+            covered[py[inside] * width + px[inside]] = True
+            start = stop
+            continue
         t, px, py = t[inside], px[inside], py[inside]
         b = np.stack([b0[inside], b1[inside], b2[inside]], axis=1)
         # perspective-correct: interpolate 1/z in screen space
@@ -108,6 +116,9 @@ def rasterize(
         base += len(t)
         start = stop
 
+    if coverage_only:
+        face = np.where(covered, 0, -1).astype(np.int32).reshape(height, width)
+        return Fragments(face, np.zeros((0, 0, 3), np.float32), np.zeros((0, 0), np.float32))
     face = np.full(npx, -1, np.int32)
     bary = np.zeros((npx, 3), np.float32)
     zbuf = np.full(npx, np.inf, np.float32)

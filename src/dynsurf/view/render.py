@@ -157,9 +157,9 @@ class Renderer:
         flat = v - ((v[:, 1] - ground_height) / L[1])[:, None] * L[None, :]
         flat[:, 1] = ground_height
         fxy, fz = camera.project(flat, W, H)
-        shadow = rasterize(fxy, fz, self.faces, W, H).mask
+        shadow = rasterize(fxy, fz, self.faces, W, H, coverage_only=True).mask
         ground_px = self._ground_mask
-        img[shadow & ground_px] *= 1.0 - self.style.shadow_strength
+        img[shadow & ground_px] *= np.float32(1.0 - self.style.shadow_strength)
         # the character itself
         xy, z = camera.project(v, W, H)
         frag = rasterize(xy, z, self.faces, W, H)
@@ -190,9 +190,13 @@ class Renderer:
             base = (base[tri] * b[:, :, None]).sum(axis=1) if base.ndim == 2 else base[None, :]
             col = base * shade[:, None]
             col += (spec + rim)[:, None]
-            img[m] = np.clip(col, 0, 1)
-        if s > 1:
-            img = img.reshape(self.height, s, self.width, s, 3).mean(axis=(1, 3))
+            img[m] = np.clip(col, 0, 1).astype(np.float32)
+        if s > 1:  # box filter: sum of the s*s sub-grids (much cheaper than a reshaped mean)
+            acc = np.zeros((self.height, self.width, 3), np.float32)
+            for dy in range(s):
+                for dx in range(s):
+                    acc += img[dy::s, dx::s]
+            img = acc * np.float32(1.0 / (s * s))
         return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
 
     def _background(
