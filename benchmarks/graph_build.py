@@ -58,10 +58,18 @@ def run_build(dataset: Path, out: Path) -> dict:
     from dynsurf.graph.store import save_graph
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
+    stages: dict[str, float] = {}
+
+    def progress(stage: str, done: int, total: int) -> None:  # CPU seconds at stage ends
+        if done == total:
+            stages[stage] = time.process_time() - c0
+
     src = open_input(dataset)
-    r = build_graph(src)
+    r = build_graph(src, progress=progress)
     save_graph(r.graph, out, overwrite=True)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     t = time.perf_counter()
     g = MotionGraph.load(out)
     load_s = time.perf_counter() - t
@@ -88,6 +96,8 @@ def run_build(dataset: Path, out: Path) -> dict:
         "vertices": src.num_vertices,
         "similarity_vertices": st["similarity"]["vertices"],
         "wall_s": wall,
+        "cpu_s": cpu,  # user + system, all threads: on a busy machine wall >> cpu / cores
+        "cpu_at_stage_end_s": stages,
         "timings": st["timings"],
         "peak_rss_mb": peak,
         "candidates": st["candidates"],
@@ -200,7 +210,8 @@ def main() -> None:
         out["cases"][case] = res
         tm = res["timings"]
         print(f"{case:>5}: {res['frames']} frames x {res['vertices']} vertices: "
-              f"{res['wall_s']:.1f} s (similarity {tm['similarity_s']:.1f}, "
+              f"{res['wall_s']:.1f} s wall, {res['cpu_s']:.1f} s CPU "
+              f"(similarity {tm['similarity_s']:.1f}, "
               f"dtw {tm['dtw_s']:.1f}, loops {tm['loops_s']:.1f}, prune {tm['prune_s']:.1f}), "
               f"peak {res['peak_rss_mb']:.0f} MB, edges/node {res['edges_before']['per_node']:.3f}"
               f" -> {res['edges_after']['per_node']:.3f}, transition() mean "

@@ -63,7 +63,7 @@ def cost_table(result: BuildResult) -> tuple[list[str], np.ndarray]:
 def cost_table_md(result: BuildResult, path: Path) -> Path:
     names, C = cost_table(result)
     lines = ["Cheapest direct transition C_e from row motion to column motion "
-             f"(alpha = {result.graph.alpha:.4g}; '-' none).", "",
+             f"(alpha = {result.graph.alpha:.4g}; diagonal: the clip's loop; '-' none).", "",
              "| from \\ to | " + " | ".join(names) + " |",
              "|---" * (len(names) + 1) + "|"]
     for i, a in enumerate(names):
@@ -81,10 +81,13 @@ def cost_table_png(result: BuildResult, path: Path) -> Path:
     shown = np.where(np.isfinite(C), C, np.nan)
     im = ax.imshow(shown, cmap="magma_r")
     fig.colorbar(im, ax=ax, label="C_e")
+    fin = C[np.isfinite(C)]
+    mid = 0.5 * (fin.min() + fin.max()) if len(fin) else 0.0
     for i in range(n):
         for j in range(n):
             txt = "-" if not np.isfinite(C[i, j]) else f"{C[i, j]:.2f}"
-            ax.text(j, i, txt, ha="center", va="center", fontsize=6, color="k")
+            dark = np.isfinite(C[i, j]) and C[i, j] > mid  # magma_r: high costs are dark
+            ax.text(j, i, txt, ha="center", va="center", fontsize=6, color="w" if dark else "k")
     ax.set_xticks(range(n), names, rotation=90, fontsize=7)
     ax.set_yticks(range(n), names, fontsize=7)
     ax.set_xlabel("to")
