@@ -311,16 +311,19 @@ class Player:
 
     def _heading_offset(self, edge: Any, plan: Any) -> float:
         """Yaw that carries the source body's facing over to the target clip (see
-        root_motion.py): a least-squares rotation about the up axis over every aligned frame
-        pair of the blend, kept only when it explains at least half of the pairs' mismatch
+        root_motion.py): a least-squares rotation about the up axis over aligned frame pairs
+        of the blend, kept only when it explains at least half of the pairs' mismatch
         (otherwise limb articulation, not heading, is what differs, and the bodies already
         face alike because the graph matched them without any rotation)."""
         if not self.heading_correction:
             return 0.0
         key = (int(edge.src), int(edge.dst))
         if key not in self._yaw_cache:
-            a = self.character.codec.decode(self._z[plan.source]).reshape(-1, 3)
-            b = self.character.codec.decode(self._z[plan.target]).reshape(-1, 3)
+            # three aligned pairs (start, middle, end): six decodes, so taking a transition
+            # for the first time costs no visible hitch
+            idx = np.unique([0, len(plan) // 2, len(plan) - 1])
+            a = self.character.codec.decode(self._z[plan.source[idx]]).reshape(-1, 3)
+            b = self.character.codec.decode(self._z[plan.target[idx]]).reshape(-1, 3)
             angle = fit_yaw(a, b, self.up_axis)
             rot = yaw_matrix(angle, self.up_axis)
             before = float(((a - b) ** 2).sum())
