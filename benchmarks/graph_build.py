@@ -183,11 +183,43 @@ def optimality(n_clips: int = 6) -> dict:
     return {"clips": names, "frames": int(ex.graph.num_nodes), "rows": rows}
 
 
+def vertex_subset_study(case: str = "full", ks: tuple[int, ...] = (500, 2000)) -> dict:
+    """`--vertices K` against all vertices: similarity error, and how the graph changes
+    (cheapest transition per motion pair, its endpoints, route costs into motions)."""
+    from dynsurf.graph.build import GraphParams, build_graph, open_input
+
+    src = open_input(case_dataset(case))
+    t = time.perf_counter()
+    ref = build_graph(src)
+    rows = [{"vertices": src.num_vertices, "build_s": time.perf_counter() - t}]
+    ce_ref = ref.graph.cheapest_transitions()
+    off = ~np.eye(len(ref.graph.motions), dtype=bool)
+    for k in ks:
+        t = time.perf_counter()
+        r = build_graph(src, GraphParams(vertices=k))
+        el = time.perf_counter() - t
+        ce = r.graph.cheapest_transitions()
+        m_ref, m_k = ref.graph.dist_to_motion, r.graph.dist_to_motion
+        fin = np.isfinite(m_ref) & (m_ref > 0) & np.isfinite(m_k)
+        rows.append({
+            "vertices": k, "build_s": el,
+            "similarity_max_abs_err": float(np.abs(r.similarity - ref.similarity).max()),
+            "similarity_mean_abs_err": float(np.abs(r.similarity - ref.similarity).mean()),
+            "pair_cost_rel_err_mean": float(np.mean(np.abs(ce[off] / ce_ref[off] - 1))),
+            "route_cost_rel_err_mean": float(np.mean(np.abs(m_k[fin] / m_ref[fin] - 1))),
+            "cyclic_same": [c["cyclic"] for c in r.stats["clips"]]
+            == [c["cyclic"] for c in ref.stats["clips"]],
+        })
+    return {"case": case, "rows": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", default="low,full,5000")
     ap.add_argument("--skip-optimality", action="store_true")
     ap.add_argument("--opt-clips", type=int, default=6)
+    ap.add_argument("--vertex-study", action="store_true",
+                    help="also measure --vertices 500/2000 against all on the full-res sample")
     ap.add_argument("--child", nargs=2, metavar=("DATASET", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -233,6 +265,19 @@ def main() -> None:
                   f"  {r['apsp_ratio_mean']:.4f} / {r['apsp_ratio_max']:.3f}"
                   f"  {r['route_ratio_mean']:.4f} / {r['route_ratio_max']:.3f}")
         print(f"exhaustive: {opt['rows'][0]['exhaustive_s']:.1f} s")
+    if args.vertex_study:
+        vs = vertex_subset_study()
+        out["vertex_subset"] = vs
+        print("\n--vertices K vs all (full-res sample):")
+        print("vertices  build_s  S max/mean abs err  pair-cost rel err  route rel err  "
+              "same cyclic")
+        for r in vs["rows"]:
+            if "similarity_max_abs_err" not in r:
+                print(f"{r['vertices']:>8}  {r['build_s']:>7.1f}  (reference)")
+                continue
+            print(f"{r['vertices']:>8}  {r['build_s']:>7.1f}  {r['similarity_max_abs_err']:.4f} / "
+                  f"{r['similarity_mean_abs_err']:.5f}  {r['pair_cost_rel_err_mean']:>17.4f}  "
+                  f"{r['route_cost_rel_err_mean']:>13.4f}  {r['cyclic_same']}")
     (RESULTS / "graph_build.json").write_text(json.dumps(out, indent=2))
     print(f"\nwrote {RESULTS / 'graph_build.json'} ({os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f})")
