@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -214,7 +215,8 @@ def main() -> None:
         print("note:", n)
     out = Path(a.out)
     meta = {"benchmark": "compression", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "minutes_per_codec": a.minutes, "device": a.device, "notes": notes,
+            "minutes_per_codec": a.minutes, "load_average": os.getloadavg(),
+            "device": a.device, "notes": notes,
             "error": "mean/max per-vertex error in % of the sequence's bbox diagonal",
             "total_bytes": "decoder (as stored) + latents (float32) + root trajectory"}
     out.write_text(json.dumps({**meta, "rows": rows}, indent=2))

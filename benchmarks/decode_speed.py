@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -140,7 +141,8 @@ def main() -> None:
     out = RESULTS / "decode_speed.json"
     out.write_text(json.dumps({
         "benchmark": "decode_speed", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-        "device": a.device, "torch_threads": torch.get_num_threads(), "notes": notes,
+        "device": a.device, "torch_threads": torch.get_num_threads(),
+        "load_average": os.getloadavg(), "notes": notes,
         "rows": rows}, indent=2))
     print(f"wrote {out}")
 
