@@ -3,7 +3,8 @@
 
     .venv/bin/python benchmarks/sample_build.py [--clips all] [--skip-cold]
 
-Each configuration runs in a fresh process. "cold" points ANNY_CACHE_DIR at an empty
+Each configuration runs in a fresh process; wall and CPU seconds are both reported (on a
+shared machine the CPU time is the steadier figure). "cold" points ANNY_CACHE_DIR at an empty
 folder, so anny parses its MakeHuman assets again (the one-off first build); "warm" reuses
 that folder. Writes benchmarks/results/sample_build.json.
 """
@@ -72,13 +73,13 @@ def main() -> None:
             rows.append(r)
             print(json.dumps(r), flush=True)
     table = Table(title=f"dynsurf sample build times (clips={args.clips}, {os.cpu_count()} cores)")
-    for col in ("resolution", "anny cache", "model build s", "posing s", "total s", "frames",
-                "vertices", "size MB"):
+    for col in ("resolution", "anny cache", "model build s (cpu)", "posing s (cpu)",
+                "total s", "frames", "vertices", "size MB"):
         table.add_column(col, justify="right")
     for r in rows:
-        table.add_row(r["resolution"], r["cache"], f"{r['model_s']:.1f}", f"{r['pose_s']:.1f}",
-                      f"{r['total_s']:.1f}", str(r["frames"]), str(r["vertices"]),
-                      f"{r['size_mb']:.0f}")
+        table.add_row(r["resolution"], r["cache"], f"{r['model_s']:.1f} ({r['model_cpu_s']:.1f})",
+                      f"{r['pose_s']:.1f} ({r['pose_cpu_s']:.1f})", f"{r['total_s']:.1f}",
+                      str(r["frames"]), str(r["vertices"]), f"{r['size_mb']:.0f}")
     Console(width=120).print(table)
     out = Path(__file__).resolve().parent / "results" / "sample_build.json"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -4,8 +4,8 @@ anny is Z-up, faces -Y and has its left at +X; everything here is turned into th
 axes (Y up, facing +X, right at +Z) by the fixed rotation `ANNY_TO_MOCAP`. The model is
 built once per process and resolution: the first build ever on a machine takes about a
 minute (anny derives its blend-shape data from the packaged MakeHuman assets and caches it
-under ``$ANNY_CACHE_DIR``, default ``~/.cache/anny``); later builds load that cache in
-well under a second. Nothing is downloaded.
+under ``$ANNY_CACHE_DIR``, default ``~/.cache/anny``; `anny_speedup` cuts that first build
+to seconds); later builds load that cache in well under a second. Nothing is downloaded.
 """
 
 from __future__ import annotations
@@ -44,7 +44,9 @@ def load_model(resolution: str = "low") -> Any:
         )
     import torch
 
-    with warnings.catch_warnings():
+    from dynsurf.data.sample.anny_speedup import faster_first_build
+
+    with warnings.catch_warnings(), faster_first_build():
         warnings.simplefilter("ignore")
         logging.getLogger("anny").setLevel(logging.WARNING)
         import anny
