@@ -28,6 +28,7 @@ from dynsurf.synth.root_motion import (
     RootState,
     fit_yaw,
     root_velocities,
+    to_ground,
     travel_heading,
     up_index,
     wrap_angle,
@@ -39,6 +40,8 @@ _STEER_GAIN = 0.15
 _MAX_TURN_RAD_PER_S = math.radians(120.0)
 #: a transition's rigid yaw fit is applied only if the rotated mismatch is below this fraction
 HEADING_EXPLAINED = 0.5
+#: a motion "travels" (can follow a path) above this speed, in character sizes per second
+_MIN_TRAVEL = 0.05
 
 
 @dataclass
@@ -111,11 +114,16 @@ class Player:
         )
         self._height = roots[:, self._up].copy()
         self._heading = {m: travel_heading(character.roots[m], self.up_axis) for m in self._motions}
+        # horizontal distance each clip's root covers (its path length on the ground)
         self._travel = {
-            m: float(np.linalg.norm(np.diff(character.roots[m], axis=0)[:, [
-                i for i in range(3) if i != self._up]], axis=1).sum())
+            m: float(np.linalg.norm(np.diff(to_ground(character.roots[m], self.up_axis), axis=0),
+                                    axis=1).sum())
             for m in self._motions
         }
+        # size of the character (height range of the roots + half its decoded extent), the
+        # yardstick for "does this motion travel" and path look-ahead
+        self._size = float(np.ptp(self._height)) + float(
+            np.abs(character.codec.decode(self._z[0])).max())
         self._yaw_cache: dict[tuple[int, int], float] = {}
         self._stay = self._stay_edges()
         self._initial_motion = motion or self._motions[0]
@@ -216,8 +224,7 @@ class Player:
         character has covered that fraction of the path, then it resumes `motion`."""
         motion = motion or self.current_motion
         self._check_motion(motion)
-        stride = self._travel[motion] / max(1, self.character.frames(motion) - 1)
-        if self._heading[motion] is None or stride * self.source_fps < 1e-3 * self._scale():
+        if not self._travels(motion):
             raise InputError(
                 f"motion {motion!r} does not travel, so it cannot follow a path "
                 f"(travelling motions: {', '.join(self._locomotions()) or 'none'})"
@@ -228,9 +235,9 @@ class Player:
             if not 0.0 <= float(frac) <= 1.0:
                 raise InputError(f"path action fraction must be in [0, 1], got {frac}")
             acts.append(PathAction(float(frac), act))
-        speed = stride * self.source_fps  # units per second
+        speed = self.speed(motion)  # units per second
         path = Polyline(points_xy)
-        la = lookahead if lookahead is not None else max(0.6 * speed, 0.3 * self._scale())
+        la = lookahead if lookahead is not None else max(0.6 * speed, 0.3 * self._size)
         self._follower = PathFollower(path, lookahead=la, end_tolerance=max(speed / 3, 0.5 * la),
                                       actions=sorted(acts, key=lambda a: a.fraction))
         self._follow_motion = motion
@@ -278,17 +285,13 @@ class Player:
         )
 
     # ------------------------------------------------------------------ internals
-    def _scale(self) -> float:
-        return float(np.ptp(self._height)) + float(
-            np.abs(self.character.codec.decode(self._z[0])).max())
+    def _travels(self, motion: str) -> bool:
+        """Whether a motion moves the character along the ground (can follow a path)."""
+        return (self._heading[motion] is not None
+                and self.speed(motion) >= _MIN_TRAVEL * self._size)
 
     def _locomotions(self) -> list[str]:
-        out = []
-        for m in self._motions:
-            stride = self._travel[m] / max(1, self.character.frames(m) - 1)
-            if self._heading[m] is not None and stride * self.source_fps > 1e-3 * self._scale():
-                out.append(m)
-        return out
+        return [m for m in self._motions if self._travels(m)]
 
     def _check_motion(self, motion: str) -> None:
         if motion not in self._motions:
