@@ -91,3 +91,28 @@ def test_interpolation_strip_goes_from_blue_to_red(sample_character):
     assert left[2] > left[0] + 30 and right[0] > right[2] + 30
     with pytest.raises(InputError, match="frames 0..37"):
         interpolation_strip(ch, ("walk", 99), ("run", 0))
+
+
+def test_writers_are_atomic_and_refuse_to_overwrite(tmp_path):
+    import imageio.v3 as iio
+
+    from dynsurf.view.video import write_frames
+
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (24, 32, 3), dtype=np.uint8) for _ in range(3)]
+    assert write_frames(tmp_path / "a.gif", iter(frames), 10) == 3
+    assert iio.imread(tmp_path / "a.gif").shape[0] == 3
+    assert write_frames(tmp_path / "pngs", iter(frames), 10) == 3
+    assert sorted(p.name for p in (tmp_path / "pngs").iterdir()) == [
+        "frame_00000.png", "frame_00001.png", "frame_00002.png"]
+    assert np.array_equal(iio.imread(tmp_path / "pngs" / "frame_00001.png"), frames[1])
+    with pytest.raises(InputError, match="already exists"):
+        write_frames(tmp_path / "a.gif", iter(frames), 10)
+
+    def broken():
+        yield frames[0]
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_frames(tmp_path / "b.mp4", broken(), 10)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "pngs"]  # no partial file
