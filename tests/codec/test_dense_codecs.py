@@ -32,10 +32,10 @@ def mean_shape_error(train, frames):
 def test_training_beats_the_mean_shape(frames, cls):
     torch.set_num_threads(1)
     tr, va, f = frames
-    codec = cls.fit(tr, va, f, FitConfig(latent_dim=8, epochs=60, seed=0, device="cpu",
+    codec = cls.fit(tr, va, f, FitConfig(latent_dim=8, epochs=30, seed=0, device="cpu",
                                          options=SMALL))
     err = np.linalg.norm(codec.decode(codec.encode(va)) - va, axis=-1).mean()
-    assert err < 0.7 * mean_shape_error(tr, va)
+    assert err < 0.6 * mean_shape_error(tr, va)  # measured: ~0.19 (ae), ~0.25 (paper)
     assert codec.fit_info["best_epoch"] >= 1
     assert codec.encode(va).shape == (len(va), 8)
 
