@@ -67,3 +67,24 @@ def test_bad_latent_dim_and_option_are_clear_errors(frames):
         PCACodec.fit(v, None, f, FitConfig(latent_dim=len(v) + 1))
     with pytest.raises(InputError, match="unknown option"):
         PCACodec.fit(v, None, f, FitConfig(latent_dim=3, options={"colour": "red"}))
+
+
+def test_all_three_solvers_agree(frames, monkeypatch):
+    """Gram (F <= D), covariance (F > D) and truncated SVD (both large) give the same fit."""
+    import dynsurf.codec.pca as pca
+
+    v, f = frames
+    few = v[:, :8]  # 40 frames of 8 vertices: 24 coordinates, so the covariance path
+    cfg = FitConfig(latent_dim=5, options={"dtype": "float32"})
+
+    def err(codec, x):
+        return np.linalg.norm(codec.decode(codec.encode(x)) - x, axis=-1).mean()
+
+    gram, cov = PCACodec.fit(v, None, f, cfg), PCACodec.fit(few, None, f, cfg)
+    monkeypatch.setattr(pca, "_DENSE_LIMIT", 4)
+    svd_big, svd_few = PCACodec.fit(v, None, f, cfg), PCACodec.fit(few, None, f, cfg)
+    assert err(svd_big, v) == pytest.approx(err(gram, v), rel=1e-4)
+    assert err(svd_few, few) == pytest.approx(err(cov, few), rel=1e-4)
+    # same subspace: projecting one basis onto the other loses nothing
+    b1, b2 = gram._basis.astype(np.float64), svd_big._basis.astype(np.float64)
+    np.testing.assert_allclose(np.abs(b1 @ b2.T).max(axis=1), 1.0, atol=1e-3)
