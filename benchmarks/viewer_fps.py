@@ -7,6 +7,7 @@ Three measurements on a sample character:
                             by the server and mesh updates/s actually received by the browser
 
 Usage: .venv/bin/python benchmarks/viewer_fps.py [--resolution low|full] [--codec dynsurf]
+       .venv/bin/python benchmarks/viewer_fps.py --character dynsurf-demo/character
 Writes benchmarks/results/viewer_fps.json."""
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", default="low", choices=["low", "full"])
     ap.add_argument("--codec", default="dynsurf")
+    ap.add_argument("--character", type=Path, help="use this bundle (e.g. dynsurf-demo/character)")
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--seconds", type=float, default=8.0, help="length of the real-time run")
     args = ap.parse_args()
@@ -50,12 +52,11 @@ def main() -> None:
     from dynsurf.view.viewer import Viewer
     from dynsurf.view.viewer_source import open_source
 
-    char = sample_character(args.resolution, args.codec, minutes=0.5)
+    char = args.character or sample_character(args.resolution, args.codec, minutes=0.5)
     source = open_source(char)
     n_vertices = int(source.character.num_vertices)  # type: ignore[attr-defined]
     results: dict[str, object] = {
-        "character": str(char), "resolution": args.resolution, "codec": args.codec,
-        "vertices": n_vertices,
+        "character": str(char), "vertices": n_vertices,
     }
     viewer = Viewer(source, port=8765)
     try:
@@ -96,11 +97,12 @@ def main() -> None:
 
     out = ROOT / "benchmarks" / "results" / "viewer_fps.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    runs = json.loads(out.read_text()) if out.is_file() else {}
+    runs[f"{char.parent.name}/{char.name}"] = results  # one entry per character measured
+    out.write_text(json.dumps(runs, indent=2) + "\n")
     u0, u1 = results["unthrottled_no_browser"], results["unthrottled_one_browser"]
     rt = results["realtime_one_browser"]
-    print(f"viewer frame rate, {args.resolution} sample ({n_vertices} vertices), codec "
-          f"{args.codec}")
+    print(f"viewer frame rate, {char.name} ({n_vertices} vertices)")
     print(f"{'measurement':34} {'fps':>8} {'ms/frame':>9}")
     print(f"{'unthrottled, no browser':34} {u0['fps']:8.1f} {u0['ms_per_frame']:9.2f}")
     print(f"{'unthrottled, one browser':34} {u1['fps']:8.1f} {u1['ms_per_frame']:9.2f}")

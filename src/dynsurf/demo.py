@@ -35,6 +35,9 @@ STAGES = ("dataset", "model", "graph", "character", "video")
 FULL_CLIPS = "walk,run,jump,dance_a,kick,spin"
 QUICK_CLIPS = "walk,run,jump,dance_a"
 DEMO_SCRIPT = "walk 3s, run 3s, jump, walk 2s, dance_a 3s, walk 2s"
+QUICK_SCRIPT = "walk 2s, run 2s, jump, walk 1s, dance_a 2s, walk 1s"
+VIDEO_SIZE = (640, 480)
+QUICK_VIDEO_SIZE = (480, 360)
 #: the graph measures similarity on this many (seeded, random) vertices: the full mesh takes
 #: minutes on two cores for the same transitions
 GRAPH_VERTICES = 2000
@@ -51,8 +54,8 @@ class DemoConfig:
     codec: str | None = None  # default: the registry's default codec
     clips: str | None = None
     seed: int = 0
-    script: str = DEMO_SCRIPT
-    video_size: tuple[int, int] = (640, 480)
+    script: str | None = None  # default DEMO_SCRIPT, or QUICK_SCRIPT with quick
+    video_size: tuple[int, int] | None = None  # default VIDEO_SIZE, or QUICK_VIDEO_SIZE
     rebuild: tuple[str, ...] = ()  # stages to rebuild even if cached
 
     def resolved(self) -> DemoConfig:
@@ -63,7 +66,9 @@ class DemoConfig:
         c.minutes = self.minutes if self.minutes is not None else (0.5 if self.quick else 2.0)
         c.codec = self.codec or DEFAULT_CODEC
         c.clips = self.clips or (QUICK_CLIPS if self.quick else FULL_CLIPS)
-        c.video_size = tuple(self.video_size)  # type: ignore[assignment]
+        c.script = self.script or (QUICK_SCRIPT if self.quick else DEMO_SCRIPT)
+        size = self.video_size or (QUICK_VIDEO_SIZE if self.quick else VIDEO_SIZE)
+        c.video_size = (int(size[0]), int(size[1]))
         c.rebuild = tuple(self.rebuild)
         for s in c.rebuild:
             if s not in STAGES:
@@ -203,7 +208,14 @@ def _validate(name: str, path: Path) -> None:
 
 
 def stage_params(name: str, c: DemoConfig) -> dict[str, Any]:
-    """The parameters a stage's output depends on (besides its inputs)."""
+    """The parameters a stage's output depends on (besides its inputs), with the version of
+    dynsurf that built it (a new release rebuilds; edits to the code in between do not)."""
+    from dynsurf import __version__
+
+    return {"dynsurf": __version__, **_own_params(name, c)}
+
+
+def _own_params(name: str, c: DemoConfig) -> dict[str, Any]:
     if name == "dataset":
         return {"clips": c.clips, "resolution": c.resolution, "fps": 30.0, "seed": c.seed}
     if name == "model":
@@ -212,7 +224,7 @@ def stage_params(name: str, c: DemoConfig) -> dict[str, Any]:
         return {"vertices": GRAPH_VERTICES, "seed": c.seed}
     if name == "character":
         return {}
-    return {"script": c.script, "size": list(c.video_size)}
+    return {"script": c.script, "size": list(c.video_size or VIDEO_SIZE)}
 
 
 def _build(name: str, c: DemoConfig, path: Path, report: Reporter) -> None:
@@ -259,6 +271,7 @@ def _build(name: str, c: DemoConfig, path: Path, report: Reporter) -> None:
 
         build_bundle(out / "model", out / "graph", path, overwrite=True)
     else:
+        assert c.script is not None and c.video_size is not None
         render_demo_video(out / "character", path, c.script, c.video_size, report)
 
 
@@ -301,7 +314,7 @@ def _describe(name: str, c: DemoConfig) -> str:
     if name == "model":
         return f"codec {c.codec}, budget {c.minutes:g} min"
     if name == "video":
-        w, h = c.video_size
+        w, h = c.video_size or VIDEO_SIZE
         return f'{w}x{h}, script "{c.script}"'
     if name == "graph":
         return f"similarity on {GRAPH_VERTICES} vertices at most"

@@ -19,6 +19,10 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
     "--enable-unsafe-swiftshader",  # WebGL through SwiftShader, without a GPU
+    # several viewer tabs at once: keep the ones in the background rendering and updating
+    "--disable-background-timer-throttling",
+    "--disable-renderer-backgrounding",
+    "--disable-backgrounding-occluded-windows",
 ]
 
 
@@ -121,9 +125,9 @@ def scene_pixels(page: Any) -> Any:
     import imageio.v3 as iio
     import numpy as np
 
-    img = iio.imread(page.screenshot(), extension=".png")[..., :3]
     x0, y0, x1, y1 = SCENE_BOX
-    return np.asarray(img[y0:y1, x0:x1])
+    clip = {"x": x0, "y": y0, "width": x1 - x0, "height": y1 - y0}
+    return np.asarray(iio.imread(page.screenshot(clip=clip), extension=".png")[..., :3])
 
 
 def coloured_mask(pixels: Any, min_chroma: int = 60) -> Any:

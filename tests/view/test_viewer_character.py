@@ -52,8 +52,10 @@ def test_character_in_the_browser(browser, small_character: Path) -> None:
             other.get_by_text(f"Motion: {v.current_motion}").first.wait_for(timeout=10_000)
 
             # path mode: round and round a circle, in walk
+            page.bring_to_front()
             page.get_by_role("button", name="Walk in circles").click()
             wait_until(lambda: source.following, 10, "the Player to follow the circle", v)
+            assert v.circle_button.label == "Stop circling", v.message_text.content
             page.get_by_role("button", name="Stop circling").wait_for(timeout=10_000)
             start = source.player.position.copy()
             time.sleep(1.5)

@@ -30,6 +30,8 @@ class RichReporter:
         )
 
         self.console.print(f"[bold][{index}/{total}] {name}[/bold]  {what}")
+        if not self.console.is_terminal:
+            return  # a log file gets the stage lines only, no bars
         self._progress = Progress(
             SpinnerColumn(),
             TextColumn("  {task.description:<28}"),
@@ -77,9 +79,13 @@ def register(app: typer.Typer) -> None:
             None, "--clips", help="Sample clips (default walk,run,jump,dance_a,kick,spin)."
         ),
         script: str = typer.Option(
-            DEMO_SCRIPT, "--script", help="With --headless: what the video shows."
+            None, "--script", help=f'With --headless: what the video shows (default "{DEMO_SCRIPT}"'
+            ", shorter with --quick)."
         ),
-        video_size: str = typer.Option("640x480", "--size", help="With --headless: WxH."),
+        video_size: str = typer.Option(
+            None, "--size", help="With --headless: video WIDTHxHEIGHT (default 640x480; 480x360 "
+            "with --quick)."
+        ),
         port: int = typer.Option(8080, "--port", help="Viewer port."),
         host: str = typer.Option("127.0.0.1", "--host", help="Viewer interface."),
         rebuild: list[str] = typer.Option(
@@ -95,7 +101,8 @@ def register(app: typer.Typer) -> None:
         reporter = RichReporter()
         cfg = DemoConfig(
             out=out, quick=quick, headless=headless, minutes=minutes, codec=codec,
-            clips=clips, script=script, video_size=parse_size(video_size),
+            clips=clips, script=script,
+            video_size=parse_size(video_size) if video_size else None,
             rebuild=tuple(rebuild),
         )
         result = run_demo(cfg, reporter)

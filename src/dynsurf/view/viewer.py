@@ -38,7 +38,7 @@ from dynsurf.view.viewer_source import AnimationSource
 
 READOUT_PERIOD_S = 0.25  # how often the text readouts are refreshed
 CIRCLE_RADIUS = 2.0  # of the "walk in circles" path, in character heights
-CAMERA_LAG_S = 0.4  # how far behind the character the following view trails
+CAMERA_LAG_S = 0.15  # how far behind the character the following view trails
 
 
 def serve_message(url: str, host: str, port: int) -> str:
@@ -225,6 +225,7 @@ class Viewer:
             "/world/ground",
             width=cell * 120,
             height=cell * 120,
+            infinite_grid=True,  # the character may walk anywhere
             plane=g.grid_plane,  # type: ignore[arg-type]
             cell_size=cell,
             section_size=cell * 4,
@@ -250,7 +251,7 @@ class Viewer:
         g = self.ground
         a, b = g.horizontal
         off = np.zeros(3)
-        off[a], off[b], off[g.up] = 2.2 * g.size, 2.2 * g.size, 0.6 * g.size
+        off[a], off[b], off[g.up] = 1.5 * g.size, 1.5 * g.size, 0.8 * g.size
         return off
 
     def _horizontal_centre(self, frame: Any) -> np.ndarray:
