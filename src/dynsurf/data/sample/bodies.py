@@ -11,9 +11,10 @@ ADULT_AGE_YEARS = (18.0, 70.0)
 
 
 def sample_phenotypes(model: Any, count: int, seed: int) -> list[dict[str, float]]:
-    """`count` phenotypes: the first is `DEFAULT_PHENOTYPE`, the others are adults drawn from
-    anny's own calibrated shape distribution (height, weight, muscle and proportions
-    conditioned on age and gender, fitted to WHO statistics), deterministically from `seed`."""
+    """`count` phenotypes: the first is `DEFAULT_PHENOTYPE`, the others are adult men and
+    women (18-70 years, either sex with probability 1/2) drawn from anny's own calibrated
+    shape distribution (height, weight, muscle and proportions conditioned on age and
+    gender, fitted to WHO statistics), deterministically from `seed`."""
     if count < 1:
         raise InputError(f"--bodies must be at least 1, got {count}")
     out = [dict(DEFAULT_PHENOTYPE)]
@@ -28,7 +29,11 @@ def sample_phenotypes(model: Any, count: int, seed: int) -> list[dict[str, float
             torch.tensor(ADULT_AGE_YEARS[0], dtype=model.dtype),
             torch.tensor(ADULT_AGE_YEARS[1], dtype=model.dtype),
         )
-        dist = SimpleShapeDistribution(model, morphological_age_distribution=age)
+        # clearly male or female bodies (anny's gender 0 or 1) rather than blends of both
+        gender = torch.distributions.Bernoulli(probs=torch.tensor(0.5, dtype=model.dtype))
+        dist = SimpleShapeDistribution(
+            model, morphological_age_distribution=age, gender_distribution=gender
+        )
         _, kwargs = dist.sample(count - 1)
     for i in range(count - 1):
         out.append(
