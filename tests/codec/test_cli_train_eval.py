@@ -50,6 +50,15 @@ def test_train_then_eval_with_json_and_report(dataset, tmp_path):
     assert "heatmap.png" in md and (rep / "heatmap.png").stat().st_size > 1000
     assert (rep / "interpolation.png").stat().st_size > 1000
 
+    # --resume continues that run (3 more epochs) and replaces the model it wrote
+    r = runner.invoke(app, ["train", str(dataset.path), "-o", str(out), "--codec", "ae",
+                            "--latent", "4", "--epochs", "6", "--seed", "1", "--holdout", "turn",
+                            "--opt", "optimizer=adam", "--opt", "hidden=32,16", "--resume"])
+    assert r.exit_code == 0, r.output
+    m2 = load_model(out)
+    assert m2.meta["training"]["epochs"] == 6 and m2.meta["training"]["resumed_from_epoch"] == 3
+    assert [h["epoch"] for h in m2.meta["training"]["history"]] == list(range(1, 7))
+
     r = runner.invoke(app, ["info", str(out), "--json"])
     assert r.exit_code == 0 and json.loads(r.output)["codec"] == "ae"
 

@@ -58,9 +58,8 @@ class TorchFitResult:
     resumed_from_epoch: int | None = None
 
     def info(self) -> dict[str, Any]:
-        """Summary for model.json's `training` section (no history; train adds its own)."""
+        """Summary for model.json's `training` section (history includes resumed epochs)."""
         d = asdict(self)
-        d.pop("history")
         d.pop("epochs")
         return d
 

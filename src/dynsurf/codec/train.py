@@ -117,6 +117,7 @@ def train_model(
     weights so far; model.json records `training.interrupted`)."""
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
     out = Path(out)
+    overwrite = overwrite or config.resume  # resuming continues the run that wrote `out`
     if out.exists() and not overwrite:
         raise InputError(f"{out} already exists (use --overwrite)", path=out)
     codec_cls = get_codec_class(codec_name)
@@ -139,6 +140,9 @@ def train_model(
     codec = codec_cls.fit(train, val if len(val) else None, ds.faces, config, record)
     elapsed = time.perf_counter() - t0
     fit_info = dict(getattr(codec, "fit_info", {}) or {})
+    # a resumed torch fit reports the whole history, the epochs before the resume included
+    history = [{k: h.get(k) for k in ("epoch", "elapsed_s", "train_error", "val_error")}
+               for h in fit_info.pop("history", None) or history]
 
     latents, roots = {}, {}
     for seq in ds:
