@@ -8,7 +8,11 @@ motion applied). The ratio of a transition is max P over its blend frames (plus 
 either side) divided by the 95th percentile of P over the captured motions (each clip's
 decoded frames with its captured root, no blending): 1.0 = as smooth as capture.
 
-Run: .venv/bin/python benchmarks/transitions.py [--character PATH] [--codec pca]"""
+Default character: the full-res sample with the default `dynsurf` codec (built once and
+cached, as for benchmarks/playback.py); `--resolution low --codec pca --latent 32` measures
+the small character the tests use.
+
+Run: .venv/bin/python benchmarks/transitions.py [--character PATH]"""
 
 from __future__ import annotations
 
@@ -136,8 +140,10 @@ def measure_loops(player, m: str, cap: np.ndarray, p95: float) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--character", type=Path, help="bundle to measure (default: the sample)")
-    ap.add_argument("--codec", default="pca", help="codec for the default sample character")
-    ap.add_argument("--resolution", default="low", help="sample resolution: low | full")
+    ap.add_argument("--codec", default="dynsurf", help="codec of the sample character")
+    ap.add_argument("--latent", type=int, default=128)
+    ap.add_argument("--minutes", type=float, default=3.0, help="training budget if building")
+    ap.add_argument("--resolution", default="full", help="sample resolution: full | low")
     ap.add_argument("--phases", type=int, default=4, help="request phases per pair")
     args = ap.parse_args()
 
@@ -147,7 +153,8 @@ def main() -> None:
     from dynsurf.bundle import load_character
     from dynsurf.synth.player import Player
 
-    path = args.character or sample_character(args.resolution, args.codec)
+    path = args.character or sample_character(args.resolution, args.codec, args.latent,
+                                              minutes=args.minutes)
     ch = load_character(path)
     t0 = time.perf_counter()
     ref, ref_motion, cap = captured_reference(ch)
