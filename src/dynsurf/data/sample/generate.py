@@ -39,7 +39,8 @@ def floor_lift(lowest: np.ndarray, *, cyclic: bool) -> np.ndarray:
     """Per-frame lift that keeps the lowest vertex out of the floor, eased in and out over a
     few frames so that it does not pop. The mocap's crude foot boxes dip up to ~7 cm into
     its floor at toe-off, and anny's soft body is thicker than the mocap's collision shapes
-    where hands, knees or back touch the ground; frames clear of the floor are untouched."""
+    where hands, knees or back touch the ground. Frames more than a few frames away from
+    any penetration are untouched."""
     from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
     raw = np.maximum(0.0, -lowest)
