@@ -79,20 +79,22 @@ def truncated(codec: DynsurfCodec, d: int) -> DynsurfCodec:
     return DynsurfCodec(codec._stored, codec.num_bones, codec._x0, codec._basis_stored[:d])
 
 
-def decode_fps(codec: Any, z: np.ndarray, seconds: float = 1.0) -> tuple[float, float]:
-    """(single-frame decodes per second, batched frames per second)."""
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for i in range(200):
-            codec.decode(z[i % len(z)])
-        n += 200
-    single = n / (time.perf_counter() - t0)
+def decode_fps(codec: Any, z: np.ndarray, repeats: int = 7) -> tuple[float, float]:
+    """(single-frame decodes per second, batched frames per second): best of `repeats` short
+    runs, the usual guard against other jobs on a shared machine."""
     batch = np.ascontiguousarray(np.resize(z, (1024, z.shape[1])), np.float32)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+    codec.decode(z[0])
+    codec.decode(batch)
+    single, batched = 0.0, 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for i in range(100):
+            codec.decode(z[i % len(z)])
+        single = max(single, 100 / (time.perf_counter() - t0))
+        t0 = time.perf_counter()
         codec.decode(batch)
-        n += len(batch)
-    return single, n / (time.perf_counter() - t0)
+        batched = max(batched, len(batch) / (time.perf_counter() - t0))
+    return single, batched
 
 
 def edge_lengths(v: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -211,14 +213,16 @@ def run_capture(name: str, v: np.ndarray, faces: np.ndarray, latent: int, study:
     zo, zp = codec.encode(v).astype(np.float32), pca32.encode(v).astype(np.float32)
     r["fps_single"], r["fps_batch"] = decode_fps(codec, zo)
     p32_single, p32_batch = decode_fps(pca32, zp)
-    rows[f"ours auto (K={codec.num_bones}, d<={latent})"] = r
+    rows[f"ours default (K={codec.num_bones}, d<={latent})"] = r
     kp = pca_at_bytes(v[tr], T, N, r["bytes"])
     pe = PCA(v[tr], kp)
     rp = evaluate(pe, v, faces, tr, va, dg)
     rows[f"pca equal bytes (k={kp})"] = rp
     for k in range(kp + 1, len(tr)):
-        rk = evaluate(PCA(v[tr], k), v, faces, tr, va, dg, full=False)
-        if rk["val_mean"] <= r["val_mean"]:
+        pk = PCA(v[tr], k)
+        rk = evaluate(pk, v, faces, tr, va, dg, full=False)
+        if rk["val_mean"] <= r["val_mean"]:  # same frame pairs as ours for the paths
+            rk.update(interpolation(pk, v, pk.encode(v), faces, dg, far_pairs(zo)))
             rows[f"pca equal val error (k={k})"] = rk
             break
     rp32 = evaluate(pca32, v, faces, tr, va, dg, full=False)
@@ -228,7 +232,7 @@ def run_capture(name: str, v: np.ndarray, faces: np.ndarray, latent: int, study:
         if d < codec.latent_dim:
             rows[f"ours d={d} (same skin)"] = evaluate(truncated(codec, d), v, faces, tr, va, dg)
     if study:
-        for K in (16, 24, 48, 64):
+        for K in (16, 24, 32, 48, 64):
             c, fs = fit_ours(v[tr], v[va], faces, 64, bones=K, target=0)
             for d in (32, 48, 64):
                 if d <= c.latent_dim:
@@ -288,7 +292,7 @@ def run_sample(path: Path, latent: int, results: dict[str, Any]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--datasets", default="samba,pdance,chickenCrossing")
-    ap.add_argument("--latent", type=int, default=48)
+    ap.add_argument("--latent", type=int, default=128, help="upper bound (as dynsurf train)")
     ap.add_argument("--study", action="store_true", help="also run the bones x latent grid")
     ap.add_argument("--sample", type=Path, default=None, help="a sample Dataset directory")
     args = ap.parse_args()
@@ -299,7 +303,7 @@ def main() -> None:
     if args.sample is not None:
         run_sample(args.sample, args.latent, results)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / "ours_study.json"
+    out = RESULTS / ("ours_study_grid.json" if args.study else "ours_study.json")
     out.write_text(json.dumps(results, indent=2))
     print(f"\nwrote {out}")
 

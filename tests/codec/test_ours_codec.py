@@ -140,7 +140,7 @@ def test_midpoint_of_latents_is_closer_than_the_nearer_endpoint(pdance, codec):
 
 def test_automatic_latent_size_stays_within_request(pdance):
     train, _, _, faces = pdance
-    cfg = FitConfig(latent_dim=20, epochs=1, options={"bones": 12, "target": 0.01})
+    cfg = FitConfig(latent_dim=20, epochs=1, options={"bones": 12, "target": 0.01, "slack": 1})
     c = DynsurfCodec.fit(train[:16], None, faces, cfg)
     assert 1 <= c.latent_dim < 15  # a loose 1% target needs far fewer than the 15 possible
 
@@ -165,8 +165,9 @@ def test_weight_quantisation_sums_to_one_exactly():
 
 def test_auto_bones_grows_with_size_within_bounds():
     sizes = [100, 3030, 9971, 13718, 200_000]
-    ks = [auto_bones(n) for n in sizes]
+    ks = [auto_bones(n, 140) for n in sizes]
     assert ks == sorted(ks) and ks[0] <= 100 // 8 and ks[1] >= 16 and ks[-1] == 64
+    assert auto_bones(3030, 140) < auto_bones(3030, 800) <= 64  # long captures get more
 
 
 def test_tiny_capture_fits_and_round_trips(pdance, tmp_path):

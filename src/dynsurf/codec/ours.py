@@ -9,11 +9,12 @@ Per-vertex data is a few bytes (rest pose + J bone indices + J-1 weights), so th
 exact interpolation, exact least-squares encoding and PCA-speed decoding.
 
 Options (`--opt key=value`):
-  bones=N        number of bones (default: from the vertex count, 16..64)
+  bones=N        number of bones (default: from the vertex and frame counts, 16..64)
   weights=J      bones per vertex (default 4)
   fit_frames=N   frames used for the skin fit (farthest-point sampled; default 256)
-  target=F       mean-error target as a fraction of the bounding-box diagonal used to pick the
-                 latent size up to `latent_dim` (default 0.001); 0 = use `latent_dim` exactly
+  target=F       RMS-error target as a fraction of the bounding-box diagonal used to pick the
+                 latent size up to `latent_dim` (default 0.00025); 0 = use `latent_dim` exactly
+  slack=S        ...or stop once within S times the skin's own floor (default 1.25)
   candidates=C   bones tried per vertex in the weight update (default 8)
 `epochs` counts skin sweeps (default 8), `minutes` bounds their wall time."""
 
@@ -42,14 +43,18 @@ from dynsurf.codec.ours_skin import (
 from dynsurf.errors import FormatError, InputError
 
 DEFAULT_SWEEPS = 8
-_OPTIONS = {"bones", "weights", "fit_frames", "target", "candidates"}
+_OPTIONS = {"bones", "weights", "fit_frames", "target", "slack", "candidates"}
+#: fit settings recorded in config() (model.json)
+_RECORDED = ("fit_frames", "target", "slack", "sweeps")
 #: stop sweeping when the monitored error improved by less than this fraction twice in a row
 _MIN_GAIN = 0.005
 
 
-def auto_bones(num_vertices: int) -> int:
-    """Bones for an unknown capture: grows with the surface's size, 16..64."""
-    k = int(round(math.sqrt(num_vertices) / 3))
+def auto_bones(num_vertices: int, num_frames: int = 0) -> int:
+    """Bones for an unknown capture, 16..64 (at most N/8): grows with the surface's size
+    (sqrt(N)/3) and with the frame count (T/12), since a latent component costs 4T bytes of
+    latents plus 24K bytes of bone basis, and longer captures usually hold more motion."""
+    k = int(round(max(math.sqrt(num_vertices) / 3, num_frames / 12)))
     return int(max(min(16, num_vertices // 8), min(64, k, num_vertices // 8)))
 
 
@@ -115,7 +120,7 @@ class DynsurfCodec(Codec):
             "latent_dim": self.latent_dim,
             "bones": self._num_bones,
             "weights": int(self._stored.index.shape[1]),
-            **{k: v for k, v in self.fit_info.items() if k in ("fit_frames", "target", "sweeps")},
+            **{k: v for k, v in self.fit_info.items() if k in _RECORDED},
         }
 
     def _arrays(self) -> dict[str, np.ndarray]:
@@ -164,7 +169,7 @@ class DynsurfCodec(Codec):
                 raise InputError(
                     f"validation frames {val.shape} do not match training {train.shape}"
                 )
-        opts = _parse_options(config.options, train.shape[1])
+        opts = _parse_options(config.options, train.shape[1], len(train))
         F, N, _ = train.shape
         if config.latent_dim < 1:
             raise InputError(f"latent dim must be >= 1, got {config.latent_dim}")
@@ -228,8 +233,8 @@ class DynsurfCodec(Codec):
         codec = cls._finalise(best, frames, train, opts, config.latent_dim)
         codec.fit_info = {
             "sweeps": done, "stopped": stopped, "fit_frames": int(len(fit_idx)),
-            "target": opts["target"], "elapsed_s": elapsed0 + time.monotonic() - t0,
-            "history": history,
+            "target": opts["target"], "slack": opts["slack"],
+            "elapsed_s": elapsed0 + time.monotonic() - t0, "history": history,
         }
         if progress is not None:
             rec = {
@@ -257,7 +262,9 @@ class DynsurfCodec(Codec):
             tail = np.concatenate([np.cumsum((sv**2)[::-1])[::-1], [0.0]])  # tail[j] = sum_{>=j}
             rms = np.sqrt((floor + tail) / (F * N))  # rms[j]: error with j components
             lo, hi = train.reshape(-1, 3).min(0), train.reshape(-1, 3).max(0)
-            goal = opts["target"] * float(np.linalg.norm(hi - lo))
+            # the target, unless the skin cannot get there: then near its own floor
+            goal = max(opts["target"] * float(np.linalg.norm(hi - lo)),
+                       opts["slack"] * float(np.sqrt(floor / (F * N))))
             ok = np.nonzero(rms[1:] <= goal)[0]
             d = int(ok[0]) + 1 if len(ok) else d
         return cls(stored, skin.num_bones, x0.astype(np.float32), basis[:d].astype(np.float16))
@@ -270,7 +277,7 @@ class DynsurfCodec(Codec):
         return float(np.concatenate(errs).mean())
 
 
-def _parse_options(options: dict[str, Any], num_vertices: int) -> dict[str, Any]:
+def _parse_options(options: dict[str, Any], num_vertices: int, num_frames: int) -> dict[str, Any]:
     unknown = set(options) - _OPTIONS
     if unknown:
         raise InputError(
@@ -279,12 +286,13 @@ def _parse_options(options: dict[str, Any], num_vertices: int) -> dict[str, Any]
         )
     try:
         bones = options.get("bones", "auto")
-        bones = auto_bones(num_vertices) if bones in (None, "auto") else int(bones)
+        bones = auto_bones(num_vertices, num_frames) if bones in (None, "auto") else int(bones)
         out = {
             "bones": bones,
             "weights": int(options.get("weights", 4)),
             "fit_frames": int(options.get("fit_frames", 256)),
-            "target": float(options.get("target", 0.001)),
+            "target": float(options.get("target", 0.00025)),
+            "slack": float(options.get("slack", 1.25)),
             "candidates": int(options.get("candidates", 8)),
         }
     except (TypeError, ValueError) as e:
@@ -293,8 +301,8 @@ def _parse_options(options: dict[str, Any], num_vertices: int) -> dict[str, Any]
         raise InputError(f"dynsurf: bones must be between 1 and {num_vertices}, got {out['bones']}")
     if not 1 <= out["weights"] <= out["bones"]:
         raise InputError(f"dynsurf: weights must be between 1 and bones, got {out['weights']}")
-    if out["fit_frames"] < 2 or out["target"] < 0:
-        raise InputError("dynsurf: fit_frames must be >= 2 and target >= 0")
+    if out["fit_frames"] < 2 or out["target"] < 0 or out["slack"] < 1:
+        raise InputError("dynsurf: fit_frames must be >= 2, target >= 0 and slack >= 1")
     out["candidates"] = max(out["weights"], min(out["candidates"], out["bones"]))
     return out
 
