@@ -114,3 +114,13 @@ def test_polyline_projection_and_follower_fires_actions():
         parse_path("1,2")
     with pytest.raises(InputError, match="'x,y'"):
         parse_path("1,2; 3")
+
+
+def test_a_path_ending_near_its_start_is_not_done_at_the_start():
+    path = Polyline(parse_path("0,0; 5,0; 5,5; 0,5; 0,1"))
+    f = PathFollower(path, lookahead=2.0, end_tolerance=1.3)
+    f.update(np.array([0.0, 0.0]))
+    assert not f.done
+    for s in np.linspace(0, path.length, 200):
+        f.update(path.point_at(s))
+    assert f.done

@@ -109,8 +109,11 @@ class PathFollower:
                 a.fired = True
                 fired.append(a.motion)
         end = self.path.points[-1]
-        if (self.path.length - self.progress <= self.end_tolerance
-                or float(np.linalg.norm(end - xy)) <= self.end_tolerance):
+        left = self.path.length - self.progress
+        # near the end along the path (a path ending near where it started is not done early)
+        if left <= self.end_tolerance or (
+                left <= 3 * self.end_tolerance
+                and float(np.linalg.norm(end - xy)) <= self.end_tolerance):
             self.done = True
         aim = self.path.point_at(self.progress + self.lookahead)
         d = aim - np.asarray(xy)
