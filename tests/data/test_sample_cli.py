@@ -36,3 +36,14 @@ def test_unknown_clip_fails_cleanly_with_the_valid_names(tmp_path) -> None:
     assert p.returncode == 2
     assert "moonwalk" in p.stderr and "dance_a" in p.stderr and "Traceback" not in p.stderr
     assert not out.exists()
+
+
+def test_default_resolution_is_the_full_anny_mesh(tmp_path) -> None:
+    out = tmp_path / "full"
+    r = CliRunner().invoke(app, ["sample", str(out), "--clips", "run"])
+    assert r.exit_code == 0, r.output
+    ds = Dataset.open(out)
+    assert ds.num_vertices == 13718 and ds.faces.shape == (27420, 3)
+    world = ds.sequence("run").captured()
+    assert world[..., 1].min() > -0.02  # on, not in, the floor
+    assert 1.5 < float(np.ptp(world[0, :, 1])) < 2.0  # a running adult's height span
