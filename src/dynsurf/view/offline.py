@@ -35,19 +35,10 @@ TARGET_RED = np.array([0.90, 0.20, 0.20], np.float32)
 
 
 # ---------------------------------------------------------------------------- synthesis
-def clip_played(player: Player, motion: str) -> bool:
-    """`motion` has been entered and played once: a clip's length of frames, or up to its
-    last frame for a clip that does not loop."""
-    if player.blending or player.current_motion != motion or player.requested_motion:
-        return False
-    ch = player.character
-    last = ch.frame_offsets()[motion] + ch.frames(motion) - 1
-    return player.frames_in_motion >= ch.frames(motion) - 1 or player.node >= last
-
-
 def script_frames(player: Player, actions: Sequence[Action]) -> Iterator[PlayerFrame]:
     """Play a parsed script. Action i requests its motion (the transition counts towards its
-    duration); without a duration it plays until the motion has played once."""
+    duration); without a duration it plays until the motion has shown a clip's length of
+    frames (blend into it included), or until the clip ends and playback leaves it."""
     ch = player.character
     longest = max(ch.frames(m) for m in ch.motions)
     for i, act in enumerate(actions):
@@ -58,10 +49,17 @@ def script_frames(player: Player, actions: Sequence[Action]) -> Iterator[PlayerF
             for _ in range(n):
                 yield player.step()
             continue
-        cap = int(math.ceil(6 * longest * player.fps / player.source_fps)) + 10
+        length = max(1, round(ch.frames(act.motion) * player.fps / player.source_fps))
+        cap = int(math.ceil(6 * longest * player.fps / player.source_fps)) + length + 10
+        shown = 0
         for _ in range(cap):
-            yield player.step()
-            if clip_played(player, act.motion):
+            f = player.step()
+            yield f
+            if f.motion == act.motion:
+                shown += 1
+            elif shown:
+                break  # the clip ended and playback left it
+            if shown >= length:
                 break
         else:
             raise InputError(
