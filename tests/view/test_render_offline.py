@@ -116,3 +116,15 @@ def test_writers_are_atomic_and_refuse_to_overwrite(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         write_frames(tmp_path / "b.mp4", broken(), 10)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "pngs"]  # no partial file
+
+
+def test_script_motion_without_duration_plays_one_clip_each_time(sample_character):
+    ch = load_character(sample_character)
+    frames = list(script_frames(Player(ch, motion="jump"), parse_script("jump, jump",
+                                                                        ch.motions)))
+    assert {f.motion for f in frames} == {"jump"}
+    assert len(frames) == 2 * ch.frames("jump")
+    frames = list(script_frames(Player(ch, motion="walk"), parse_script("walk, dance_a",
+                                                                        ch.motions)))
+    assert frames[0].motion == "walk" and frames[-1].motion == "dance_a"
+    assert sum(f.motion == "dance_a" for f in frames) == ch.frames("dance_a")
