@@ -35,11 +35,12 @@ def test_character_in_the_browser(browser, small_character: Path) -> None:
             wait_until(lambda: mostly("walk"), 20, "walk drawn in its colour", v)
 
             # a motion button: the Player blends into run; colours mix by the blend weight
-            shown_before = len(v.history)
+            shown_before = v.stats.frames
             page.get_by_role("button", name="run", exact=True).click()
             wait_until(lambda: v.current_motion == "run", 10, "the Player to reach run", v)
             page.get_by_text("Motion: run").first.wait_for(timeout=10_000)
-            blends = [h for h in list(v.history)[shown_before:] if h[0] == "blend"]
+            since = list(v.history)[-(v.stats.frames - shown_before) :]  # frames since the click
+            blends = [h for h in since if h[0] == "blend"]
             assert blends, "the switch to run played no blend frames"
             walk, run = v.colours["walk"], v.colours["run"]
             for _state, src, tgt, w, colour in blends:
@@ -50,6 +51,8 @@ def test_character_in_the_browser(browser, small_character: Path) -> None:
             # every browser sees the one shared character
             other = open_viewer_page(browser, v.url)
             other.get_by_text(f"Motion: {v.current_motion}").first.wait_for(timeout=10_000)
+            other.close()  # a second software-rendered tab only slows the rest down
+            other = None
 
             # path mode: round and round a circle, in walk
             page.bring_to_front()
@@ -60,6 +63,22 @@ def test_character_in_the_browser(browser, small_character: Path) -> None:
             start = source.player.position.copy()
             time.sleep(1.5)
             assert np.linalg.norm(source.player.position - start) > 0.3  # it travels
+
+            # clicked waypoints: two clicks on the ground in front of the character land on
+            # the ground near it (rays from the browser's camera, mapped through the follow)
+            page.get_by_role("button", name="Stop circling").click()
+            page.get_by_role("checkbox", name="Click ground to add points").check()
+            wait_until(lambda: v.draw_checkbox.value, 5, "path drawing mode", v)
+            here = v.ground.to_ground(source.player.position)
+            for x, y in ((330, 520), (250, 480)):
+                page.mouse.click(x, y)
+                time.sleep(0.3)
+            wait_until(lambda: len(v.clicked_points) == 2, 10, "two ground clicks", v)
+            dist = np.linalg.norm(v.clicked_points - here, axis=1)
+            assert (dist < 6 * v.ground.size).all(), (v.clicked_points, here)
+            page.get_by_role("button", name="Follow clicked points").click()
+            wait_until(lambda: source.following and len(v.clicked_points) == 0, 10,
+                       "following the clicked points", v)
             assert v.stats.fps > 20, v.stats
             assert v.error is None
         finally:

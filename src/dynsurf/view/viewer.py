@@ -166,6 +166,11 @@ class Viewer:
         return "walk" if "walk" in self.source.motions else self.current_motion
 
     @property
+    def clicked_points(self) -> np.ndarray:
+        """Ground points `(K, 2)` clicked so far in path mode (not yet followed)."""
+        return np.array(self._path_points, dtype=np.float64).reshape(-1, 2)
+
+    @property
     def can_follow(self) -> bool:
         return callable(getattr(self.source, "follow", None))
 
