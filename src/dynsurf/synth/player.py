@@ -267,6 +267,8 @@ class Player:
             label = a if frac < 0.5 else b
             wa = a.weight if a.state == "blend" and b.state == "blend" else 0.0
             weight = (1.0 - frac) * wa + frac * b.weight if b.state == "blend" else label.weight
+            if label.state != "blend":
+                weight = 0.0  # labelled by a play key: a play frame has no blend weight
         centred = self.character.codec.decode(np.asarray(z, np.float32))
         root = RootState(self.up_axis, pos, yaw)
         return PlayerFrame(
