@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.view.viewer import Viewer
+from dynsurf.view.viewer import READOUT_PERIOD_S, Viewer
 from dynsurf.view.viewer_source import PlayerSource, open_source
 from tests.view.conftest import (
     free_port,
@@ -48,14 +48,21 @@ def test_character_in_the_browser(browser, small_character: Path) -> None:
                     np.testing.assert_allclose(colour, (1 - w) * walk + w * run, atol=1.0)
             wait_until(lambda: mostly("run") or v.current_motion != "run", 10, "run's colour", v)
 
-            # every browser sees the one shared character
+            # every browser sees the one shared character: paused in one, paused in another
+            page.get_by_role("button", name="Pause").click()
+            wait_until(lambda: not v.playing, 5, "pause", v)
+            time.sleep(2 * READOUT_PERIOD_S)  # the readout settles on the paused frame
+            status = v.status_text.content.replace("**", "")
             other = open_viewer_page(browser, v.url)
-            other.get_by_text(f"Motion: {v.current_motion}").first.wait_for(timeout=10_000)
+            other.get_by_text(status).first.wait_for(timeout=10_000)
+            other.get_by_role("button", name="Play").wait_for(timeout=10_000)
             other.close()  # a second software-rendered tab only slows the rest down
             other = None
+            page.bring_to_front()
+            page.get_by_role("button", name="Play").click()
+            wait_until(lambda: v.playing, 5, "play", v)
 
             # path mode: round and round a circle, in walk
-            page.bring_to_front()
             page.get_by_role("button", name="Walk in circles").click()
             wait_until(lambda: source.following, 10, "the Player to follow the circle", v)
             assert v.circle_button.label == "Stop circling", v.message_text.content
