@@ -65,7 +65,7 @@ def register(app: typer.Typer) -> None:
     def demo(
         quick: bool = typer.Option(
             False, "--quick", help="Low-resolution sample (walk, run, jump, dance_a), short "
-            "training: a minute or so."
+            "training: about a minute, plus the video with --headless."
         ),
         headless: bool = typer.Option(
             False, "--headless", help="Render DIR/demo.mp4 instead of opening the viewer."
