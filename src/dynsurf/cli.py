@@ -61,22 +61,16 @@ _register_all()
 
 def main() -> None:
     """Run the CLI: usage errors as click shows them, DynsurfError as one line (exit 2),
-    Ctrl-C as "interrupted" (exit 130)."""
-    from typer import _click
-
+    Ctrl-C as "interrupted" (exit 130; typer turns KeyboardInterrupt into that exit)."""
     try:
-        rc = app(standalone_mode=False)
+        app()
     except DynsurfError as e:
         typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
         sys.exit(2)
-    except _click.exceptions.ClickException as e:
-        e.show()
-        sys.exit(e.exit_code)
-    except (KeyboardInterrupt, _click.exceptions.Abort):
-        rc = 130
-    if rc == 130:
-        typer.secho("interrupted", fg=typer.colors.YELLOW, err=True)
-    sys.exit(rc if isinstance(rc, int) else 0)
+    except SystemExit as e:
+        if e.code == 130:
+            typer.secho("interrupted", fg=typer.colors.YELLOW, err=True)
+        raise
 
 
 if __name__ == "__main__":
