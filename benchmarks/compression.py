@@ -74,7 +74,8 @@ def spec(label: str) -> tuple[str, int, dict]:
     return codec, int(d) if d else latent, opts
 
 
-def run_one(ds, name: str, label: str, minutes: float, device: str, work: Path) -> dict | None:
+def run_one(ds, name: str, label: str, minutes: float, device: str, work: Path,
+            epochs: int | None = None) -> dict | None:
     from dynsurf.codec.base import FitConfig
     from dynsurf.codec.evaluate import evaluate
     from dynsurf.codec.registry import CodecUnavailableError, get_codec_class
@@ -88,7 +89,8 @@ def run_one(ds, name: str, label: str, minutes: float, device: str, work: Path) 
         print(f"  skip {label}: {e}")
         return None
     cfg = FitConfig(latent_dim=latent, seed=0, device=device, options=dict(opts),
-                    minutes=minutes if codec != "pca" else None)
+                    minutes=minutes if codec != "pca" else None,
+                    epochs=epochs if codec in ("paper", "ae") else None)
     out = work / f"{name}-{label.replace('@', '-d')}.model"
     t0 = time.perf_counter()
     train_model(ds, out, codec_name=codec, config=cfg, val_fraction=0.2, overwrite=True)
@@ -175,10 +177,17 @@ def main() -> None:
     ap.add_argument("--latents", default="",
                     help="latent sizes to sweep for every non-PCA codec, e.g. 16,64,128,256 "
                     "(the paper's Table 1); labels become CODEC@D")
+    ap.add_argument("--epochs", type=int, default=None,
+                    help="epoch budget for paper/ae (with --minutes: the first reached stops)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (1 is ~3x faster than 2 on a busy 2-core machine)")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--out", default=str(RESULTS / "compression.json"))
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT / "src"))
+    import torch
+
+    torch.set_num_threads(a.threads)
     labels = [c for c in a.codecs.split(",") if c]
     unknown = {c.partition("@")[0] for c in labels} - set(CODEC_SPECS)
     if unknown:
@@ -202,7 +211,7 @@ def main() -> None:
             print(f"[{name}] {ds.num_vertices} vertices, {ds.total_frames} frames")
             for label in labels:
                 t0 = time.perf_counter()
-                row = run_one(ds, name, label, a.minutes, a.device, work)
+                row = run_one(ds, name, label, a.minutes, a.device, work, a.epochs)
                 if row is None:
                     notes.append(f"{name}/{label}: codec unavailable")
                     continue
@@ -215,7 +224,8 @@ def main() -> None:
         print("note:", n)
     out = Path(a.out)
     meta = {"benchmark": "compression", "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "minutes_per_codec": a.minutes, "load_average": os.getloadavg(),
+            "minutes_per_codec": a.minutes, "epochs": a.epochs, "threads": a.threads,
+            "load_average": os.getloadavg(),
             "device": a.device, "notes": notes,
             "error": "mean/max per-vertex error in % of the sequence's bbox diagonal",
             "total_bytes": "decoder (as stored) + latents (float32) + root trajectory"}
