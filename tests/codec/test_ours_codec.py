@@ -115,7 +115,8 @@ def test_checkpoint_resume_continues_the_count(pdance, tmp_path):
     straight = DynsurfCodec.fit(
         train[:16], None, faces, FitConfig(latent_dim=8, epochs=2, options=opts)
     )
-    assert resumed.fit_info["sweeps"] == 2 and len(resumed.fit_info["history"]) == 2
+    assert resumed.fit_info["sweeps"] == 2 and len(resumed.fit_info["history"]) == 3
+    assert resumed.fit_info["history"][-1]["stage"] == "final"
     z = straight.encode(train[:16])
     np.testing.assert_allclose(resumed.decode(z), straight.decode(z), atol=1e-5)
     with pytest.raises(InputError):  # a checkpoint of another run is refused, not reused

@@ -231,18 +231,18 @@ class DynsurfCodec(Codec):
         except KeyboardInterrupt:
             stopped = "interrupted"
         codec = cls._finalise(best, frames, train, opts, config.latent_dim)
+        final = {
+            "epoch": done, "epochs": sweeps, "elapsed_s": elapsed0 + time.monotonic() - t0,
+            "train_error": codec._mean_error(train),
+            "val_error": None if val is None else codec._mean_error(val), "stage": "final",
+        }
         codec.fit_info = {
             "sweeps": done, "stopped": stopped, "fit_frames": int(len(fit_idx)),
             "target": opts["target"], "slack": opts["slack"],
-            "elapsed_s": elapsed0 + time.monotonic() - t0, "history": history,
+            "elapsed_s": final["elapsed_s"], "history": [*history, final],
         }
         if progress is not None:
-            rec = {
-                "epoch": done, "epochs": sweeps, "elapsed_s": codec.fit_info["elapsed_s"],
-                "train_error": codec._mean_error(train),
-                "val_error": None if val is None else codec._mean_error(val), "stage": "final",
-            }
-            progress(rec)
+            progress(final)
         return codec
 
     @classmethod
