@@ -67,7 +67,7 @@ def test_train_is_deterministic_for_a_seed(dataset, tmp_path):
     import numpy as np
 
     args = [str(dataset.path), "--codec", "paper", "--latent", "3", "--epochs", "2",
-            "--opt", "hidden=16,8", "--seed", "7"]
+            "--threads", "1", "--opt", "hidden=16,8", "--seed", "7"]
     for name in ("a", "b"):
         r = runner.invoke(app, ["train", *args, "-o", str(tmp_path / name)])
         assert r.exit_code == 0, r.output

@@ -65,6 +65,10 @@ def register(app: typer.Typer) -> None:
         ),
         device: str = typer.Option("auto", "--device", help="auto | cpu | cuda"),
         batch_size: int = typer.Option(None, "--batch-size", help="Mini-batch size."),
+        threads: int = typer.Option(
+            None, "--threads", help="CPU threads for torch (default: torch's choice; 1 is "
+            "often fastest on a busy machine)."
+        ),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing model."),
     ) -> None:
         """Train a codec on a dataset and write a model (codec + latents of every frame)."""
@@ -74,6 +78,12 @@ def register(app: typer.Typer) -> None:
         from dynsurf.codec.train import default_checkpoint, train_model
         from dynsurf.data.dataset import Dataset
 
+        if threads is not None:
+            if threads < 1:
+                raise InputError(f"--threads must be at least 1, got {threads}")
+            import torch
+
+            torch.set_num_threads(threads)
         if device not in ("auto", "cpu", "cuda"):
             raise InputError(f"--device must be auto, cpu or cuda, got {device!r}")
         ds = Dataset.open(dataset)
