@@ -225,8 +225,11 @@ def main() -> None:
     if args.child:
         print(json.dumps(run_build(Path(args.child[0]), Path(args.child[1]))))
         return
-    out: dict = {"cores": os.cpu_count(), "load_avg": os.getloadavg(), "cases": {}}
     RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / "graph_build.json"
+    out: dict = json.loads(path.read_text()) if path.is_file() else {}  # keep other cases
+    out.setdefault("cases", {})
+    out["cores"] = os.cpu_count()
     for case in [c for c in args.cases.split(",") if c]:
         ds = case_dataset(case)
         with tempfile.TemporaryDirectory() as tmp:
@@ -239,6 +242,7 @@ def main() -> None:
             out["cases"][case] = {"error": proc.stderr[-500:]}
             continue
         res = json.loads(proc.stdout.strip().splitlines()[-1])
+        res["load_avg_after"] = os.getloadavg()
         out["cases"][case] = res
         tm = res["timings"]
         print(f"{case:>5}: {res['frames']} frames x {res['vertices']} vertices: "
