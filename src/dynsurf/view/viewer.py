@@ -81,8 +81,10 @@ class Viewer:
         port: int = 8080,
         display_fps: float | None = None,
         title: str = "dynsurf",
+        blas_threads: int | None = 1,
     ):
         import viser
+        from threadpoolctl import threadpool_limits
 
         self.source = source
         self.display_fps = float(display_fps or min(max(source.fps, 1.0), 60.0))
@@ -108,6 +110,10 @@ class Viewer:
         self._path_points: list[np.ndarray] = []  # ground points clicked by a user
         self._circle: tuple[np.ndarray, float] | None = None  # centre, radius while circling
 
+        # One frame's decode is a small matrix product: BLAS threads only add overhead, and on
+        # a busy machine (a browser rendering on the same cores) they made a full-resolution
+        # step 10-50x slower (benchmarks/viewer_fps.py). Limited while the viewer lives.
+        self._blas = None if blas_threads is None else threadpool_limits(blas_threads, "blas")
         with self._lock:
             first = source.step()
             source.reset()
@@ -188,6 +194,9 @@ class Viewer:
             self._thread = None
         with _quiet():
             self.server.stop()
+        if self._blas is not None:
+            self._blas.restore_original_limits()
+            self._blas = None
 
     def __enter__(self) -> Viewer:
         return self.start()
