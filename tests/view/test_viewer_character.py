@@ -65,7 +65,7 @@ def test_character_in_the_browser(browser, small_character: Path) -> None:
             # path mode: round and round a circle, in walk
             page.get_by_role("button", name="Walk in circles").click()
             wait_until(lambda: source.following, 10, "the Player to follow the circle", v)
-            assert v.circle_button.label == "Stop circling", v.message_text.content
+            wait_until(lambda: v.circle_button.label == "Stop circling", 5, "circling label", v)
             page.get_by_role("button", name="Stop circling").wait_for(timeout=10_000)
             start = source.player.position.copy()
             time.sleep(1.5)
