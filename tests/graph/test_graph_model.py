@@ -21,6 +21,7 @@ def test_graph_from_model_uses_decoded_meshes(low_res_sample, tmp_path):
     assert r.stats["source"]["kind"] == "model"
     assert r.stats["similarity"]["on"] == "decoded"
     assert r.stats["source"]["topology_hash"] == model.topology_hash
+    assert r.stats["source"]["codec"] == "pca" and isinstance(r.stats["source"]["dataset"], str)
     decoded = [model.codec.decode(model.latents[m]) for m in model.sequence_names]
     S_dec, _, _ = similarity_matrix(motion_features(decoded))
     np.testing.assert_allclose(r.similarity, S_dec, atol=1e-6)

@@ -110,11 +110,13 @@ def open_input(path: str | Path) -> GraphInput:
             return np.concatenate(out)
 
         files = [path / "model.json", path / "latents.npz"]
+        ds_meta = model.meta.get("dataset", {})
+        ds_name = ds_meta.get("name", path.name) if isinstance(ds_meta, dict) else str(ds_meta)
         return GraphInput(
-            "model", path, str(model.meta.get("dataset", path.name)), names,
+            "model", path, path.name, names,
             [int(model.latents[m].shape[0]) for m in names], model.fps, model.num_vertices,
             model.topology_hash, _hash_files([f for f in files if f.is_file()]), decode,
-            {"codec": model.codec_name},
+            {"codec": model.codec_name, "dataset": ds_name},
         )
     if (path / "dataset.json").is_file():
         from dynsurf.data.dataset import Dataset
@@ -353,7 +355,7 @@ def build_graph(
             "kept": int(len(tu)),
         },
         "source": {
-            "kind": source.kind, "path": str(source.path), "name": source.name,
+            "kind": source.kind, "path": str(source.path.resolve()), "name": source.name,
             "topology_hash": source.topology_hash, "content_hash": source.content_hash,
             **source.extra,
         },
