@@ -132,3 +132,22 @@ def test_play_command_rejects_what_it_cannot_show(tmp_path: Path) -> None:
     )
     assert r.returncode == 2
     assert str(tmp_path) in r.stderr and "character bundle" in r.stderr
+
+
+def test_speed_scales_the_clock_not_the_display_rate(capture_dataset: Path) -> None:
+    src = open_source(capture_dataset)
+    with Viewer(src, port=free_port()) as v:
+        for speed in (2.0, 0.5):
+            v.speed = speed
+            time.sleep(0.3)
+            shown0, stepped0, t0 = v.stats.frames, src.frames_played, time.perf_counter()
+            time.sleep(1.5)
+            dt = time.perf_counter() - t0
+            shown = (v.stats.frames - shown0) / dt
+            stepped = (src.frames_played - stepped0) / dt
+            # the source's clock runs at speed x its fps; at most 30 frames/s are sent
+            assert stepped == pytest.approx(speed * src.fps, rel=0.25), (speed, stepped)
+            assert shown == pytest.approx(min(speed, 1.0) * v.display_fps, rel=0.25), shown
+        v._reset()
+        assert v.current_motion == "spin"
+        assert v.error is None

@@ -69,7 +69,7 @@ class CaptureSource:
         self._motion = self.motions[0]
         self._index = 0
         self._pending: str | None = None
-        self._frames = 0
+        self.frames_played = 0
 
     @property
     def current_motion(self) -> str:
@@ -94,10 +94,10 @@ class CaptureSource:
             source_motion=self._motion,
             target_motion=self._motion,
             node=self._offsets[self._motion] + i,
-            time=self._frames / self.fps,
+            time=self.frames_played / self.fps,
         )
         self._index = (i + 1) % len(seq)
-        self._frames += 1
+        self.frames_played += 1
         return frame
 
 
