@@ -38,9 +38,11 @@ def similarity_png(result: BuildResult, path: Path) -> Path:
         ax.axhline(o, color="w", lw=0.6)
         ax.axvline(o, color="w", lw=0.6)
     E = g.edges
-    for kind, colour, label in ((TRANSITION, "r", "transition"), (LOOP, "orange", "loop")):
-        k = E.kind == kind
-        ax.scatter(E.dst[k], E.src[k], s=6, c=colour, marker="x", lw=0.8, label=label)
+    k = E.kind == TRANSITION
+    ax.scatter(E.dst[k], E.src[k], s=6, c="r", marker="x", lw=0.8, label="transition")
+    k = E.kind == LOOP
+    ax.scatter(E.dst[k], E.src[k], s=40, facecolors="none", edgecolors="orange", lw=1.2,
+               label="loop")
     ticks = [g.offsets[m] + f / 2 for m, f in zip(g.motions, g.frames, strict=True)]
     ax.set_xticks(ticks, g.motions, rotation=90, fontsize=7)
     ax.set_yticks(ticks, g.motions, fontsize=7)
