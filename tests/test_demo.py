@@ -98,6 +98,20 @@ def test_a_changed_stage_rebuilds_it_and_what_depends_on_it(demo_dir) -> None:
     assert "script" in again.stages["video"].reason
 
 
+def test_an_interrupted_training_is_trained_again(demo_dir) -> None:
+    out, _ = demo_dir
+    # what Ctrl-C during training leaves: the best model so far, recorded as interrupted
+    rec_file = out / "demo.json"
+    rec = json.loads(rec_file.read_text())
+    rec["stages"]["model"]["interrupted"] = True
+    rec_file.write_text(json.dumps(rec))
+    result = run_demo(quick_config(out))
+    assert result.stages["dataset"].status == "cached"
+    assert result.stages["model"].reason == "its training was interrupted"
+    assert all(result.stages[s].status == "built" for s in ("model", "graph", "character"))
+    assert "interrupted" not in json.loads(rec_file.read_text())["stages"]["model"]
+
+
 def test_refuses_a_directory_that_is_not_a_demo(tmp_path: Path) -> None:
     (tmp_path / "thesis.tex").write_text("precious")
     with pytest.raises(InputError, match="not a dynsurf demo directory"):

@@ -115,6 +115,8 @@ class Reporter:
 
     def stage_end(self, result: StageResult) -> None: ...
 
+    def stage_failed(self, name: str, error: BaseException) -> None: ...
+
 
 # ------------------------------------------------------------------ fingerprints & records
 
@@ -343,8 +345,13 @@ def run_demo(config: DemoConfig, report: Reporter | None = None) -> DemoResult:
         if reason:
             records.pop(name, None)
             _write_records(out, records)  # forget the old output before replacing it
-            _build(name, c, path, report)
-            _validate(name, path)
+            report.stage_progress(0, 1, reason)
+            try:
+                _build(name, c, path, report)
+                _validate(name, path)
+            except BaseException as e:  # Ctrl-C included: earlier stages stay cached
+                report.stage_failed(name, e)
+                raise
             records[name] = {
                 "params": params,
                 "inputs": inputs,
@@ -352,7 +359,16 @@ def run_demo(config: DemoConfig, report: Reporter | None = None) -> DemoResult:
                 "seconds": round(time.perf_counter() - t0, 3),
                 "built_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             }
+            interrupted = name == "model" and _training_interrupted(path)
+            if interrupted:
+                records[name]["interrupted"] = True
             _write_records(out, records)
+            if interrupted:
+                # the trainer turns Ctrl-C into "keep the best model so far"; the demo stops
+                # there, and the next run trains again
+                err = KeyboardInterrupt()
+                report.stage_failed(name, err)
+                raise err
         status = "built" if reason else "cached"
         res = StageResult(name, path, status, time.perf_counter() - t0, reason)
         result.stages[name] = res
@@ -373,6 +389,8 @@ def _stale(
         return "--rebuild"
     if record is None:
         return "not built yet" if not path.exists() else "no record of how it was built"
+    if record.get("interrupted"):
+        return "its training was interrupted"
     if record.get("params") != params:
         changed = sorted(
             k for k in set(params) | set(record.get("params", {}))
@@ -388,6 +406,13 @@ def _stale(
     except Exception as e:  # noqa: BLE001 - any failure to open means rebuild
         return f"its output does not open ({e})"
     return ""
+
+
+def _training_interrupted(model: Path) -> bool:
+    from dynsurf.codec.store import read_model_json
+
+    training = read_model_json(model).get("training", {})
+    return bool(training.get("interrupted")) or training.get("stopped") == "interrupted"
 
 
 def stage_summary(result: DemoResult) -> list[tuple[str, str, str, str]]:

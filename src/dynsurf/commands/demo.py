@@ -47,10 +47,18 @@ class RichReporter:
         if self._progress is not None:
             self._progress.update(self._task, completed=done, total=total, description=note)
 
-    def stage_end(self, result: StageResult) -> None:
+    def _stop_bar(self) -> None:
         if self._progress is not None:
             self._progress.stop()
             self._progress = None
+
+    def stage_failed(self, name: str, error: BaseException) -> None:
+        self._stop_bar()
+        what = "interrupted" if isinstance(error, KeyboardInterrupt) else "failed"
+        self.console.print(f"      [red]{what}[/red]: {name} (the stages before it stay cached)")
+
+    def stage_end(self, result: StageResult) -> None:
+        self._stop_bar()
         if result.status == "cached":
             self.console.print(f"      [green]cached[/green]  {result.path}")
         else:
