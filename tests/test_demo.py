@@ -78,6 +78,39 @@ def test_the_cli_reuses_the_cache(demo_dir) -> None:
     assert "demo.mp4" in r.stdout
 
 
+def test_the_cli_opens_the_viewer_on_the_cached_character(demo_dir) -> None:
+    import signal
+    import socket
+    import urllib.request
+
+    out, _ = demo_dir
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dynsurf.cli", "demo", "--quick", "--out", str(out),
+         "--minutes", "0.1", "--port", str(port)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=dict(os.environ, COLUMNS="200", PYTHONUNBUFFERED="1"),
+    )
+    try:
+        assert proc.stdout is not None
+        lines = []
+        while not any("dynsurf viewer: open" in x for x in lines):
+            line = proc.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+        assert sum("cached" in x for x in lines) == 4, lines  # no video without --headless
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
+            assert r.status == 200
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def test_a_changed_stage_rebuilds_it_and_what_depends_on_it(demo_dir) -> None:
     out, _ = demo_dir
     # someone rewrites the graph (same content, new file): the graph is no longer the one
