@@ -281,12 +281,12 @@ def run_sample(path: Path, latent: int, results: dict[str, Any]) -> None:
     r["held_clip"] = held
     r["held_clip_mean_mm"], r["held_clip_max_mm"] = 1000 * float(he.mean()), 1000 * float(he.max())
     print(HEADER)
-    print(fmt_row(f"ours auto (K={codec.num_bones})", r))
+    print(fmt_row(f"ours default (K={codec.num_bones})", r))
     print(f"val mean {r['val_mean_mm']:.3f} mm (max {r['val_max_mm']:.2f} mm); held-out clip "
           f"{held!r}: mean {r['held_clip_mean_mm']:.3f} mm (max {r['held_clip_max_mm']:.2f} mm); "
           f"PCA-32 decode {r['pca32_fps_single']:.0f}/s single, "
           f"{r['pca32_fps_batch']:.0f}/s batched")
-    results["sample"] = {"frames": T, "vertices": N, "diag": dg, "rows": {"ours auto": r}}
+    results["sample"] = {"frames": T, "vertices": N, "diag": dg, "rows": {"ours default": r}}
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ Options (`--opt key=value`):
   fit_frames=N   frames used for the skin fit (farthest-point sampled; default 256)
   target=F       RMS-error target as a fraction of the bounding-box diagonal used to pick the
                  latent size up to `latent_dim` (default 0.00025); 0 = use `latent_dim` exactly
-  slack=S        ...or stop once within S times the skin's own floor (default 1.25)
+  slack=S        ...or stop once within S times the skin's own floor (default 2)
   candidates=C   bones tried per vertex in the weight update (default 8)
 `epochs` counts skin sweeps (default 8), `minutes` bounds their wall time."""
 
@@ -292,7 +292,7 @@ def _parse_options(options: dict[str, Any], num_vertices: int, num_frames: int) 
             "weights": int(options.get("weights", 4)),
             "fit_frames": int(options.get("fit_frames", 256)),
             "target": float(options.get("target", 0.00025)),
-            "slack": float(options.get("slack", 1.25)),
+            "slack": float(options.get("slack", 2.0)),
             "candidates": int(options.get("candidates", 8)),
         }
     except (TypeError, ValueError) as e:
