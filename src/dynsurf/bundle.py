@@ -31,6 +31,7 @@ import numpy as np
 from dynsurf import __version__
 from dynsurf.atomic import atomic_dir, atomic_write_json
 from dynsurf.errors import FormatError, InputError, TopologyMismatchError
+from dynsurf.manifest import read_manifest as _read_manifest
 
 CHARACTER_FORMAT = "dynsurf.character"
 CHARACTER_VERSION = 1
@@ -256,30 +257,12 @@ def build_bundle(
 # ---------------------------------------------------------------------------- reading
 def read_manifest(path: str | Path) -> dict[str, Any]:
     """character.json, with format and version checked (nothing else loaded)."""
-    path = Path(path)
-    jpath = path / MANIFEST
-    if not jpath.is_file():
-        raise FormatError(f"{path}: not a dynsurf character bundle (no {MANIFEST})")
-    try:
-        d = json.loads(jpath.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise FormatError(f"{jpath}: unreadable ({e})") from e
-    if d.get("format") != CHARACTER_FORMAT:
-        raise FormatError(f"{jpath}: not a dynsurf character (format={d.get('format')!r})")
-    v = d.get("version")
-    if v != CHARACTER_VERSION:
-        by = d.get("written_by", "an unknown dynsurf")
-        hint = ("upgrade dynsurf to read it" if isinstance(v, int) and v > CHARACTER_VERSION
-                else "rebuild it with `dynsurf bundle`")
-        raise FormatError(
-            f"{jpath}: character format version {v!r} (written by {by}) is not supported: this "
-            f"dynsurf {__version__} reads version {CHARACTER_VERSION}; {hint}"
-        )
-    for key in ("motions", "fps", "up_axis", "codec", "files", "num_vertices", "latent_dim",
-                "topology_hash"):
-        if key not in d:
-            raise FormatError(f"{jpath}: malformed {MANIFEST} (no {key!r})")
-    return d
+    return _read_manifest(
+        path, MANIFEST, fmt=CHARACTER_FORMAT, version=CHARACTER_VERSION, kind="character",
+        rebuild="dynsurf bundle",
+        required=("motions", "fps", "up_axis", "codec", "files", "num_vertices", "latent_dim",
+                  "topology_hash"),
+    )
 
 
 def verify_files(path: Path, manifest: dict[str, Any]) -> None:

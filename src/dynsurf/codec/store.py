@@ -15,7 +15,6 @@ version. Later stages (graph, bundle) need only this directory, never the datase
 
 from __future__ import annotations
 
-import json
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ import numpy as np
 from dynsurf.atomic import atomic_dir, atomic_write_json
 from dynsurf.codec.base import Codec
 from dynsurf.errors import FormatError, TopologyMismatchError
+from dynsurf.manifest import read_manifest
 
 MODEL_FORMAT = "dynsurf.model"
 MODEL_VERSION = 1
@@ -150,25 +150,11 @@ def save_model(
 
 
 def read_model_json(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    jpath = path / "model.json"
-    if not jpath.is_file():
-        raise FormatError(f"{path}: not a dynsurf model (no model.json)")
-    try:
-        d = json.loads(jpath.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise FormatError(f"{jpath}: unreadable ({e})") from e
-    if d.get("format") != MODEL_FORMAT:
-        raise FormatError(f"{jpath}: not a dynsurf model (format={d.get('format')!r})")
-    if d.get("version") != MODEL_VERSION:
-        raise FormatError(
-            f"{jpath}: model format version {d.get('version')} is not supported "
-            f"(this dynsurf reads version {MODEL_VERSION})"
-        )
-    for key in ("codec", "topology_hash", "sequences", "latent_dim", "num_vertices", "fps"):
-        if key not in d:
-            raise FormatError(f"{jpath}: malformed model.json (no {key!r})")
-    return d
+    return read_manifest(
+        path, "model.json", fmt=MODEL_FORMAT, version=MODEL_VERSION, kind="model",
+        rebuild="dynsurf train",
+        required=("codec", "topology_hash", "sequences", "latent_dim", "num_vertices", "fps"),
+    )
 
 
 def _load_npz(path: Path, names: list[str], shape_tail: tuple[int, ...], frames: dict[str, int]):

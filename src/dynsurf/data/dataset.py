@@ -30,6 +30,7 @@ import numpy as np
 
 from dynsurf.atomic import DIR_MODE, atomic_dir, atomic_write_json
 from dynsurf.errors import FormatError, InputError, TopologyMismatchError
+from dynsurf.manifest import read_manifest
 
 FORMAT_NAME = "dynsurf.dataset"
 FORMAT_VERSION = 1
@@ -84,13 +85,7 @@ class DatasetMeta:
 
     @classmethod
     def from_json(cls, d: dict[str, Any], path: Path) -> DatasetMeta:
-        if d.get("format") != FORMAT_NAME:
-            raise FormatError(f"{path}: not a dynsurf dataset (format={d.get('format')!r})")
-        if d.get("version") != FORMAT_VERSION:
-            raise FormatError(
-                f"{path}: dataset format version {d.get('version')} is not supported "
-                f"(this dynsurf reads version {FORMAT_VERSION})"
-            )
+        """From a manifest whose format and version `read_manifest` already checked."""
         try:
             seqs = [SequenceMeta(**s) for s in d["sequences"]]
             return cls(
@@ -155,14 +150,10 @@ class Dataset:
     def open(cls, path: str | Path) -> Dataset:
         path = Path(path)
         jpath = path / "dataset.json"
-        if not jpath.is_file():
-            raise FormatError(f"{path}: not a dynsurf dataset (no dataset.json)")
-        import json
-
-        try:
-            d = json.loads(jpath.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise FormatError(f"{jpath}: unreadable ({e})") from e
+        d = read_manifest(
+            path, "dataset.json", fmt=FORMAT_NAME, version=FORMAT_VERSION, kind="dataset",
+            rebuild="dynsurf import",
+        )
         meta = DatasetMeta.from_json(d, jpath)
         fpath = path / "faces.npy"
         try:

@@ -13,7 +13,6 @@ Written atomically (the directory appears only when complete); loading needs not
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +21,7 @@ import numpy as np
 from dynsurf.atomic import atomic_dir, atomic_write_json
 from dynsurf.errors import FormatError
 from dynsurf.graph.motion_graph import KINDS, EdgeArrays, MotionGraph
+from dynsurf.manifest import read_manifest as _read_manifest
 
 GRAPH_FORMAT = "dynsurf.graph"
 GRAPH_VERSION = 1
@@ -68,22 +68,10 @@ def _jsonable(x: Any) -> Any:
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    j = path / "graph.json"
-    if not j.is_file():
-        raise FormatError(f"{path}: not a dynsurf graph (no graph.json)")
-    try:
-        doc = json.loads(j.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise FormatError(f"{j}: unreadable ({e})") from e
-    if doc.get("format") != GRAPH_FORMAT:
-        raise FormatError(f"{j}: not a dynsurf graph (format={doc.get('format')!r})")
-    if doc.get("version") != GRAPH_VERSION:
-        raise FormatError(
-            f"{j}: graph format version {doc.get('version')} is not supported "
-            f"(this dynsurf reads version {GRAPH_VERSION})"
-        )
-    return doc
+    return _read_manifest(
+        path, "graph.json", fmt=GRAPH_FORMAT, version=GRAPH_VERSION, kind="graph",
+        rebuild="dynsurf graph",
+    )
 
 
 def load_graph(path: str | Path) -> MotionGraph:
