@@ -119,16 +119,9 @@ def register(app: typer.Typer) -> None:
         if headless:
             reporter.console.print(f"video: {result.video}")
             return
-        from dynsurf.view.viewer import Viewer, serve_message
+        from dynsurf.view.viewer import serve_until_interrupted
         from dynsurf.view.viewer_source import open_source
 
-        viewer = Viewer(open_source(result.character), host=host, port=port,
-                        title="dynsurf demo")
-        typer.echo(serve_message(viewer.url, viewer.host, viewer.port))
-        viewer.start()
-        try:
-            viewer.wait()
-        except KeyboardInterrupt:
-            pass
-        finally:
-            viewer.stop()
+        serve_until_interrupted(
+            open_source(result.character), host=host, port=port, title="dynsurf demo"
+        )

@@ -22,16 +22,9 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Animate a character in the browser: motion buttons, blends coloured, path following."""
-        from dynsurf.view.viewer import Viewer, serve_message
+        from dynsurf.view.viewer import serve_until_interrupted
         from dynsurf.view.viewer_source import open_source
 
-        source = open_source(path, fps=fps)
-        viewer = Viewer(source, host=host, port=port, title=f"dynsurf: {path.name}")
-        typer.echo(serve_message(viewer.url, viewer.host, viewer.port))
-        viewer.start()
-        try:
-            viewer.wait()
-        except KeyboardInterrupt:
-            pass
-        finally:
-            viewer.stop()
+        serve_until_interrupted(
+            open_source(path, fps=fps), host=host, port=port, title=f"dynsurf: {path.name}"
+        )

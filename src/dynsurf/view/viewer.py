@@ -504,3 +504,18 @@ class Viewer:
             self.stats.send_ms = float(np.mean(self._send_ms))
         self.fps_text.content = f"server: {self.stats.text()}"
         self.status_text.content = self._status_markdown(self.last_frame)
+
+
+def serve_until_interrupted(source: Any, *, host: str, port: int, title: str) -> None:
+    """Serve `source` in the browser, print where, and block until Ctrl-C (then stop cleanly)."""
+    import typer
+
+    viewer = Viewer(source, host=host, port=port, title=title)
+    try:  # Ctrl-C may come as soon as the URL is printed: everything after is inside the try
+        viewer.start()
+        typer.echo(serve_message(viewer.url, viewer.host, viewer.port))
+        viewer.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.stop()
