@@ -125,6 +125,6 @@ def register(app: typer.Typer) -> None:
             f"wrote {path}: {d['codec']} latent {d['latent_dim']}, decoder "
             f"{d['sizes'].get('decoder_bytes', 0) / 1e6:.2f} MB, latents "
             f"{d['sizes'].get('latent_bytes', 0) / 1e6:.3f} MB, {t.get('epochs')} epochs in "
-            f"{t.get('elapsed_s')} s, best val {fmt(t.get('best_val_error'))}"
+            f"{float(t.get('elapsed_s') or 0):.1f} s, best val {fmt(t.get('best_val_error'))}"
             + ("  (interrupted: best weights so far)" if t.get("interrupted") else "")
         )
