@@ -31,7 +31,8 @@ def test_round_trip_animates_without_the_dataset(sample_character, sample_model_
     z = ch.latents["run"][:3]
     assert np.allclose(ch.codec.decode(z), model.codec.decode(z), atol=1e-6)
     assert ch.graph.num_nodes == sum(len(model.latents[m]) for m in ch.motions)
-    assert np.array_equal(ch.faces, model.faces)
+    assert np.array_equal(ch.faces, model.faces) and ch.faces.dtype == np.int32
+    assert np.load(sample_character / "faces.npy").dtype == np.uint16  # 1,229 vertices
     manifest = json.loads((sample_character / "character.json").read_text())
     assert manifest["format"] == "dynsurf.character"
     assert set(manifest["files"]) >= {"latents.npz", "roots.npz", "faces.npy"}

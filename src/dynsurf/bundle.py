@@ -10,7 +10,7 @@ Layout (format "dynsurf.character", version 1)::
                        has one, else its `save`)
       latents.npz      one (T, d) float32 array per motion
       roots.npz        one (T, 3) float32 root trajectory per motion
-      faces.npy        (F, 3) int32
+      faces.npy        (F, 3) uint16 (int32 for 65,536 vertices or more)
       graph/           the motion graph's files, as `dynsurf graph` wrote them
 
 Writing is atomic. Loading checks the format and version first, then every payload file's
@@ -193,7 +193,10 @@ def build_bundle(
         _write_decoder(model.codec, model_path / "codec", tmp / "codec")
         np.savez(tmp / "latents.npz", **{n: model.latents[n].astype(np.float32) for n in names})
         np.savez(tmp / "roots.npz", **{n: model.roots[n].astype(np.float32) for n in names})
-        np.save(tmp / "faces.npy", np.ascontiguousarray(model.faces, np.int32))
+        # the smallest index type that holds every vertex (uint16 below 65,536 vertices):
+        # faces are otherwise the largest file of a small character
+        index_type = np.uint16 if int(model.faces.max(initial=0)) < 2**16 else np.int32
+        np.save(tmp / "faces.npy", np.ascontiguousarray(model.faces, index_type))
         shutil.copytree(graph_path, tmp / "graph")
         # the decoder as shipped must decode exactly like the model's codec
         shipped = codec_cls.load(tmp / "codec")
