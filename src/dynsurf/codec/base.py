@@ -15,6 +15,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from dynsurf.errors import InputError
+
 
 @dataclass
 class FitConfig:
@@ -30,6 +32,15 @@ class FitConfig:
     checkpoint: Path | None = None  # file to checkpoint to (and resume from with resume=True)
     resume: bool = False
     options: dict[str, Any] = field(default_factory=dict)  # codec-specific (--opt key=value)
+
+
+def training_frames(train: np.ndarray, *, min_frames: int = 1) -> np.ndarray:
+    """`train` as float32 `(F, N, 3)` with at least `min_frames` frames, or a clear error."""
+    train = np.asarray(train, np.float32)
+    if train.ndim != 3 or train.shape[2] != 3 or len(train) < min_frames:
+        need = "F" if min_frames <= 1 else f"F >= {min_frames}"
+        raise InputError(f"training frames must be ({need}, N, 3), got {train.shape}")
+    return train
 
 
 #: progress callback: receives {"epoch", "epochs", "elapsed_s", "train_error", "val_error"}

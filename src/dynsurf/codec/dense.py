@@ -30,7 +30,7 @@ from dynsurf.codec.arrays import (
     save_arrays,
     save_codec_json,
 )
-from dynsurf.codec.base import Codec, FitConfig, ProgressFn
+from dynsurf.codec.base import Codec, FitConfig, ProgressFn, training_frames
 from dynsurf.codec.torch_fit import fit_torch_model
 from dynsurf.errors import FormatError, InputError
 
@@ -152,9 +152,7 @@ class DenseCodec(Codec):
         progress: ProgressFn | None = None,
     ) -> DenseCodec:
         o = cls.resolve_options(config)
-        train = np.asarray(train, np.float32)
-        if train.ndim != 3 or train.shape[2] != 3 or len(train) < 1:
-            raise InputError(f"training frames must be (F, N, 3), got {train.shape}")
+        train = training_frames(train)
         F, N, _ = train.shape
         x = train.reshape(F, 3 * N)
         mean = x.astype(np.float64).mean(axis=0).astype(np.float32)

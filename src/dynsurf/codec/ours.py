@@ -29,7 +29,7 @@ import numpy as np
 
 from dynsurf.atomic import atomic_file
 from dynsurf.codec.arrays import load_arrays, load_codec_json, save_arrays, save_codec_json
-from dynsurf.codec.base import Codec, FitConfig, ProgressFn
+from dynsurf.codec.base import Codec, FitConfig, ProgressFn, training_frames
 from dynsurf.codec.ours_linear import StoredSkin, dense_basis, quantised_skin, weighted_pca
 from dynsurf.codec.ours_skin import (
     Skin,
@@ -155,9 +155,7 @@ class DynsurfCodec(Codec):
         config: FitConfig,
         progress: ProgressFn | None = None,
     ) -> DynsurfCodec:
-        train = np.asarray(train, np.float32)
-        if train.ndim != 3 or train.shape[2] != 3 or len(train) < 2:
-            raise InputError(f"training frames must be (F >= 2, N, 3), got {train.shape}")
+        train = training_frames(train, min_frames=2)
         if not np.isfinite(train).all():
             bad = int(np.argwhere(~np.isfinite(train).all(axis=(1, 2)))[0, 0])
             raise InputError("training frames contain NaN or infinite values", frame=bad)

@@ -21,7 +21,7 @@ from dynsurf.codec.arrays import (
     save_arrays,
     save_codec_json,
 )
-from dynsurf.codec.base import Codec, FitConfig, ProgressFn
+from dynsurf.codec.base import Codec, FitConfig, ProgressFn, training_frames
 from dynsurf.errors import InputError
 
 #: below this many frames (or coordinates) the exact dense eigen-decomposition is used
@@ -103,9 +103,7 @@ class PCACodec(Codec):
         config: FitConfig,
         progress: ProgressFn | None = None,
     ) -> PCACodec:
-        train = np.asarray(train, np.float32)
-        if train.ndim != 3 or train.shape[2] != 3:
-            raise InputError(f"training frames must be (F, N, 3), got {train.shape}")
+        train = training_frames(train)
         unknown = set(config.options) - {"dtype"}
         if unknown:
             raise InputError(f"pca: unknown option(s) {', '.join(sorted(unknown))} (known: dtype)")
