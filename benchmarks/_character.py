@@ -3,6 +3,7 @@ dataset -> a codec -> the motion graph -> the bundle, each through its library c
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
@@ -38,3 +39,17 @@ def sample_character(resolution: str = "low", codec: str = "pca", latent: int = 
     build_bundle(model, graph, char, overwrite=True)
     print(f"built {char} in {time.perf_counter() - t0:.1f} s")
     return char
+
+
+def add_character_args(ap: argparse.ArgumentParser, what: str) -> None:
+    """The options of the benchmarks that measure one character: a bundle, or the sample's."""
+    ap.add_argument("--character", type=Path, help=f"bundle to {what} (default: the sample)")
+    ap.add_argument("--codec", default="dynsurf", help="codec of the sample character")
+    ap.add_argument("--latent", type=int, default=128)
+    ap.add_argument("--minutes", type=float, default=3.0, help="training budget if building")
+    ap.add_argument("--resolution", default="full", help="sample resolution: full | low")
+
+
+def character_from_args(args: argparse.Namespace) -> Path:
+    return args.character or sample_character(args.resolution, args.codec, args.latent,
+                                              minutes=args.minutes)

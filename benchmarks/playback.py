@@ -28,7 +28,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _character import ROOT, sample_character  # noqa: E402
+from _character import ROOT, add_character_args, character_from_args  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "playback.json"
 GOAL_FPS = 60.0
@@ -102,11 +102,7 @@ def decode_only(ch, reps: int = 200) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--character", type=Path, help="bundle to play (default: full-res sample)")
-    ap.add_argument("--codec", default="dynsurf", help="codec of the default sample character")
-    ap.add_argument("--latent", type=int, default=128)
-    ap.add_argument("--minutes", type=float, default=3.0, help="training budget if building")
-    ap.add_argument("--resolution", default="full")
+    add_character_args(ap, "play")
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     args = ap.parse_args()
@@ -116,8 +112,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     from dynsurf.bundle import load_character
 
-    path = args.character or sample_character(args.resolution, args.codec, args.latent,
-                                              minutes=args.minutes)
+    path = character_from_args(args)
     ch = load_character(path)
     dec = decode_only(ch)
     rows = [run(ch, fps, args.seconds) for fps in (ch.fps, 2 * ch.fps)]

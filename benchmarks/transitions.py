@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _character import ROOT, sample_character  # noqa: E402
+from _character import ROOT, add_character_args, character_from_args  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "transitions.json"
 GOAL = 1.5
@@ -139,11 +139,7 @@ def measure_loops(player, m: str, cap: np.ndarray, p95: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--character", type=Path, help="bundle to measure (default: the sample)")
-    ap.add_argument("--codec", default="dynsurf", help="codec of the sample character")
-    ap.add_argument("--latent", type=int, default=128)
-    ap.add_argument("--minutes", type=float, default=3.0, help="training budget if building")
-    ap.add_argument("--resolution", default="full", help="sample resolution: full | low")
+    add_character_args(ap, "measure")
     ap.add_argument("--phases", type=int, default=4, help="request phases per pair")
     args = ap.parse_args()
 
@@ -153,8 +149,7 @@ def main() -> None:
     from dynsurf.bundle import load_character
     from dynsurf.synth.player import Player
 
-    path = args.character or sample_character(args.resolution, args.codec, args.latent,
-                                              minutes=args.minutes)
+    path = character_from_args(args)
     ch = load_character(path)
     t0 = time.perf_counter()
     ref, ref_motion, cap = captured_reference(ch)
