@@ -40,6 +40,7 @@ from dynsurf.codec.ours_skin import (
     update_rest,
     update_weights,
 )
+from dynsurf.codec.structure import SkinStructure
 from dynsurf.errors import FormatError, InputError
 
 DEFAULT_SWEEPS = 8
@@ -110,6 +111,20 @@ class DynsurfCodec(Codec):
 
     def nbytes(self) -> int:
         return int(sum(a.nbytes for a in self._arrays().values()))
+
+    def decoder_structure(self) -> SkinStructure:
+        """The skin as stored: rest pose, bone indices and weights, bones(z) = x0 + z B."""
+        skin = self._stored.to_skin(self._num_bones)
+        K = self._num_bones
+        x0 = self._x0.reshape(K, 4, 3).transpose(0, 2, 1)
+        basis = self._basis_stored.astype(np.float32).reshape(-1, K, 4, 3).transpose(0, 1, 3, 2)
+        return SkinStructure(
+            rest=skin.rest.astype(np.float32),
+            index=skin.index.astype(np.int64),
+            weight=skin.weight.astype(np.float32),
+            x0=np.ascontiguousarray(x0, np.float32),
+            basis=np.ascontiguousarray(basis, np.float32),
+        )
 
     def latent_bytes_per_frame(self) -> int:
         """Latents are stored as float32."""

@@ -22,6 +22,7 @@ from dynsurf.codec.arrays import (
     save_codec_json,
 )
 from dynsurf.codec.base import Codec, FitConfig, ProgressFn, training_frames
+from dynsurf.codec.structure import LinearStructure
 from dynsurf.errors import InputError
 
 #: below this many frames (or coordinates) the exact dense eigen-decomposition is used
@@ -148,6 +149,12 @@ class PCACodec(Codec):
 
     def nbytes(self) -> int:
         return int(self._mean.nbytes + self._basis_stored.nbytes)
+
+    def decoder_structure(self) -> LinearStructure:
+        """Mean `(N, 3)` and basis `(k, N, 3)` exactly as `decode` uses them."""
+        n = self.num_vertices
+        mean = self._mean.reshape(n, 3).copy()
+        return LinearStructure(mean, self._basis.reshape(-1, n, 3).copy())
 
     def save(self, directory: Path) -> None:
         directory = Path(directory)
