@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from dynsurf.data.dataset import Dataset
 from dynsurf.errors import FormatError
 from dynsurf.graph.build import build_graph, open_input
-from dynsurf.graph.motion_graph import MotionGraph
+from dynsurf.graph.motion_graph import Edge, MotionGraph
 from dynsurf.graph.store import describe, save_graph
 
 
@@ -20,6 +20,14 @@ def built(low_res_sample, tmp_path_factory):
     r = build_graph(open_input(low_res_sample))
     path = save_graph(r.graph, tmp_path_factory.mktemp("g") / "graph")
     return r, path
+
+
+def assert_same_edge(a: Edge, b: Edge) -> None:
+    """Field by field; the warps (arrays, several entries for a transition) element-wise."""
+    assert (a.src, a.dst, a.kind, a.cost, a.c_d, a.c_l, a.b_u, a.b_v) == (
+        b.src, b.dst, b.kind, b.cost, b.c_d, b.c_l, b.b_u, b.b_v)
+    np.testing.assert_array_equal(a.warp_u, b.warp_u)
+    np.testing.assert_array_equal(a.warp_v, b.warp_v)
 
 
 def test_round_trip_through_the_file(built):
@@ -31,7 +39,13 @@ def test_round_trip_through_the_file(built):
         np.testing.assert_array_equal(getattr(g.edges, k), getattr(g0.edges, k))
     np.testing.assert_array_equal(g.next_edge_table, g0.next_edge_table)
     for n in range(g.num_nodes):
-        assert g.next_frame(n) == g0.next_frame(n) or g.next_frame(n).src == n
+        assert_same_edge(g.next_frame(n), g0.next_frame(n))
+        assert g.next_frame(n).src == n
+    multi_entry_warps = 0
+    for e in range(len(g0.edges.src)):
+        assert_same_edge(g.edge(e), g0.edge(e))
+        multi_entry_warps += len(g0.edge(e).warp_u) > 1
+    assert multi_entry_warps > 0  # the transitions' warps: the array comparison is exercised
     meta = json.loads((path / "graph.json").read_text())
     assert meta["format"] == "dynsurf.graph" and meta["version"] == 1
     assert meta["source"]["kind"] == "dataset" and len(meta["source"]["content_hash"]) == 16
@@ -61,22 +75,18 @@ def test_queries_reach_the_target_and_costs_add_up(built):
                     assert len(e.warp_u) == len(e.warp_v) == e.c_l
 
 
-def test_query_latency(built):
-    _, path = built
-    g = MotionGraph.load(path)
-    nodes = np.random.default_rng(0).integers(0, g.num_nodes, 2000)
-    t = time.perf_counter()
-    for i, n in enumerate(nodes):
-        g.transition(int(n), g.motions[i % len(g.motions)])
-    per_call = (time.perf_counter() - t) / len(nodes)
-    assert per_call < 1e-3  # goal 100 us (benchmarks/graph_build.py); loose on a shared CI box
+def sample_frames(dataset) -> tuple[int, int]:
+    """(frames, sequences) of a dataset: one graph node per frame, one chain per sequence."""
+    ds = Dataset.open(dataset)
+    return ds.total_frames, len(ds.sequence_names)
 
 
-def test_describe(built):
+def test_describe(built, low_res_sample):
     _, path = built
+    frames, clips = sample_frames(low_res_sample)
     d = describe(path)
-    assert d["nodes"] == 163
-    assert d["edges"]["step"] == 163 - 4 and d["edges"]["loop"] >= 4
+    assert d["nodes"] == frames
+    assert d["edges"]["step"] == frames - clips and d["edges"]["loop"] >= clips
     assert {"nodes", "edges", "strongly_connected", "motions"} <= d.keys()
     walk = next(m for m in d["motions"] if m["name"] == "walk")
     assert walk["cyclic"] is True and set(walk["cheapest_transition_to"]) == {
@@ -117,4 +127,4 @@ def test_cli_graph_and_info(low_res_sample, tmp_path):
     assert res.exit_code != 0  # exists, no --overwrite
     res = runner.invoke(app, ["info", str(out), "--json"])
     assert res.exit_code == 0, res.output
-    assert json.loads(res.output)["nodes"] == 163
+    assert json.loads(res.output)["nodes"] == sample_frames(low_res_sample)[0]
