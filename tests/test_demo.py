@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -57,13 +56,14 @@ def test_first_run_builds_every_stage_in_the_documented_layout(demo_dir) -> None
     assert rec["stages"]["model"]["params"]["minutes"] == 0.1
 
 
-def test_second_run_reuses_everything_in_seconds(demo_dir) -> None:
+def test_second_run_reuses_everything(demo_dir) -> None:
+    # how fast the cached run is (goal: seconds) is measured by benchmarks/demo_cache.py
     out, _ = demo_dir
-    t = time.perf_counter()
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()
+              and p.name != "demo.json"}
     result = run_demo(quick_config(out))
-    elapsed = time.perf_counter() - t
     assert {r.status for r in result.stages.values()} == {"cached"}
-    assert elapsed < 5.0
+    assert {p: p.stat().st_mtime_ns for p in before} == before  # nothing rewritten
 
 
 def test_the_cli_reuses_the_cache(demo_dir) -> None:
