@@ -1,4 +1,5 @@
-"""Helpers shared by the data I/O tests: small real slices on disk, directory snapshots."""
+"""Helpers shared by the data I/O tests: small real slices (`real`, skipped without the real
+captures) or synthetic ones (`mesh`, always there), files on disk, directory snapshots."""
 
 from __future__ import annotations
 
@@ -8,10 +9,16 @@ import numpy as np
 
 from dynsurf.data.formats.obj import format_obj, obj_face_text
 from tests.conftest import load_capture
+from tests.synthetic import synthetic
 
 
 def real(name: str = "samba", frames: int = 8, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return load_capture(name, slice(start, start + frames))
+
+
+def mesh(name: str = "samba", frames: int = 8, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Like `real`, from the synthetic stand-in of capture `name` (tests/synthetic.py)."""
+    return synthetic(name, frames, start)
 
 
 def write_obj_folder(folder: Path, v: np.ndarray, f: np.ndarray, stem: str = "mesh") -> list[Path]:

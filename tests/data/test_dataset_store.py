@@ -14,12 +14,12 @@ from dynsurf.data.exporter import export_dataset
 from dynsurf.data.formats import read_raw, read_sequence, write_sequence
 from dynsurf.data.importer import import_sequences, parse_root_vertices
 from dynsurf.errors import FormatError, InputError
-from tests.data.io_fixtures import leftovers, real, snapshot, write_obj_folder
+from tests.data.io_fixtures import leftovers, mesh, snapshot, write_obj_folder
 
 
 def test_multi_sequence_import_one_progress_total(tmp_path: Path) -> None:
-    v1, f = real("pdance", 12)
-    v2, _ = real("pdance", 7, start=100)
+    v1, f = mesh("pdance", 12)
+    v2, _ = mesh("pdance", 7, start=100)
     write_obj_folder(tmp_path / "walk", v1, f)
     (b,) = write_sequence(tmp_path / "spin.npz", v2, f, "npz", fps=25.0)
     totals: list[int] = []
@@ -40,7 +40,7 @@ def test_multi_sequence_import_one_progress_total(tmp_path: Path) -> None:
 
 
 def test_centring_removes_centroid_and_keeps_it_as_root(tmp_path: Path) -> None:
-    v, f = real("chickenCrossing", 10, start=200)
+    v, f = mesh("chickenCrossing", 10, start=200)
     (p,) = write_sequence(tmp_path / "c.npz", v, f, "npz")
     import_sequences([p], tmp_path / "ds")
     seq = Dataset.open(tmp_path / "ds").sequence("c")
@@ -53,7 +53,7 @@ def test_centring_removes_centroid_and_keeps_it_as_root(tmp_path: Path) -> None:
 
 
 def test_root_vertices_and_no_centre(tmp_path: Path) -> None:
-    v, f = real("samba", 5)
+    v, f = mesh("samba", 5)
     (p,) = write_sequence(tmp_path / "s.npz", v, f, "npz")
     idx = parse_root_vertices("3, 17,99")
     import_sequences([p], tmp_path / "a", root_vertices=idx)
@@ -63,7 +63,8 @@ def test_root_vertices_and_no_centre(tmp_path: Path) -> None:
     assert seq.meta.root == "vertices" and seq.meta.extra["root_vertices"] == [3, 17, 99]
     (tmp_path / "idx.txt").write_text("3\n17\n99\n")
     assert parse_root_vertices(str(tmp_path / "idx.txt")).tolist() == [3, 17, 99]
-    with pytest.raises(InputError, match="index 99999 out of range: sequence 's' has 9971"):
+    with pytest.raises(InputError,
+                       match=f"index 99999 out of range: sequence 's' has {v.shape[1]}"):
         import_sequences([p], tmp_path / "b", root_vertices=np.array([1, 99999]))
     assert not (tmp_path / "b").exists()
     import_sequences([p], tmp_path / "c", centre=False)
@@ -74,7 +75,7 @@ def test_root_vertices_and_no_centre(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("fmt", ["npz", "pc2", "mdd", "usd", "obj", "ply"])
 def test_import_export_round_trip(tmp_path: Path, fmt: str) -> None:
-    v, f = real("pdance", 6, start=20)
+    v, f = mesh("pdance", 6, start=20)
     (p,) = write_sequence(tmp_path / "in.npz", v, f, "npz")
     import_sequences([p], tmp_path / "raw", centre=False, names=["dance"])
     paths = export_dataset(tmp_path / "raw", tmp_path / "out", fmt)
@@ -96,7 +97,7 @@ def test_import_export_round_trip(tmp_path: Path, fmt: str) -> None:
 
 
 def test_export_several_sequences_and_refusals(tmp_path: Path) -> None:
-    v, f = real("pdance", 4)
+    v, f = mesh("pdance", 4)
     a = write_sequence(tmp_path / "a.npz", v, f, "npz")[0]
     b = write_sequence(tmp_path / "b.npz", v[::-1].copy(), f, "npz")[0]
     import_sequences([a, b], tmp_path / "ds")
@@ -113,7 +114,7 @@ def test_export_several_sequences_and_refusals(tmp_path: Path) -> None:
 
 
 def test_build_is_atomic_on_error_and_interrupt(tmp_path: Path) -> None:
-    v, f = real("pdance", 3)
+    v, f = mesh("pdance", 3)
     for exc in (RuntimeError("boom"), KeyboardInterrupt()):
         with pytest.raises(type(exc)), Dataset.build(tmp_path / "ds", f, v.shape[1]) as ds:
             ds.append_sequence("a", v)
@@ -122,7 +123,7 @@ def test_build_is_atomic_on_error_and_interrupt(tmp_path: Path) -> None:
 
 
 def test_extend_commits_only_on_success(tmp_path: Path) -> None:
-    v, f = real("pdance", 3)
+    v, f = mesh("pdance", 3)
     with Dataset.build(tmp_path / "ds", f, v.shape[1]) as ds:
         ds.append_sequence("a", v)
     before = snapshot(tmp_path / "ds")
@@ -139,7 +140,7 @@ def test_extend_commits_only_on_success(tmp_path: Path) -> None:
 
 
 def test_open_refuses_corrupt_datasets(tmp_path: Path) -> None:
-    v, f = real("pdance", 3)
+    v, f = mesh("pdance", 3)
     with Dataset.build(tmp_path / "ds", f, v.shape[1]) as ds:
         ds.append_sequence("a", v)
     meta = json.loads((tmp_path / "ds" / "dataset.json").read_text())
@@ -155,14 +156,14 @@ def test_open_refuses_corrupt_datasets(tmp_path: Path) -> None:
 
 
 def test_centre_helpers_agree() -> None:
-    v, _ = real("samba", 4)
+    v, _ = mesh("samba", 4)
     c, r = centre(v)
     np.testing.assert_array_equal(r, root_trajectory(v))
     np.testing.assert_allclose(c + r[:, None], v, atol=1e-6)
 
 
 def test_usd_metadata_becomes_dataset_defaults(tmp_path: Path) -> None:
-    v, f = real("pdance", 4)
+    v, f = mesh("pdance", 4)
     (p,) = write_sequence(tmp_path / "m.usda", v, f, "usd", fps=48.0, up_axis="z", units="cm")
     import_sequences([p], tmp_path / "ds")
     ds = Dataset.open(tmp_path / "ds")

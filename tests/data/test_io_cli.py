@@ -14,13 +14,13 @@ from dynsurf.data.dataset import Dataset
 from dynsurf.data.formats import read_sequence, write_sequence
 from dynsurf.data.importer import import_sequences
 from dynsurf.errors import TopologyMismatchError
-from tests.data.io_fixtures import leftovers, real, snapshot, write_obj_folder
+from tests.data.io_fixtures import leftovers, mesh, snapshot, write_obj_folder
 
 runner = CliRunner()
 
 
 def test_import_append_export_cli(tmp_path: Path) -> None:
-    v, f = real("samba", 10, start=30)
+    v, f = mesh("samba", 10, start=30)
     write_obj_folder(tmp_path / "frames", v, f)
     (cache, tpl) = write_sequence(tmp_path / "take2.pc2", v[::-1].copy(), f, "pc2")
     ds = tmp_path / "ds"
@@ -50,27 +50,28 @@ def test_import_append_export_cli(tmp_path: Path) -> None:
 
 
 def test_cli_refusal_names_the_frame_and_writes_nothing(tmp_path: Path) -> None:
-    v, f = real("pdance", 6)
+    v, f = mesh("pdance", 6)
     paths = write_obj_folder(tmp_path / "frames", v, f)
-    w = real("chickenCrossing", 1)
+    w = mesh("chickenCrossing", 1)
     write_obj_folder(tmp_path / "x", *w)
     (tmp_path / "x" / "mesh_0.obj").replace(paths[3])
     r = runner.invoke(app, ["import", str(tmp_path / "frames"), "-o", str(tmp_path / "ds")])
     assert isinstance(r.exception, TopologyMismatchError)
-    assert "mesh_3.obj, frame 3: has 3030 vertices" in str(r.exception)
+    assert f"mesh_3.obj, frame 3: has {w[0].shape[1]} vertices" in str(r.exception)
     assert not (tmp_path / "ds").exists() and leftovers(tmp_path) == []
 
 
 def test_installed_entry_point_exit_code_and_message(tmp_path: Path) -> None:
-    v, f = real("pdance", 3)
+    v, f = mesh("pdance", 3)
     (a,) = write_sequence(tmp_path / "a.npz", v, f, "npz")
     import_sequences([a], tmp_path / "ds")
     before = snapshot(tmp_path / "ds")
-    (b,) = write_sequence(tmp_path / "b.npz", *real("samba", 3), "npz")
+    other = mesh("samba", 3)
+    (b,) = write_sequence(tmp_path / "b.npz", *other, "npz")
     bad = subprocess.run([sys.executable, "-m", "dynsurf.cli", "import", str(b), "-o",
                           str(tmp_path / "ds"), "--append"], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2
-    assert "error:" in bad.stderr and "b.npz: has 9971 vertices" in bad.stderr
+    assert "error:" in bad.stderr and f"b.npz: has {other[0].shape[1]} vertices" in bad.stderr
     assert "Traceback" not in bad.stderr
     assert snapshot(tmp_path / "ds") == before

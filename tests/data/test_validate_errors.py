@@ -11,7 +11,7 @@ from dynsurf.data.dataset import Dataset
 from dynsurf.data.formats import write_sequence
 from dynsurf.data.importer import import_sequences
 from dynsurf.errors import InputError, TopologyMismatchError
-from tests.data.io_fixtures import leftovers, real, snapshot, write_obj_folder
+from tests.data.io_fixtures import leftovers, mesh, snapshot, write_obj_folder
 
 
 def refused(tmp_path: Path, inputs: list[Path], match: str, *, err=InputError, **kw) -> None:
@@ -24,15 +24,15 @@ def refused(tmp_path: Path, inputs: list[Path], match: str, *, err=InputError, *
 
 
 def test_frame_with_other_vertex_count(tmp_path: Path) -> None:
-    v, f = real("pdance", 8)
+    v, f = mesh("pdance", 8)
     paths = write_obj_folder(tmp_path / "seq", v, f)
     paths[5].write_bytes(paths[5].read_bytes().replace(b"v ", b"# v ", 1))  # drops a vertex
-    refused(tmp_path, [tmp_path / "seq"], r"mesh_5\.obj, frame 5: has 7060 vertices, the "
-            r"first frame \(mesh_0\.obj\) has 7061", err=TopologyMismatchError)
+    refused(tmp_path, [tmp_path / "seq"], rf"mesh_5\.obj, frame 5: has {v.shape[1] - 1} vertices, "
+            rf"the first frame \(mesh_0\.obj\) has {v.shape[1]}", err=TopologyMismatchError)
 
 
 def test_frame_with_other_connectivity_found_by_the_pool(tmp_path: Path) -> None:
-    v, f = real("chickenCrossing", 60)
+    v, f = mesh("chickenCrossing", 60)
     write_obj_folder(tmp_path / "seq", v, f)
     g = f.copy()
     g[[10, 11]] = g[[11, 10]]  # same vertices, two triangles swapped
@@ -44,7 +44,7 @@ def test_frame_with_other_connectivity_found_by_the_pool(tmp_path: Path) -> None
 
 
 def test_nan_coordinates_name_file_and_frame(tmp_path: Path) -> None:
-    v, f = real("samba", 6)
+    v, f = mesh("samba", 6)
     v[4, 123, 1] = np.nan
     (p,) = write_sequence(tmp_path / "nan.npz", v, f, "npz")
     refused(tmp_path, [p], r"nan\.npz, frame 4: vertex 123 has a NaN/Inf coordinate")
@@ -53,19 +53,19 @@ def test_nan_coordinates_name_file_and_frame(tmp_path: Path) -> None:
 
 
 def test_inf_in_point_cache(tmp_path: Path) -> None:
-    v, f = real("pdance", 5)
+    v, f = mesh("pdance", 5)
     v[2, 0, 0] = np.inf
     p, tpl = write_sequence(tmp_path / "c.pc2", v, f, "pc2")
     refused(tmp_path, [p], r"c\.pc2, frame 2: vertex 0 has a NaN/Inf", template=tpl)
 
 
 def test_face_index_out_of_range(tmp_path: Path) -> None:
-    v, f = real("pdance", 4)
+    v, f = mesh("pdance", 4)
     g = f.copy()
     g[7, 2] = v.shape[1]
     (p,) = write_sequence(tmp_path / "oob.npz", v, g, "npz")
-    refused(tmp_path, [p], r"oob\.npz: face 7 references vertex 7061 \(0-based\), but the mesh "
-            r"has 7061 vertices")
+    refused(tmp_path, [p], rf"oob\.npz: face 7 references vertex {v.shape[1]} \(0-based\), but the "
+            rf"mesh has {v.shape[1]} vertices")
     g = f.copy()
     g[3, 0] = -1  # written 1-based as "f 0 ...": OBJ has no vertex 0
     write_obj_folder(tmp_path / "seq", v, g)
@@ -73,7 +73,7 @@ def test_face_index_out_of_range(tmp_path: Path) -> None:
 
 
 def test_empty_and_unreadable_files(tmp_path: Path) -> None:
-    v, f = real("pdance", 4)
+    v, f = mesh("pdance", 4)
     write_obj_folder(tmp_path / "seq", v, f)
     (tmp_path / "seq" / "mesh_2.obj").write_bytes(b"")
     refused(tmp_path, [tmp_path / "seq"], r"mesh_2\.obj, frame 2: empty file")
@@ -91,7 +91,7 @@ def test_empty_and_unreadable_files(tmp_path: Path) -> None:
 
 
 def test_fewer_than_two_frames(tmp_path: Path) -> None:
-    v, f = real("samba", 1)
+    v, f = mesh("samba", 1)
     write_obj_folder(tmp_path / "one", v, f)
     refused(tmp_path, [tmp_path / "one"], r"one: has 1 frame; a sequence needs at least 2")
     (p,) = write_sequence(tmp_path / "one.npz", v, f, "npz")
@@ -101,20 +101,21 @@ def test_fewer_than_two_frames(tmp_path: Path) -> None:
 
 
 def test_template_that_does_not_match_the_cache(tmp_path: Path) -> None:
-    v, f = real("pdance", 4)
+    v, f = mesh("pdance", 4)
     (p,) = write_sequence(tmp_path / "c.mdd", v, f, "mdd", template=False)
-    ov, of = real("samba", 1)
+    ov, of = mesh("samba", 1)
     (tpl,) = write_sequence(tmp_path / "tpl", ov, of, "obj")
-    refused(tmp_path, [p], r"c\.mdd: template .*tpl_0000\.obj has 9971 vertices, the point "
-            r"cache has 7061 points", err=TopologyMismatchError, template=tpl)
+    refused(tmp_path, [p], rf"c\.mdd: template .*tpl_0000\.obj has {ov.shape[1]} vertices, the "
+            rf"point cache has {v.shape[1]} points", err=TopologyMismatchError, template=tpl)
 
 
 def test_inputs_of_different_topology(tmp_path: Path) -> None:
-    a = write_sequence(tmp_path / "a.npz", *real("pdance", 4), "npz")[0]
-    b = write_sequence(tmp_path / "b.npz", *real("chickenCrossing", 4), "npz")[0]
-    refused(tmp_path, [a, b], r"b\.npz: has 3030 vertices, the first input \(.*a\.npz\) has "
-            "7061", err=TopologyMismatchError)
-    v, f = real("pdance", 4)
+    first, second = mesh("pdance", 4), mesh("chickenCrossing", 4)
+    a = write_sequence(tmp_path / "a.npz", *first, "npz")[0]
+    b = write_sequence(tmp_path / "b.npz", *second, "npz")[0]
+    refused(tmp_path, [a, b], rf"b\.npz: has {second[0].shape[1]} vertices, the first input "
+            rf"\(.*a\.npz\) has {first[0].shape[1]}", err=TopologyMismatchError)
+    v, f = mesh("pdance", 4)
     g = f.copy()
     g[0] = g[0, ::-1]  # same vertex count, one flipped triangle
     c = write_sequence(tmp_path / "c.npz", v, g, "npz")[0]
@@ -123,18 +124,19 @@ def test_inputs_of_different_topology(tmp_path: Path) -> None:
 
 
 def test_append_refused_leaves_dataset_byte_identical(tmp_path: Path) -> None:
-    v, f = real("pdance", 6)
+    v, f = mesh("pdance", 6)
     a = write_sequence(tmp_path / "a.npz", v, f, "npz")[0]
     out = tmp_path / "DATASET"
     import_sequences([a], out)
     before = snapshot(out)
-    other = write_sequence(tmp_path / "o.npz", *real("samba", 4), "npz")[0]
-    good = write_sequence(tmp_path / "good.npz", real("pdance", 5, start=50)[0], f, "npz")[0]
+    ov = mesh("samba", 4)
+    other = write_sequence(tmp_path / "o.npz", *ov, "npz")[0]
+    good = write_sequence(tmp_path / "good.npz", mesh("pdance", 5, start=50)[0], f, "npz")[0]
     nan_v = v.copy()
     nan_v[3, 5, 0] = np.nan
     bad = write_sequence(tmp_path / "bad.npz", nan_v, f, "npz")[0]
-    with pytest.raises(TopologyMismatchError, match=rf"o\.npz: has 9971 vertices, dataset "
-                       rf"{out} has 7061"):
+    with pytest.raises(TopologyMismatchError, match=rf"o\.npz: has {ov[0].shape[1]} vertices, "
+                       rf"dataset {out} has {v.shape[1]}"):
         import_sequences([other], out, append=True)
     # the first input is fine and gets appended in the working copy; the second is refused
     with pytest.raises(InputError, match=r"bad\.npz, frame 3: vertex 5 has a NaN"):
@@ -149,7 +151,7 @@ def test_append_refused_leaves_dataset_byte_identical(tmp_path: Path) -> None:
 
 
 def test_existing_dataset_needs_overwrite_or_append(tmp_path: Path) -> None:
-    v, f = real("pdance", 3)
+    v, f = mesh("pdance", 3)
     a = write_sequence(tmp_path / "a.npz", v, f, "npz")[0]
     out = tmp_path / "DATASET"
     import_sequences([a], out)

@@ -1,0 +1,55 @@
+"""Synthetic mesh sequences made in the test: stand-ins for the real captures where a test
+needs *a* moving closed-topology mesh, not the captured performance itself.
+
+Each named sequence is a body-sized tube (its own vertex count and faces, so two names differ
+in topology like two real captures do) that walks forward while bending and breathing: smooth
+motion at a steady pace, no degenerate faces, no unreferenced vertices, so it passes
+`dynsurf import`'s checks without a warning, like the captures it stands in for."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# name -> (rings, points per ring, frames, height m, radius m): the frame counts of the real
+# captures (samba 175, pdance 201, chickenCrossing 400), smaller meshes
+SPECS: dict[str, tuple[int, int, int, float, float]] = {
+    "samba": (30, 32, 175, 1.78, 0.22),
+    "pdance": (26, 28, 201, 1.9, 0.25),
+    "chickenCrossing": (20, 24, 400, 2.9, 0.4),
+}
+
+
+def tube_faces(rings: int, points: int) -> np.ndarray:
+    """Triangles (F, 3) int32 of a tube of `rings` x `points` vertices, closed round."""
+    r, p = np.meshgrid(np.arange(rings - 1), np.arange(points), indexing="ij")
+    a = r * points + p
+    b = r * points + (p + 1) % points
+    c = a + points
+    d = b + points
+    return np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                           np.stack([b, d, c], -1).reshape(-1, 3)]).astype(np.int32)
+
+
+def synthetic_capture(name: str = "samba", frames: slice | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (T, N, 3) float32, faces (F, 3) int32), the signature of
+    `tests.conftest.load_capture`."""
+    rings, points, n_frames, height, radius = SPECS[name]
+    t = np.arange(n_frames, dtype=np.float64)[:, None]  # (T, 1)
+    h = np.repeat(np.linspace(0.0, 1.0, rings), points)[None, :]  # (1, N) 0 feet .. 1 head
+    ang = np.tile(np.linspace(0.0, 2 * np.pi, points, endpoint=False), rings)[None, :]
+    phase = 2 * np.pi * t / 40.0
+    rad = radius * (0.6 + 0.4 * np.sin(np.pi * h)) * (1.0 + 0.05 * np.sin(phase + 3 * h))
+    x = rad * np.cos(ang) + 0.15 * np.sin(phase) * h * h + 0.03 * t  # walks along x
+    y = height * h + 0.02 * np.sin(2 * phase) * h
+    z = rad * np.sin(ang) + 0.1 * np.cos(phase) * h
+    v = np.stack([x, y, z], axis=-1).astype(np.float32)
+    if frames is not None:
+        v = v[frames]
+    return np.ascontiguousarray(v), tube_faces(rings, points)
+
+
+def synthetic(name: str = "samba", frames: int = 8, start: int = 0
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """`frames` frames of the synthetic sequence `name` from `start` (like io_fixtures.real)."""
+    return synthetic_capture(name, slice(start, start + frames))
