@@ -43,7 +43,13 @@ def synthetic_capture(name: str = "samba", frames: slice | None = None
     x = rad * np.cos(ang) + 0.15 * np.sin(phase) * h * h + 0.03 * t  # walks along x
     y = height * h + 0.02 * np.sin(2 * phase) * h
     z = rad * np.sin(ang) + 0.1 * np.cos(phase) * h
-    v = np.stack([x, y, z], axis=-1).astype(np.float32)
+    v = np.stack([x, y, z], axis=-1)
+    # cloth-like wobble, each vertex at its own period and phase: the sequence is not low rank
+    rng = np.random.default_rng(rings * 1000 + points)
+    period = rng.uniform(8.0, 60.0, (1, rings * points, 3))
+    offset = rng.uniform(0.0, 2 * np.pi, (1, rings * points, 3))
+    v += 0.004 * np.sin(2 * np.pi * t[:, :, None] / period + offset)
+    v = v.astype(np.float32)
     if frames is not None:
         v = v[frames]
     return np.ascontiguousarray(v), tube_faces(rings, points)

@@ -16,9 +16,10 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    return build_dataset(tmp_path_factory.mktemp("ds") / "chicken",
-                         pieces=(slice(0, 24), slice(24, 40)), names=("walk", "turn"))
+def dataset(tmp_path_factory, capture_source):
+    return build_dataset(
+        capture_source, tmp_path_factory.mktemp("ds") / "chicken",
+        pieces=(slice(0, 24), slice(24, 40)), names=("walk", "turn"))
 
 
 def test_train_then_eval_with_json_and_report(dataset, tmp_path):
@@ -77,7 +78,7 @@ def test_train_is_deterministic_for_a_seed(dataset, tmp_path):
         np.testing.assert_array_equal(a.latents[n], b.latents[n])
 
 
-def test_clear_errors(dataset, tmp_path):
+def test_clear_errors(dataset, tmp_path, capture_source):
     r = runner.invoke(app, ["train", str(dataset.path), "-o", str(tmp_path / "m"),
                             "--codec", "nope"])
     assert isinstance(r.exception, InputError) and "unknown codec" in str(r.exception)
@@ -89,7 +90,8 @@ def test_clear_errors(dataset, tmp_path):
     r = runner.invoke(app, ["train", str(dataset.path), "-o", str(out), "--codec", "pca",
                             "--latent", "3"])
     assert r.exit_code == 0, r.output
-    other = build_dataset(tmp_path / "samba", capture="samba", pieces=(slice(0, 4),),
-                          names=("dance",))
+    other = build_dataset(
+        capture_source, tmp_path / "samba", capture="samba", pieces=(slice(0, 4),),
+        names=("dance",))
     r = runner.invoke(app, ["eval", str(out), str(other.path)])
     assert isinstance(r.exception, TopologyMismatchError)

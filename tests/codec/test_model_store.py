@@ -17,9 +17,10 @@ from tests.codec._datasets import build_dataset
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    return build_dataset(tmp_path_factory.mktemp("ds") / "chicken",
-                         pieces=(slice(0, 30), slice(30, 50), slice(50, 65)),
+def dataset(tmp_path_factory, capture_source):
+    return build_dataset(
+        capture_source, tmp_path_factory.mktemp("ds") / "chicken",
+        pieces=(slice(0, 30), slice(30, 50), slice(50, 65)),
                          names=("walk", "turn", "peck"))
 
 
@@ -94,9 +95,10 @@ def test_bad_model_json_is_a_format_error(model_path, tmp_path):
         load_model(tmp_path)
 
 
-def test_model_with_dataset_of_another_topology(model_path, tmp_path):
-    other = build_dataset(tmp_path / "samba", capture="samba", pieces=(slice(0, 5),),
-                          names=("dance",))
+def test_model_with_dataset_of_another_topology(model_path, tmp_path, capture_source):
+    other = build_dataset(
+        capture_source, tmp_path / "samba", capture="samba", pieces=(slice(0, 5),),
+        names=("dance",))
     with pytest.raises(TopologyMismatchError) as e:
         evaluate(load_model(model_path), other)
     assert str(model_path) in str(e.value) and str(other.path) in str(e.value)
@@ -127,8 +129,9 @@ def test_evaluate_splits_and_figures(dataset, model_path):
     json.dumps(r)  # JSON-ready
 
 
-def test_full_rank_model_evaluates_to_zero_error(tmp_path):
-    ds = build_dataset(tmp_path / "tiny", pieces=(slice(0, 12),), names=("walk",))
+def test_full_rank_model_evaluates_to_zero_error(tmp_path, capture_source):
+    ds = build_dataset(
+        capture_source, tmp_path / "tiny", pieces=(slice(0, 12),), names=("walk",))
     out = train_model(ds, tmp_path / "m", codec_name="pca", val_fraction=0.0,
                       config=FitConfig(latent_dim=11, options={"dtype": "float32"}))
     r = evaluate(load_model(out), ds, hausdorff_frames=2)
@@ -151,9 +154,11 @@ def test_ctrl_c_during_training_still_writes_a_usable_model(dataset, tmp_path):
     assert m.latents["walk"].shape == (30, 3)
 
 
-def test_dataset_sequences_unknown_to_the_model_are_encoded_as_holdout(model_path, tmp_path):
-    bigger = build_dataset(tmp_path / "more", pieces=(slice(0, 30), slice(70, 80)),
-                           names=("walk", "extra"))
+def test_dataset_sequences_unknown_to_the_model_are_encoded_as_holdout(model_path, tmp_path,
+                                                                       capture_source):
+    bigger = build_dataset(
+        capture_source, tmp_path / "more", pieces=(slice(0, 30), slice(70, 80)),
+        names=("walk", "extra"))
     r = evaluate(load_model(model_path), bigger, hausdorff_frames=1, interpolation_pairs=2)
     extra = r["sequences"]["extra"]
     assert extra["latents"] == "encoded" and r["sequences"]["walk"]["latents"] == "stored"

@@ -10,11 +10,14 @@ from dynsurf.codec.base import FitConfig
 from dynsurf.codec.pca import PCACodec
 from dynsurf.errors import InputError
 from tests.conftest import load_capture
+from tests.synthetic import synthetic_capture
 
 
-@pytest.fixture(scope="module")
-def frames():
-    v, f = load_capture("chickenCrossing", slice(0, 40))
+@pytest.fixture(scope="module", params=["real", "synthetic"])
+def frames(request):
+    """40 frames of chickenCrossing: the real capture (skipped without it) or its stand-in."""
+    load = load_capture if request.param == "real" else synthetic_capture
+    v, f = load("chickenCrossing", slice(0, 40))
     return v - v.mean(axis=1, keepdims=True), f
 
 

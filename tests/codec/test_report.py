@@ -15,9 +15,10 @@ from dynsurf.errors import InputError
 from tests.codec._datasets import build_dataset
 
 
-def test_report_with_a_sweep_of_latent_sizes(tmp_path):
-    ds = build_dataset(tmp_path / "ds", pieces=(slice(0, 20), slice(20, 32)),
-                       names=("walk", "turn"))
+def test_report_with_a_sweep_of_latent_sizes(tmp_path, capture_source):
+    ds = build_dataset(
+        capture_source, tmp_path / "ds", pieces=(slice(0, 20), slice(20, 32)),
+        names=("walk", "turn"))
     rows, results = [], {}
     for k in (2, 6):
         out = train_model(ds, tmp_path / f"m{k}", codec_name="pca",

@@ -10,14 +10,17 @@ from dynsurf.codec.base import FitConfig
 from dynsurf.codec.paper import PaperVAECodec
 from dynsurf.errors import InputError
 from tests.conftest import load_capture
+from tests.synthetic import synthetic_capture
 
 OPTS = {"optimizer": "adam", "hidden": "32,16", "batch_size": 8}
 
 
-@pytest.fixture(scope="module")
-def frames():
+@pytest.fixture(scope="module", params=["real", "synthetic"])
+def frames(request):
+    """36 frames of chickenCrossing: the real capture (skipped without it) or its stand-in."""
     torch.set_num_threads(1)
-    v, f = load_capture("chickenCrossing", slice(0, 36))
+    load = load_capture if request.param == "real" else synthetic_capture
+    v, f = load("chickenCrossing", slice(0, 36))
     c = v - v.mean(axis=1, keepdims=True)
     return c[::3], c[1::3], f
 
