@@ -26,7 +26,8 @@ def test_train_then_eval_with_json_and_report(dataset, tmp_path):
     out = tmp_path / "model"
     r = runner.invoke(app, ["train", str(dataset.path), "-o", str(out), "--codec", "ae",
                             "--latent", "4", "--epochs", "3", "--seed", "1", "--holdout", "turn",
-                            "--opt", "optimizer=adam", "--opt", "hidden=32,16"])
+                            "--opt", "optimizer=adam", "--opt", "hidden=32,16",
+                            "--keep-checkpoint"])  # kept to extend the run below
     assert r.exit_code == 0, r.output
     assert "wrote" in r.output
     m = load_model(out)

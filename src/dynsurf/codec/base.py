@@ -34,6 +34,18 @@ class FitConfig:
     options: dict[str, Any] = field(default_factory=dict)  # codec-specific (--opt key=value)
 
 
+def resume_checkpoint(config: FitConfig) -> Path:
+    """The checkpoint a resumed fit continues from; one clear error, the same for every codec,
+    when there is none."""
+    if config.checkpoint is None:
+        raise InputError("cannot resume: no checkpoint file was given")
+    path = Path(config.checkpoint)
+    if not path.is_file():
+        raise InputError("cannot resume: there is no checkpoint from an earlier run here",
+                         path=path)
+    return path
+
+
 def training_frames(train: np.ndarray, *, min_frames: int = 1) -> np.ndarray:
     """`train` as float32 `(F, N, 3)` with at least `min_frames` frames, or a clear error."""
     train = np.asarray(train, np.float32)

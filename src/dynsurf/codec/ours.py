@@ -29,7 +29,7 @@ import numpy as np
 
 from dynsurf.atomic import atomic_file
 from dynsurf.codec.arrays import load_arrays, load_codec_json, save_arrays, save_codec_json
-from dynsurf.codec.base import Codec, FitConfig, ProgressFn, training_frames
+from dynsurf.codec.base import Codec, FitConfig, ProgressFn, resume_checkpoint, training_frames
 from dynsurf.codec.ours_linear import StoredSkin, dense_basis, quantised_skin, weighted_pca
 from dynsurf.codec.ours_skin import (
     Skin,
@@ -335,22 +335,25 @@ def _save_checkpoint(path: Path, fingerprint: dict[str, Any], skin: Skin, best_e
 
 
 def _load_checkpoint(config: FitConfig, fingerprint: dict[str, Any]):
-    """Resume state from `config.checkpoint`, or None when there is none yet."""
+    """Resume state from `config.checkpoint` (an untrusted file: arrays and JSON only, no
+    pickles); one clear error when there is none or it is truncated or corrupt."""
     import json
 
-    path = config.checkpoint
-    if path is None or not Path(path).is_file():
-        return None
+    path = resume_checkpoint(config)
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             skin = Skin(z["rest"], z["index"].astype(np.int64), z["weight"], int(meta["bones"]))
-    except (OSError, ValueError, KeyError) as e:
-        raise FormatError(f"{path}: unreadable dynsurf checkpoint ({e})") from e
-    if meta["fingerprint"] != fingerprint:
+        if not isinstance(meta, dict):
+            raise ValueError("meta is not a JSON object")
+        state = (skin, skin, float(meta["best_error"]), int(meta["sweeps"]),
+                 float(meta["elapsed_s"]), list(meta["history"]))
+    except Exception as e:  # zipfile, numpy and json raise many kinds on a corrupt file
+        raise FormatError(f"{path}: unreadable dynsurf checkpoint, truncated or corrupt "
+                          f"({type(e).__name__}: {e})") from e
+    if meta.get("fingerprint") != fingerprint:
         raise InputError(
             f"checkpoint was made for a different run ({meta['fingerprint']}, now {fingerprint})",
             path=path,
         )
-    return (skin, skin, float(meta["best_error"]), int(meta["sweeps"]), float(meta["elapsed_s"]),
-            list(meta["history"]))
+    return state

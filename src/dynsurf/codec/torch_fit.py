@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import math
+import pickle
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -35,7 +36,7 @@ import torch
 from torch import nn
 
 from dynsurf.atomic import atomic_file
-from dynsurf.codec.base import FitConfig, ProgressFn
+from dynsurf.codec.base import FitConfig, ProgressFn, resume_checkpoint
 from dynsurf.errors import FormatError, InputError
 
 LossFn = Callable[[nn.Module, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
@@ -99,11 +100,25 @@ def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
         torch.save(state, fh)
 
 
+_STATE_KEYS = ("version", "fingerprint", "module", "optimizer", "best_state", "best_error",
+               "best_epoch", "epoch", "elapsed_s", "history", "gen_state", "torch_rng")
+
+
 def _load_checkpoint(path: Path, fingerprint: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint is an untrusted file: torch's weights-only unpickler reads tensors and plain
+    data (dict, list, str, numbers) and refuses anything else, so loading one runs no code."""
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # torch raises many kinds on a corrupt file
-        raise FormatError(f"{path}: unreadable checkpoint ({e})") from e
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise FormatError(
+            f"{path}: refused: the checkpoint holds Python objects besides tensors and plain "
+            "data (loading it could run code); nothing was loaded"
+        ) from e
+    except Exception as e:  # torch raises many kinds on a truncated or corrupt file
+        raise FormatError(f"{path}: unreadable checkpoint, truncated or not a dynsurf "
+                          f"checkpoint ({type(e).__name__})") from e
+    if not isinstance(state, dict) or any(k not in state for k in _STATE_KEYS):
+        raise FormatError(f"{path}: not a dynsurf training checkpoint")
     if state.get("version") != CHECKPOINT_VERSION:
         raise FormatError(f"{path}: checkpoint version {state.get('version')} not supported")
     if state.get("fingerprint") != fingerprint:
@@ -161,21 +176,23 @@ def fit_torch_model(
     ckpt = Path(config.checkpoint) if config.checkpoint is not None else None
 
     if config.resume:
-        if ckpt is None or not ckpt.is_file():
-            raise InputError(f"resume requested but there is no checkpoint at {ckpt}")
+        ckpt = resume_checkpoint(config)
         st = _load_checkpoint(ckpt, fp)
-        module.load_state_dict(st["module"])
-        opt.load_state_dict(st["optimizer"])
-        best_state = st["best_state"]
-        best_error = st["best_error"]
-        result.best_epoch = st["best_epoch"]
-        epoch = st["epoch"]
-        elapsed_before = st["elapsed_s"]
-        result.history = st["history"]
-        gen.set_state(st["gen_state"])
-        torch.set_rng_state(st["torch_rng"])
-        if device.type == "cuda" and st.get("cuda_rng") is not None:
-            torch.cuda.set_rng_state(st["cuda_rng"], device)
+        try:
+            module.load_state_dict(st["module"])
+            opt.load_state_dict(st["optimizer"])
+            best_state = st["best_state"]
+            best_error = float(st["best_error"])
+            result.best_epoch = int(st["best_epoch"])
+            epoch = int(st["epoch"])
+            elapsed_before = float(st["elapsed_s"])
+            result.history = list(st["history"])
+            gen.set_state(st["gen_state"])
+            torch.set_rng_state(st["torch_rng"])
+            if device.type == "cuda" and st.get("cuda_rng") is not None:
+                torch.cuda.set_rng_state(st["cuda_rng"], device)
+        except (RuntimeError, ValueError, TypeError, KeyError) as e:
+            raise FormatError(f"{ckpt}: checkpoint does not fit this run ({e})") from e
         result.resumed_from_epoch = epoch
 
     def checkpoint() -> None:

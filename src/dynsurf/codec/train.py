@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.codec.base import Codec, FitConfig, ProgressFn
+from dynsurf.codec.base import Codec, FitConfig, ProgressFn, resume_checkpoint
 from dynsurf.codec.registry import get_codec_class
 from dynsurf.codec.store import save_model
 from dynsurf.data.dataset import Dataset
@@ -110,11 +110,18 @@ def train_model(
     holdout: list[str] | tuple[str, ...] = (),
     overwrite: bool = False,
     progress: ProgressFn | None = None,
+    keep_checkpoint: bool = False,
 ) -> Path:
     """Fit `codec_name` on `dataset` and write the model directory `out`; returns its path.
 
     A KeyboardInterrupt during fitting still produces a model (the codec returns its best
-    weights so far; model.json records `training.interrupted`)."""
+    weights so far; model.json records `training.interrupted`).
+
+    Checkpoint (`config.checkpoint`, default `default_checkpoint(out)`): without
+    `config.resume` a checkpoint left there by an earlier run is discarded before fitting
+    (`stale_checkpoint` tells a caller whether there is one). Once the model is written the
+    checkpoint is removed, unless `keep_checkpoint` or the training was interrupted (then it
+    is what a resumed run continues from)."""
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
     out = Path(out)
     overwrite = overwrite or config.resume  # resuming continues the run that wrote `out`
@@ -127,6 +134,11 @@ def train_model(
         raise InputError(f"only {len(train)} training frame(s) after the split", path=ds.path)
     if config.checkpoint is None:
         config.checkpoint = default_checkpoint(out)
+    checkpoint = Path(config.checkpoint)
+    if config.resume:
+        resume_checkpoint(config)
+    elif checkpoint.is_file():
+        checkpoint.unlink()  # an earlier run's: this run starts afresh and writes its own
 
     history: list[dict[str, Any]] = []
 
@@ -172,4 +184,16 @@ def train_model(
         "split": split.to_json(),
         "training": training,
     }
-    return save_model(out, codec, latents, roots, ds.faces, meta, overwrite=overwrite)
+    path = save_model(out, codec, latents, roots, ds.faces, meta, overwrite=overwrite)
+    interrupted = bool(fit_info.get("interrupted")) or fit_info.get("stopped") == "interrupted"
+    if not keep_checkpoint and not interrupted:
+        checkpoint.unlink(missing_ok=True)
+    return path
+
+
+def stale_checkpoint(out: str | Path, config: FitConfig) -> Path | None:
+    """The checkpoint of an earlier run that `train_model(out, config)` would discard (None
+    when there is none or the run resumes from it)."""
+    path = Path(config.checkpoint) if config.checkpoint is not None else default_checkpoint(
+        Path(out))
+    return path if not config.resume and path.is_file() else None

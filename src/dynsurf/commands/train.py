@@ -70,12 +70,16 @@ def register(app: typer.Typer) -> None:
             "often fastest on a busy machine)."
         ),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing model."),
+        keep_checkpoint: bool = typer.Option(
+            False, "--keep-checkpoint", help="Keep MODEL.checkpoint.pt once the model is "
+            "written (by default it is removed; an interrupted run always keeps it)."
+        ),
     ) -> None:
         """Train a codec on a dataset and write a model (codec + latents of every frame)."""
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from dynsurf.codec.base import FitConfig
-        from dynsurf.codec.train import default_checkpoint, train_model
+        from dynsurf.codec.base import FitConfig, resume_checkpoint
+        from dynsurf.codec.train import default_checkpoint, stale_checkpoint, train_model
         from dynsurf.data.dataset import Dataset
 
         if threads is not None:
@@ -93,8 +97,12 @@ def register(app: typer.Typer) -> None:
             batch_size=batch_size, checkpoint=default_checkpoint(output), resume=resume,
             options=parse_options(opt),
         )
-        if resume and not cfg.checkpoint.is_file():
-            raise InputError(f"--resume: no checkpoint at {cfg.checkpoint}")
+        if resume:
+            resume_checkpoint(cfg)
+        stale = stale_checkpoint(output, cfg)
+        if stale is not None:
+            typer.echo(f"note: discarding checkpoint {stale} from an earlier run; pass --resume "
+                       "to continue it", err=True)
 
         def fmt(e: float | None) -> str:
             return "-" if e is None else f"{e * scale:.2f} {unit}"
@@ -116,6 +124,7 @@ def register(app: typer.Typer) -> None:
             path = train_model(
                 ds, output, codec_name=codec, config=cfg, val_fraction=val_fraction,
                 holdout=holdout, overwrite=overwrite, progress=progress,
+                keep_checkpoint=keep_checkpoint,
             )
         from dynsurf.codec.store import describe
 
