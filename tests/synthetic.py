@@ -16,6 +16,8 @@ SPECS: dict[str, tuple[int, int, int, float, float]] = {
     "samba": (30, 32, 175, 1.78, 0.22),
     "pdance": (26, 28, 201, 1.9, 0.25),
     "chickenCrossing": (20, 24, 400, 2.9, 0.4),
+    # a capture-sized mesh (10,000 vertices), for tests that need reading to take a while
+    "dense": (100, 100, 200, 1.8, 0.25),
 }
 
 

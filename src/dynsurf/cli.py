@@ -6,8 +6,11 @@ only assembles them and turns `DynsurfError` into a one-line message and exit co
 from __future__ import annotations
 
 import importlib
+import os
 import pkgutil
+import signal
 import sys
+from types import FrameType
 
 import typer
 
@@ -59,9 +62,26 @@ def _register_all() -> None:
 _register_all()
 
 
+def _terminate_like_ctrl_c(main_pid: int) -> None:
+    """SIGTERM (`kill`, a job scheduler, a closing terminal's session) unwinds like Ctrl-C, so
+    every atomic write removes its temporaries and training still writes its best model.
+    Worker processes forked from this one (the import reader pool) keep the default action."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if os.getpid() != main_pid:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def main() -> None:
     """Run the CLI: usage errors as click shows them, DynsurfError as one line (exit 2),
-    Ctrl-C as "interrupted" (exit 130; typer turns KeyboardInterrupt into that exit)."""
+    Ctrl-C and SIGTERM as "interrupted" (exit 130; typer turns KeyboardInterrupt into that
+    exit)."""
+    _terminate_like_ctrl_c(os.getpid())
     try:
         app()
     except DynsurfError as e:

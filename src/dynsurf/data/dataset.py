@@ -30,6 +30,7 @@ import numpy as np
 
 from dynsurf.atomic import DIR_MODE, atomic_dir, atomic_write_json
 from dynsurf.errors import FormatError, InputError, TopologyMismatchError
+from dynsurf.locking import writer_lock
 from dynsurf.manifest import read_manifest
 
 FORMAT_NAME = "dynsurf.dataset"
@@ -287,14 +288,19 @@ class Dataset:
 
         The block works on a hard-linked copy (no data is copied; new arrays are new files, and
         dataset.json is replaced, never edited in place), which replaces the original only if
-        the block succeeds: on any error the dataset at `path` is left byte-identical."""
+        the block succeeds: on any error the dataset at `path` is left byte-identical.
+
+        The whole read-modify-write holds the dataset's writer lock (`dynsurf.locking`): a
+        concurrent writer waits, and then extends the dataset this one wrote."""
         path = Path(path)
         cls.open(path)  # refuse a missing or corrupt dataset before doing anything
-        with atomic_dir(path, overwrite=True) as tmp:
-            _link_tree(path, tmp)
-            ds = cls.open(tmp)
-            yield ds
-            ds._write_meta()
+        with writer_lock(path):
+            cls.open(path)  # as it is now, after any writer we waited for
+            with atomic_dir(path, overwrite=True) as tmp:
+                _link_tree(path, tmp)
+                ds = cls.open(tmp)
+                yield ds
+                ds._write_meta()
         ds.path = path
 
     def _write_meta(self) -> None:

@@ -152,14 +152,18 @@ def import_sequences(
                            root_mode=mode, extra=extra)
         result.sequences.append((seq_names[i], len(v)))
 
-    if append:
-        existing = Dataset.open(out)
-        clash = [n for n in seq_names if n in existing.sequence_names]
+    def refuse_clash(ds: Dataset) -> None:
+        clash = [n for n in seq_names if n in ds.sequence_names]
         if clash:
             raise InputError(f"dataset {out} already has a sequence named {clash[0]!r}: "
                              "pick another --name")
+
+    if append:
+        existing = Dataset.open(out)
+        refuse_clash(existing)
         _check_same(existing, fps, units, up_axis, out)
         with Dataset.extend(out) as ds:
+            refuse_clash(ds)  # again under the lock: a concurrent append may have added it
             for i in range(len(paths)):
                 raw = read(i)
                 check_same_topology(raw, ds.faces, ds.num_vertices, f"dataset {out}")
