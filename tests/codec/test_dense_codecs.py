@@ -13,13 +13,16 @@ from dynsurf.codec.dense import DenseAutoencoder
 from dynsurf.codec.paper import PaperVAECodec
 from dynsurf.errors import InputError
 from tests.conftest import load_capture
+from tests.synthetic import synthetic_capture
 
 SMALL = {"optimizer": "adam", "hidden": "64,32", "batch_size": 8}
 
 
-@pytest.fixture(scope="module")
-def frames():
-    v, f = load_capture("chickenCrossing", slice(0, 48))
+@pytest.fixture(scope="module", params=["real", "synthetic"])
+def frames(request):
+    """48 frames of chickenCrossing: the real capture (skipped without it) or its stand-in."""
+    load = load_capture if request.param == "real" else synthetic_capture
+    v, f = load("chickenCrossing", slice(0, 48))
     c = v - v.mean(axis=1, keepdims=True)
     return c[::2], c[1::2], f  # train, validation (interleaved), faces
 
@@ -29,13 +32,16 @@ def mean_shape_error(train, frames):
 
 
 @pytest.mark.parametrize("cls", [AECodec, PaperVAECodec])
-def test_training_beats_the_mean_shape(frames, cls):
+def test_training_beats_the_mean_shape(frames, cls, request):
     torch.set_num_threads(1)
     tr, va, f = frames
-    codec = cls.fit(tr, va, f, FitConfig(latent_dim=8, epochs=30, seed=0, device="cpu",
+    # the synthetic stand-in is a smaller mesh: the VAE needs more (cheap) epochs there
+    epochs = 30 if request.node.callspec.params["frames"] == "real" else 60
+    codec = cls.fit(tr, va, f, FitConfig(latent_dim=8, epochs=epochs, seed=0, device="cpu",
                                          options=SMALL))
     err = np.linalg.norm(codec.decode(codec.encode(va)) - va, axis=-1).mean()
-    assert err < 0.6 * mean_shape_error(tr, va)  # measured: ~0.19 (ae), ~0.25 (paper)
+    # measured: ~0.19 (ae), ~0.25 (paper) on the capture; 0.09, 0.21 on the stand-in
+    assert err < 0.6 * mean_shape_error(tr, va)
     assert codec.fit_info["best_epoch"] >= 1
     assert codec.encode(va).shape == (len(va), 8)
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -13,16 +11,20 @@ from dynsurf.codec.ours import DynsurfCodec, auto_bones
 from dynsurf.codec.ours_linear import quantise_weights
 from dynsurf.errors import InputError
 from tests.conftest import load_capture
+from tests.synthetic import synthetic_capture
 
 
 def _centred(v: np.ndarray) -> np.ndarray:
     return v - v.mean(axis=1, keepdims=True)
 
 
-@pytest.fixture(scope="module")
-def pdance(shared_data: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """40 frames of pdance: every 5th frame held out (train, val, all, faces)."""
-    v, f = load_capture("pdance", slice(0, 40))
+@pytest.fixture(scope="module", params=["real", "synthetic"])
+def pdance(request: pytest.FixtureRequest
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """40 frames of pdance (the real capture, skipped without it, or its synthetic stand-in):
+    every 5th frame held out (train, val, all, faces)."""
+    load = load_capture if request.param == "real" else synthetic_capture
+    v, f = load("pdance", slice(0, 40))
     v = _centred(v)
     held = np.arange(40) % 5 == 2
     return v[~held], v[held], v, f

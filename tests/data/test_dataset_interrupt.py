@@ -10,14 +10,15 @@ from pathlib import Path
 
 from dynsurf.data.formats import write_sequence
 from dynsurf.data.importer import import_sequences
-from tests.data.io_fixtures import leftovers, real, snapshot, write_obj_folder
+from tests.data.io_fixtures import leftovers, mesh, snapshot, write_obj_folder
 
 
 def test_interrupted_append_keeps_dataset(tmp_path: Path) -> None:
-    v, f = real("samba", 8)
+    v, f = mesh("dense", 8)
     frames = tmp_path / "frames"
     paths = write_obj_folder(frames, v, f)
-    for t in range(len(v), 300):  # 300 OBJ frames (real ones, repeated): a pool read of ~1 s
+    # 300 OBJ frames (synthetic, 10,000 vertices, repeated): a pool read of ~1 s
+    for t in range(len(v), 300):
         (frames / f"mesh_{t}.obj").write_bytes(paths[t % len(v)].read_bytes())
     (a,) = write_sequence(tmp_path / "a.npz", v[:5], f, "npz")
     ds = tmp_path / "ds"
