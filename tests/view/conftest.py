@@ -56,17 +56,22 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
         context.close()
 
 
-@pytest.fixture(scope="session")
-def capture_dataset(tmp_path_factory: pytest.TempPathFactory, shared_data: Path) -> Path:
-    """A small dataset of real capture: two 30-frame clips of pdance, root kept."""
+@pytest.fixture(scope="session", params=["real", "synthetic"])
+def capture_dataset(tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureRequest
+                    ) -> Path:
+    """A small dataset of capture: two 30-frame clips of pdance, root kept; of the real
+    capture (skipped without it) or of its synthetic stand-in (tests/synthetic.py)."""
     from dynsurf.data.centre import centre
     from dynsurf.data.dataset import Dataset
     from tests.conftest import load_capture
+    from tests.synthetic import synthetic_capture
 
+    load = load_capture if request.param == "real" else synthetic_capture
     path = tmp_path_factory.mktemp("viewer") / "pdance"
-    with Dataset.build(path, load_capture("pdance", slice(0, 2))[1], 7061, fps=30.0) as ds:
+    v0, f0 = load("pdance", slice(0, 2))
+    with Dataset.build(path, f0, v0.shape[1], fps=30.0) as ds:
         for name, frames in (("spin", slice(0, 30)), ("step", slice(120, 150))):
-            v, faces = load_capture("pdance", frames)
+            v, faces = load("pdance", frames)
             centred, root = centre(v)
             ds.append_sequence(name, centred, root, faces=faces)
     return path
