@@ -8,7 +8,12 @@ motion at a steady pace, no degenerate faces, no unreferenced vertices, so it pa
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
+
+#: what `tests.conftest.load_capture` and `synthetic_capture` both are
+Loader = Callable[[str, "slice | None"], tuple[np.ndarray, np.ndarray]]
 
 # name -> (rings, points per ring, frames, height m, radius m): the frame counts of the real
 # captures (samba 175, pdance 201, chickenCrossing 400), smaller meshes
@@ -61,3 +66,14 @@ def synthetic(name: str = "samba", frames: int = 8, start: int = 0
               ) -> tuple[np.ndarray, np.ndarray]:
     """`frames` frames of the synthetic sequence `name` from `start` (like io_fixtures.real)."""
     return synthetic_capture(name, slice(start, start + frames))
+
+
+def real_and_synthetic() -> list[object]:
+    """`@pytest.mark.parametrize("load", real_and_synthetic())`: a test taking a loader with
+    `load_capture`'s signature runs on the real capture (skipped without it) and on its
+    synthetic stand-in."""
+    import pytest
+
+    from tests.conftest import load_capture
+
+    return [pytest.param(load_capture, id="real"), pytest.param(synthetic_capture, id="synthetic")]

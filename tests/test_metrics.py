@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dynsurf import metrics
+from tests.synthetic import Loader, real_and_synthetic
 
 # a unit square in the z = 0 plane made of two triangles
 SQUARE_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float64)
@@ -45,12 +46,11 @@ def test_point_off_the_surface_measures_distance_to_the_surface_not_to_vertices(
     assert metrics.hausdorff_one_sided(pts, SQUARE_V, SQUARE_F) == pytest.approx(np.sqrt(2.0))
 
 
-def test_point_to_surface_matches_brute_force_on_a_real_mesh():
+@pytest.mark.parametrize("load", real_and_synthetic())
+def test_point_to_surface_matches_brute_force_on_a_real_mesh(load: Loader):
     from trimesh.triangles import closest_point
 
-    from tests.conftest import load_capture
-
-    v, f = load_capture("chickenCrossing", slice(0, 2))
+    v, f = load("chickenCrossing", slice(0, 2))
     rng = np.random.default_rng(1)
     scale = metrics.bbox_diagonal(v[:1])
     pts = v[1][::50] + rng.normal(0, 0.01 * scale, v[1][::50].shape)

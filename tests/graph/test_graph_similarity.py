@@ -11,7 +11,7 @@ from dynsurf.graph.similarity import (
     select_vertices,
     similarity_matrix,
 )
-from tests.conftest import load_capture
+from tests.synthetic import Loader, real_and_synthetic
 
 
 def _brute(seqs):
@@ -33,9 +33,10 @@ def _brute(seqs):
     return out
 
 
-def test_similarity_equals_brute_force_per_vertex(shared_data):
+@pytest.mark.parametrize("load", real_and_synthetic())
+def test_similarity_equals_brute_force_per_vertex(load: Loader):
     compiled = False  # the eager kernel; the fused one is checked against it in test_graph_kernel
-    v, _ = load_capture("pdance", slice(0, 12))
+    v, _ = load("pdance", slice(0, 12))
     seqs = [v[:5, :400], v[5:12, :400]]  # two sequences: velocities restart at the boundary
     raw = raw_similarity(motion_features(seqs), compiled=compiled)
     ref = _brute(seqs)

@@ -21,7 +21,7 @@ from dynsurf.synth.root_motion import (
     yaw_matrix,
 )
 from dynsurf.synth.script import Action, parse_script
-from tests.conftest import load_capture
+from tests.synthetic import Loader, real_and_synthetic
 
 MOTIONS = ["walk", "run", "jump", "dance_a"]
 
@@ -54,8 +54,9 @@ def test_yaw_rotation_keeps_up_and_turns_h1_to_h2(up):
     assert np.allclose(to_ground(R @ h1, up), [0.0, 1.0])
 
 
-def test_fit_yaw_recovers_rotation_of_a_real_frame():
-    v, _ = load_capture("samba", slice(0, 1))
+@pytest.mark.parametrize("load", real_and_synthetic())
+def test_fit_yaw_recovers_rotation_of_a_real_frame(load: Loader):
+    v, _ = load("samba", slice(0, 1))
     frame = v[0] - v[0].mean(axis=0)
     rotated = frame @ yaw_matrix(0.3, "y").T
     assert math.isclose(fit_yaw(rotated, frame, "y"), 0.3, abs_tol=1e-6)

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dynsurf.view.raster import rasterize
 from dynsurf.view.render import Renderer, motion_colour, orbit_camera
-from tests.conftest import load_capture
+from tests.synthetic import Loader, real_and_synthetic
 
 
 def test_rasterize_covers_exactly_the_triangle_and_keeps_the_nearest():
@@ -25,8 +26,9 @@ def test_rasterize_covers_exactly_the_triangle_and_keeps_the_nearest():
     assert np.all(both.face[frag.mask] == 1)  # the nearer triangle wins everywhere it overlaps
 
 
-def test_render_shows_a_shaded_character_in_its_colour():
-    v, f = load_capture("samba", slice(0, 1))
+@pytest.mark.parametrize("load", real_and_synthetic())
+def test_render_shows_a_shaded_character_in_its_colour(load: Loader):
+    v, f = load("samba", slice(0, 1))
     frame = v[0].astype(np.float64)
     r = Renderer(f, len(frame), 160, 120, "y")
     c = frame.mean(axis=0)

@@ -17,7 +17,7 @@ from dynsurf.view.viewer_scene import (
     motion_colours,
     path_segments,
 )
-from tests.conftest import load_capture
+from tests.synthetic import Loader, real_and_synthetic
 
 
 @dataclass
@@ -46,8 +46,9 @@ def test_colours_match_the_offline_renderer_and_mix_during_blends() -> None:
     np.testing.assert_allclose(over, run, atol=0.51)
 
 
-def test_ground_sits_under_the_feet_of_real_capture() -> None:
-    v, _ = load_capture("samba", slice(0, 1))
+@pytest.mark.parametrize("load", real_and_synthetic())
+def test_ground_sits_under_the_feet_of_real_capture(load: Loader) -> None:
+    v, _ = load("samba", slice(0, 1))
     g = Ground.from_vertices(v[0], "y")
     assert g.up == 1 and g.grid_plane == "xz" and g.up_direction == "+y"
     assert g.height == pytest.approx(float(v[0, :, 1].min()))
@@ -59,9 +60,10 @@ def test_ground_sits_under_the_feet_of_real_capture() -> None:
         Ground.from_vertices(v[0], "w")
 
 
+@pytest.mark.parametrize("load", real_and_synthetic())
 @pytest.mark.parametrize("up", ["x", "y", "z"])
-def test_clicks_land_on_the_ground_in_the_players_path_coordinates(up: str) -> None:
-    v, _ = load_capture("pdance", slice(0, 1))
+def test_clicks_land_on_the_ground_in_the_players_path_coordinates(load: Loader, up: str) -> None:
+    v, _ = load("pdance", slice(0, 1))
     g = Ground.from_vertices(v[0], up)
     target = g.to_world(np.array([0.7, -1.3]))
     assert target[g.up] == pytest.approx(g.height)
