@@ -81,9 +81,26 @@ def _say_removed(path: Path, stale: list[Path]) -> None:
           flush=True)
 
 
+def _open_lock(lock: Path) -> tuple[int, bool]:
+    """(fd, writable) of the lock file; fd -1 where no lock file can be made at all (a
+    read-only or missing directory: the write itself then fails with its own error)."""
+    try:
+        return os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, _file_mode()), True
+    except PermissionError:
+        try:  # another user's lock file in a shared directory: flock works read-only too
+            return os.open(lock, os.O_RDONLY | os.O_CLOEXEC), False
+        except OSError:
+            return -1, False
+    except OSError:
+        return -1, False
+
+
 def _acquire(lock: Path, target: Path, on_wait: WaitFn) -> int:
+    """The locked fd (-1: no lock could be taken, see `_open_lock`)."""
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, _file_mode())
+        fd, writable = _open_lock(lock)
+        if fd < 0:
+            return fd
         try:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -98,8 +115,9 @@ def _acquire(lock: Path, target: Path, on_wait: WaitFn) -> int:
             except FileNotFoundError:
                 same = False
             if same:
-                os.ftruncate(fd, 0)
-                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+                if writable:
+                    os.ftruncate(fd, 0)
+                    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
                 return fd
         except BaseException:
             os.close(fd)
@@ -127,7 +145,7 @@ def writer_lock(path: str | Path, *, on_wait: WaitFn | None = None,
     fd = -1
     try:
         fd = _acquire(lock, Path(path), on_wait or _say_waiting)
-        stale = stale_temporaries(path)
+        stale = stale_temporaries(path) if fd >= 0 else []
         if stale:
             for p in stale:
                 _remove(p)
@@ -137,6 +155,6 @@ def writer_lock(path: str | Path, *, on_wait: WaitFn | None = None,
         with _guard:
             del _held[key]
         if fd >= 0:
-            with contextlib.suppress(FileNotFoundError):
+            with contextlib.suppress(OSError):
                 os.unlink(lock)  # while still holding it: see _acquire
             os.close(fd)

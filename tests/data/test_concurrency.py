@@ -145,3 +145,25 @@ def test_the_next_write_removes_what_a_killed_writer_left(dataset: Path, tmp_pat
     got = Dataset.open(dataset)
     assert got.sequence_names == ["a", "more"]
     np.testing.assert_allclose(got.sequence("more").captured(), v, atol=1e-5)
+
+
+def test_the_lock_is_reentrant_in_a_thread_exclusive_across_threads(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    order: list[str] = []
+    waited: list[str] = []
+    with writer_lock(out):
+        with writer_lock(out):  # the same thread again (Dataset.extend -> atomic_dir)
+            assert lock_file(out).is_file()
+
+        def other() -> None:
+            with writer_lock(out, on_wait=lambda p, pid: waited.append(pid)):
+                order.append("other")
+
+        t = threading.Thread(target=other)
+        t.start()
+        t.join(timeout=0.5)
+        assert t.is_alive() and waited == [str(os.getpid())]  # it waits for us
+        order.append("first")
+    t.join(timeout=10)
+    assert order == ["first", "other"]
+    assert not lock_file(out).exists() and leftovers(tmp_path) == []
