@@ -100,7 +100,7 @@ def register(app: typer.Typer) -> None:
         if resume:
             resume_checkpoint(cfg)
         stale = stale_checkpoint(output, cfg)
-        if stale is not None:
+        if stale is not None and (overwrite or not output.exists()):  # else: refused below
             typer.echo(f"note: discarding checkpoint {stale} from an earlier run; pass --resume "
                        "to continue it", err=True)
 
