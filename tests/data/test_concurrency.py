@@ -18,7 +18,7 @@ import pytest
 from dynsurf.data.dataset import Dataset
 from dynsurf.data.formats import write_sequence
 from dynsurf.data.importer import import_sequences
-from dynsurf.locking import lock_file, stale_temporaries, writer_lock
+from dynsurf.locking import stale_temporaries, writer_lock
 from tests.data.io_fixtures import leftovers, mesh, snapshot, write_obj_folder
 
 FRAMES = 200  # OBJ frames of a 10,000-vertex mesh: most of a second of reading
@@ -98,10 +98,9 @@ def test_a_writer_waits_for_the_one_holding_the_lock(dataset: Path, tmp_path: Pa
             time.sleep(0.05)
         assert proc.poll() is None, "".join(chunks)
         assert snapshot(dataset) == before  # it waits for the lock, writing nothing
-        assert lock_file(dataset).read_text().strip() == str(os.getpid())
     assert proc.wait(timeout=120) == 0, "".join(chunks)
     reader.join(timeout=10)
-    assert (f"waiting for another dynsurf process (pid {os.getpid()}) writing {dataset}"
+    assert (f"waiting for another dynsurf process writing in {tmp_path} (for ds)"
             in "".join(chunks))
     assert "extra" in Dataset.open(dataset).sequence_names
     assert leftovers(tmp_path) == []
@@ -152,18 +151,18 @@ def test_the_lock_is_reentrant_in_a_thread_exclusive_across_threads(tmp_path: Pa
     order: list[str] = []
     waited: list[str] = []
     with writer_lock(out):
-        with writer_lock(out):  # the same thread again (Dataset.extend -> atomic_dir)
-            assert lock_file(out).is_file()
+        with writer_lock(tmp_path / "other-output"):  # the same thread again, same place
+            order.append("nested")
 
         def other() -> None:
-            with writer_lock(out, on_wait=lambda p, pid: waited.append(pid)):
+            with writer_lock(out, on_wait=lambda p: waited.append(p.name)):
                 order.append("other")
 
         t = threading.Thread(target=other)
         t.start()
         t.join(timeout=0.5)
-        assert t.is_alive() and waited == [str(os.getpid())]  # it waits for us
+        assert t.is_alive() and waited == ["out"]  # the other thread waits for this one
         order.append("first")
     t.join(timeout=10)
-    assert order == ["first", "other"]
-    assert not lock_file(out).exists() and leftovers(tmp_path) == []
+    assert order == ["nested", "first", "other"]
+    assert leftovers(tmp_path) == []  # no lock file, nothing left behind
