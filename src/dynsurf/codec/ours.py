@@ -353,7 +353,8 @@ def _load_checkpoint(config: FitConfig, fingerprint: dict[str, Any]):
                           f"({type(e).__name__}: {e})") from e
     if meta.get("fingerprint") != fingerprint:
         raise InputError(
-            f"checkpoint was made for a different run ({meta['fingerprint']}, now {fingerprint})",
+            f"checkpoint was made for a different run ({meta.get('fingerprint')}, now "
+            f"{fingerprint})",
             path=path,
         )
     return state
