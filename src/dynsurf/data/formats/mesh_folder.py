@@ -7,6 +7,7 @@ checked against it (OBJ: by comparing its face-line bytes, parsing them only if 
 from __future__ import annotations
 
 import os
+import re
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +43,45 @@ def list_frames(folder: Path) -> list[Path]:
             "format per folder",
             path=folder,
         )
-    return sorted(files, key=lambda p: natural_key(p.name))
+    files = sorted(files, key=lambda p: natural_key(p.name))
+    _check_numbering(folder, files)
+    return files
+
+
+_LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
+
+
+def frame_number_gaps(files: list[Path]) -> list[tuple[int, int]]:
+    """(previous, next) frame numbers where the numbering of sorted frame files skips."""
+    nums = [int(m.group(1)) for p in files if (m := _LAST_NUMBER.search(p.name))]
+    return [(a, b) for a, b in zip(nums, nums[1:], strict=False) if b != a + 1]
+
+
+def _check_numbering(folder: Path, files: list[Path]) -> None:
+    """One numbered sequence per folder: `<prefix><number><rest>` with one prefix and rest,
+    each number once. Anything else (two takes in one folder, a stray mesh) is refused: the
+    frame order would be a guess."""
+    if len(files) < 2:
+        return
+    patterns: dict[str, list[str]] = {}
+    numbers: dict[int, str] = {}
+    for p in files:
+        m = _LAST_NUMBER.search(p.name)
+        if m is None:
+            raise InputError(f"frame file {p.name} has no frame number: name the frames "
+                             "<prefix><number> (e.g. mesh_0001.obj), one sequence per folder",
+                             path=folder)
+        key = (p.name[: m.start()] + "#" + p.name[m.end():]).lower()
+        patterns.setdefault(key, []).append(p.name)
+        n = int(m.group(1))
+        if n in numbers:
+            raise InputError(f"{numbers[n]} and {p.name} are both frame {n}", path=folder)
+        numbers[n] = p.name
+    if len(patterns) > 1:
+        (a, an), (b, bn) = sorted(patterns.items(), key=lambda kv: -len(kv[1]))[:2]
+        raise InputError(
+            f"folder mixes frame files named differently ({len(an)} like {an[0]}, {len(bn)} "
+            f"like {bn[0]}): keep one sequence per folder", path=folder)
 
 
 @dataclass
@@ -104,10 +143,19 @@ def read_mesh_folder(folder: Path, template: Path | None = None,
         fr = read_obj(first)
         assert fr.faces is not None
         ref = _Ref(fr.faces, fr.face_bytes)
-        v0 = fr.vertices
+        v0, split = fr.vertices, fr.split
     else:
         v0, f0 = read_ply(first)
         ref = _Ref(f0, None)
+        split = 0
+    notes: list[str] = []
+    if split:
+        notes.append(f"fan-triangulated {split} polygons with more than 3 corners")
+    gaps = frame_number_gaps(files)
+    if gaps:
+        a, b = gaps[0]
+        notes.append(f"frame numbers skip in {len(gaps)} place(s), first from {a} to {b}: "
+                     "missing frames?")
     n = len(v0)
     out = np.empty((len(files), n, 3), np.float32)
     out[0] = v0
@@ -155,6 +203,7 @@ def read_mesh_folder(folder: Path, template: Path | None = None,
         source=folder,
         frame_names=[p.name for p in files],
         frame_files=files,
+        notes=notes,
     )
 
 

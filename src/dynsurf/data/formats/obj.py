@@ -25,7 +25,8 @@ _SLASH_TAIL = re.compile(rb"/\S*")
 class ObjFrame:
     vertices: np.ndarray  # (N, 3) float32, file order
     face_bytes: bytes  # raw bytes of every `f` line: equal bytes => equal connectivity
-    faces: np.ndarray | None  # (F, 3) int32, parsed only when asked for
+    faces: np.ndarray | None  # (F, 3) int64, parsed only when asked for
+    split: int = 0  # polygons with more than 3 corners, fan-triangulated
 
 
 def _line_table(buf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,58 +47,108 @@ def _runs(idx: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(firsts.tolist(), lasts.tolist(), strict=True))
 
 
-def _floats(text: bytes) -> np.ndarray | None:
+def _floats(text: bytes, dtype: type = np.float64) -> np.ndarray | None:
     """Whitespace-separated numbers, or None if anything else is in the text."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         try:
-            return np.fromstring(text, dtype=np.float64, sep=" ")
+            return np.fromstring(text, dtype=dtype, sep=" ")
         except (ValueError, DeprecationWarning):
             return None
 
 
-def _parse_vertices_slow(lines: list[bytes], path: Path) -> np.ndarray:
-    out = np.empty((len(lines), 3), np.float64)
-    for i, line in enumerate(lines):
-        tok = line.split(b"#", 1)[0].split()
-        try:
-            out[i] = [float(t) for t in tok[1:4]]
-        except (ValueError, IndexError) as e:
-            raise InputError(f"bad vertex line {line[:60]!r} ({e})", path=path) from None
-        if len(tok) < 4:
-            raise InputError(f"vertex line with fewer than 3 coordinates: {line[:60]!r}", path=path)
-    return out
+def _tokens_per_line(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Number of whitespace-separated tokens on each line (bytes <= 32 separate)."""
+    solid = buf > 32
+    first = np.empty_like(solid)
+    first[0] = solid[0]
+    np.greater(solid[1:], solid[:-1], out=first[1:])
+    return np.add.reduceat(first.view(np.uint8), starts, dtype=np.int64)
 
 
-def _parse_faces(lines: list[bytes], v_before: np.ndarray, path: Path) -> np.ndarray:
-    """Face lines to triangles; handles a/b/c tokens, negative (relative) indices, polygons."""
-    text = b"\n".join(lines)
-    if b"-" not in text:
-        flat = _floats(_SLASH_TAIL.sub(b"", text).replace(b"f", b" "))
-        if flat is not None and len(flat) == 3 * len(lines):
-            return (flat.reshape(-1, 3) - 1).astype(np.int64)
+def _bad(path: Path, lineno: int, what: str, line: bytes) -> InputError:
+    shown = line.strip()[:60].decode("utf-8", "backslashreplace")
+    return InputError(f"line {lineno}: {what}: {shown!r}", path=path)
+
+
+def _vertex_index(tok: bytes, nv: int, path: Path, lineno: int, line: bytes) -> int:
+    """0-based vertex index of one face corner (`a`, `a/b`, `a//c`, `a/b/c`, negative = relative
+    to the vertices defined so far)."""
+    head = tok.split(b"/", 1)[0]
+    if not _INT.fullmatch(head):
+        raise _bad(path, lineno, "face corner is not an integer vertex index", line)
+    i = int(head)
+    if i == 0:
+        raise _bad(path, lineno, "face corner index 0 (OBJ indices start at 1)", line)
+    j = i - 1 if i > 0 else nv + i
+    if j < 0:
+        raise _bad(path, lineno, f"relative index {i} reaches before the first vertex", line)
+    return j
+
+
+_INT = re.compile(rb"-?\d+")
+
+
+def _parse_slow(data: bytes, path: Path, want_faces: bool
+                ) -> tuple[np.ndarray, bytes, np.ndarray | None, int]:
+    """Line by line, strictly: any `v`/`f` line that is not well formed is refused naming the
+    line. (vertices, face bytes, faces or None, polygons split)."""
+    verts: list[list[float]] = []
+    f_lines: list[bytes] = []
+    v_before: list[int] = []
     tris: list[tuple[int, int, int]] = []
-    for line, nv in zip(lines, v_before.tolist(), strict=True):
-        tok = line.split(b"#", 1)[0].split()[1:]
-        try:
-            idx = [int(t.split(b"/", 1)[0]) for t in tok]
-        except ValueError:
-            raise InputError(f"bad face line {line[:60]!r}", path=path) from None
-        if len(idx) < 3:
-            raise InputError(f"face with fewer than 3 corners: {line[:60]!r}", path=path)
-        idx = [i - 1 if i > 0 else nv + i if i < 0 else -1 for i in idx]
-        tris.extend((idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1))
-    return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    split = 0
+    for lineno, line in enumerate(data.splitlines(), 1):
+        body = line.split(b"#", 1)[0]
+        tok = body.split()
+        if not tok:
+            continue
+        if tok[0] == b"v":
+            if not 4 <= len(tok) <= 8:
+                raise _bad(path, lineno, f"vertex line with {len(tok) - 1} values (need x y z, "
+                           "optionally w or a colour)", line)
+            try:
+                vals = [float(t) for t in tok[1:]]
+            except ValueError:
+                raise _bad(path, lineno, "bad vertex line (not numbers)", line) from None
+            verts.append(vals[:3])
+        elif tok[0] == b"f":
+            f_lines.append(body.strip())
+            v_before.append(len(verts))
+            if not want_faces:
+                continue
+            if len(tok) < 4:
+                raise _bad(path, lineno, f"face with {len(tok) - 1} corners (need at least 3)",
+                           line)
+            idx = [_vertex_index(t, len(verts), path, lineno, line) for t in tok[1:]]
+            tris.extend((idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1))
+            split += len(idx) > 3
+    if not verts:
+        raise InputError("no vertices ('v' lines) found: not an OBJ mesh?", path=path)
+    face_bytes = b"\n".join(f_lines)
+    if b"-" in face_bytes:
+        face_bytes += b"\0" + np.asarray(v_before, np.int64).tobytes()
+    faces = np.asarray(tris, dtype=np.int64).reshape(-1, 3) if want_faces else None
+    v = np.asarray(verts, dtype=np.float64)
+    return v, face_bytes, faces, split
 
 
 def parse_obj(data: bytes, path: Path, *, want_faces: bool = True) -> ObjFrame:
-    """Parse one OBJ file's bytes (vertices in `v` order; faces 0-based, int64)."""
+    """Parse one OBJ file's bytes (vertices in `v` order; faces 0-based, int64).
+
+    The fast path (files as dynsurf, trimesh, Blender write them) is vectorised and checked:
+    every `v` line must hold the same number of values and every `f` line exactly 3 plain
+    corners. Anything else (leading spaces, comments, colour on only some lines, polygons,
+    negative indices) goes through a strict line-by-line parser that refuses a malformed line
+    by number."""
     if not data.strip():
         raise InputError("empty file", path=path)
     buf = np.frombuffer(data, np.uint8)
     starts, ends = _line_table(buf)
     n = len(buf)
     c0 = buf[np.minimum(starts, n - 1)]
+    if ((c0 == 32) | (c0 == 9)).any():
+        return _slow_frame(data, path, want_faces)
     c1 = np.where(starts + 1 < n, buf[np.minimum(starts + 1, n - 1)], 10)
     blank = (c1 == 32) | (c1 == 9)
     is_v = (c0 == ord("v")) & blank
@@ -105,25 +156,47 @@ def parse_obj(data: bytes, path: Path, *, want_faces: bool = True) -> ObjFrame:
     v_idx = np.flatnonzero(is_v)
     if len(v_idx) == 0:
         raise InputError("no vertices ('v' lines) found: not an OBJ mesh?", path=path)
-
-    v_runs = _runs(v_idx)
-    text = b" ".join(data[starts[a] : ends[b]] for a, b in v_runs)
-    flat = _floats(text.replace(b"v", b" "))
-    nv = len(v_idx)
-    verts: np.ndarray | None = None
-    if flat is not None and len(flat) % nv == 0 and len(flat) // nv in (3, 4, 6, 7):
-        verts = flat.reshape(nv, -1)[:, :3]
-    if verts is None:  # comments at line ends, mixed colour/no-colour lines, ...
-        verts = _parse_vertices_slow([data[starts[i] : ends[i]] for i in v_idx.tolist()], path)
-
     f_idx = np.flatnonzero(is_f)
+    ntok = _tokens_per_line(buf, starts)
+    k = int(ntok[v_idx[0]]) - 1
+    if not 3 <= k <= 7 or (ntok[v_idx] != k + 1).any() or (want_faces
+                                                            and (ntok[f_idx] != 4).any()):
+        return _slow_frame(data, path, want_faces)
+
+    nv = len(v_idx)
+    work = buf.copy()
+    work[starts[v_idx]] = 32  # the `v` keywords (and only they) become separators
+    text = b" ".join(work[starts[a] : ends[b]].tobytes() for a, b in _runs(v_idx))
+    flat = _floats(text)
+    if flat is None or len(flat) != nv * k:
+        return _slow_frame(data, path, want_faces)
+    verts = flat.reshape(nv, k)[:, :3]
+
     face_bytes = b"\n".join(data[starts[a] : ends[b]] for a, b in _runs(f_idx))
+    if b"-" in face_bytes:  # relative indices: equal bytes mean equal faces only at equal places
+        face_bytes += b"\0" + np.cumsum(is_v)[f_idx].astype(np.int64).tobytes()
     faces = None
-    if want_faces:
-        f_lines = [data[starts[i] : ends[i]] for i in f_idx.tolist()]
-        v_before = np.cumsum(is_v)[f_idx] if len(f_idx) else np.zeros(0, np.int64)
-        faces = _parse_faces(f_lines, v_before, path)
+    if want_faces and len(f_idx):
+        work[starts[f_idx]] = 32
+        ftext = _SLASH_TAIL.sub(b"", b"\n".join(work[starts[a] : ends[b]].tobytes()
+                                                for a, b in _runs(f_idx)))
+        if not _PLAIN_FACES.fullmatch(ftext):
+            return _slow_frame(data, path, want_faces)
+        flat_f = _floats(ftext, np.int64)
+        if flat_f is None or len(flat_f) != 3 * len(f_idx) or (flat_f < 1).any():
+            return _slow_frame(data, path, want_faces)
+        faces = (flat_f.reshape(-1, 3) - 1).astype(np.int64)
+    elif want_faces:
+        faces = np.zeros((0, 3), np.int64)
     return ObjFrame(np.ascontiguousarray(verts, dtype=np.float32), face_bytes, faces)
+
+
+_PLAIN_FACES = re.compile(rb"[0-9 \t\r\n]*")
+
+
+def _slow_frame(data: bytes, path: Path, want_faces: bool) -> ObjFrame:
+    v, face_bytes, faces, split = _parse_slow(data, path, want_faces)
+    return ObjFrame(np.ascontiguousarray(v, dtype=np.float32), face_bytes, faces, split)
 
 
 def read_obj(path: Path, *, want_faces: bool = True) -> ObjFrame:

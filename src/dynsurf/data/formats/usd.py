@@ -48,9 +48,10 @@ def _animated_meshes(stage) -> tuple[list, list]:
 
 
 def probe_usd(path: Path) -> int:
-    meshes, animated = _animated_meshes(_open_stage(Path(path)))
+    stage = _open_stage(Path(path))  # held while its prims are used: they die with the stage
+    meshes, animated = _animated_meshes(stage)
     if animated:
-        return animated[0].GetPointsAttr().GetNumTimeSamples()
+        return int(animated[0].GetPointsAttr().GetNumTimeSamples())
     return 1 if meshes else 0
 
 
