@@ -6,6 +6,7 @@ leaves no dataset behind, and with `append` the previous dataset stays byte-iden
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -108,7 +109,7 @@ def import_sequences(
         raise InputError("--append and --overwrite exclude each other")
     if up_axis is not None and up_axis not in UP_AXES:
         raise InputError(f"--up-axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
-    if fps is not None and fps <= 0:
+    if fps is not None and not (math.isfinite(fps) and fps > 0):
         raise InputError(f"--fps must be positive, got {fps}")
     if template is not None and not Path(template).is_file():
         raise InputError("template mesh not found", path=template)

@@ -1,9 +1,10 @@
 """Checks on an input sequence before anything is written.
 
-Errors (raise `InputError`, naming the file and frame): fewer than 2 frames, no faces, face
-indices out of range, NaN/Inf coordinates, and (`check_same_topology`) connectivity that
-differs from the dataset's. Warnings (returned as strings, stored in dataset.json): degenerate
-faces, unreferenced vertices, and frames whose motion is far beyond the sequence's own.
+Errors (raise `InputError`, naming the file and frame): a recorded frame rate that is not a
+positive number, fewer than 2 frames, no faces, face indices out of range, NaN/Inf
+coordinates, and (`check_same_topology`) connectivity that differs from the dataset's.
+Warnings (returned as strings, stored in dataset.json): degenerate faces, unreferenced
+vertices, and frames whose motion is far beyond the sequence's own.
 
 Motion check. Per transition t-1 -> t, the frame's motion `d_t` is the 99th percentile of the
 per-vertex displacement for spikes (sensitive to a partly scrambled frame) and the mean
@@ -20,6 +21,8 @@ With `m` the median of `d` over the sequence:
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -44,6 +47,9 @@ def check_errors(raw: RawSequence) -> None:
     """Refuse a sequence that cannot be imported; the message names file and frame."""
     v, f = raw.vertices, raw.faces
     ref_file = raw.frame_files[0] if raw.frame_files else raw.source
+    if raw.fps is not None and not (math.isfinite(raw.fps) and raw.fps > 0):
+        raise InputError(f"the file records a frame rate of {raw.fps:g} fps (must be positive)",
+                         path=raw.source)
     if v.ndim != 3 or v.shape[2] != 3 or v.shape[1] == 0:
         raise InputError(f"no vertices (array shape {v.shape})", path=raw.source)
     if len(v) < 2:

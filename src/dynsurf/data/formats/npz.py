@@ -4,6 +4,7 @@ The layout of the captures in ../shared/data. Written uncompressed, so round tri
 
 from __future__ import annotations
 
+import math
 import zipfile
 from pathlib import Path
 
@@ -12,6 +13,9 @@ import numpy as np
 from dynsurf.atomic import atomic_file
 from dynsurf.data.formats.base import Progress, RawSequence, default_frame_names, no_progress
 from dynsurf.errors import InputError
+
+# deflate cannot expand more than ~1032:1; a member claiming more is corrupt or hostile
+_MAX_DEFLATE_RATIO = 1100
 
 
 def _open(path: Path) -> np.lib.npyio.NpzFile:
@@ -25,23 +29,59 @@ def _open(path: Path) -> np.lib.npyio.NpzFile:
         raise InputError(f"unreadable .npz ({e})", path=path) from None
 
 
+def _header(z: np.lib.npyio.NpzFile, key: str, path: Path, file_size: int
+            ) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype of array `key` from its .npy header, checked against the bytes the
+    archive really holds, so that nothing is allocated for a header that lies."""
+    try:
+        info = z.zip.getinfo(f"{key}.npy")
+        with z.zip.open(info) as fh:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+            else:
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+            header_len = fh.tell()
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError, RuntimeError) as e:
+        raise InputError(f"unreadable .npz array {key!r} ({e})", path=path) from None
+    if dtype.hasobject:
+        raise InputError(f"array {key!r} holds Python objects ({dtype}), which are not read",
+                         path=path)
+    need = int(np.prod(shape, dtype=object)) * dtype.itemsize + header_len
+    stored = info.file_size
+    plausible = (info.compress_size <= file_size
+                 and stored <= _MAX_DEFLATE_RATIO * max(info.compress_size, 1) + 4096)
+    if need != stored or not plausible:
+        raise InputError(
+            f"array {key!r} declares shape {tuple(shape)} of {dtype} ({need:,} bytes) but the "
+            f"archive holds {stored:,} bytes for it (truncated or corrupt)", path=path)
+    return tuple(int(d) for d in shape), dtype
+
+
 def probe_npz(path: Path) -> int:
     """Frame count without reading the vertices (reads the .npy header only)."""
+    path = Path(path)
     with _open(path) as z:
         if "vertices" not in z.files:
             return 0
-        with z.zip.open("vertices.npy") as fh:
-            version = np.lib.format.read_magic(fh)
-            if version == (1, 0):
-                shape = np.lib.format.read_array_header_1_0(fh)[0]
-            else:
-                shape = np.lib.format.read_array_header_2_0(fh)[0]
-        return int(shape[0]) if shape else 0
+        shape, _ = _header(z, "vertices", path, path.stat().st_size)
+        return shape[0] if shape else 0
+
+
+def _fps(value: np.ndarray, path: Path) -> float:
+    if value.size != 1 or value.dtype.kind not in "fiu":
+        raise InputError(f"fps must be one number, got an array of shape {value.shape} "
+                         f"({value.dtype})", path=path)
+    fps = float(value.reshape(()))
+    if not math.isfinite(fps) or fps <= 0:
+        raise InputError(f"fps must be a positive number, got {fps}", path=path)
+    return fps
 
 
 def read_npz(path: Path, template: Path | None = None, progress: Progress = no_progress
              ) -> RawSequence:
     path = Path(path)
+    notes: list[str] = []
     with _open(path) as z:
         missing = [k for k in ("vertices", "faces") if k not in z.files]
         if missing:
@@ -50,21 +90,35 @@ def read_npz(path: Path, template: Path | None = None, progress: Progress = no_p
                 "expected vertices (T, N, 3) and faces (F, 3)",
                 path=path,
             )
+        size = path.stat().st_size
+        vshape, vtype = _header(z, "vertices", path, size)
+        fshape, ftype = _header(z, "faces", path, size)
+        if len(vshape) != 3 or vshape[2] != 3:
+            raise InputError(f"vertices must be (T, N, 3), got {vshape}", path=path)
+        if vtype.kind not in "fiu":
+            raise InputError(f"vertices must be numbers, got {vtype}", path=path)
+        if len(fshape) != 2 or fshape[1] != 3:
+            raise InputError(f"faces must be (F, 3) triangles, got {fshape}", path=path)
+        if ftype.kind not in "iu":
+            raise InputError(f"faces must be integers, got {ftype}", path=path)
+        extras = [k for k in ("frame_names", "fps") if k in z.files]
+        for k in extras:
+            _header(z, k, path, size)
         try:
             v = z["vertices"]
             f = z["faces"]
-            names = [str(s) for s in z["frame_names"]] if "frame_names" in z.files else None
-            fps = float(z["fps"]) if "fps" in z.files else None
+            names_arr = z["frame_names"] if "frame_names" in z.files else None
+            fps = _fps(z["fps"], path) if "fps" in z.files else None
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
             raise InputError(f"unreadable .npz ({e})", path=path) from None
-    if v.ndim != 3 or v.shape[2] != 3:
-        raise InputError(f"vertices must be (T, N, 3), got {v.shape}", path=path)
-    if f.ndim != 2 or f.shape[1] != 3:
-        raise InputError(f"faces must be (F, 3) triangles, got {f.shape}", path=path)
-    if not np.issubdtype(f.dtype, np.integer):
-        raise InputError(f"faces must be integers, got {f.dtype}", path=path)
-    if names is not None and len(names) != len(v):
-        names = None
+    names = None
+    if names_arr is not None:
+        if names_arr.ndim == 1 and len(names_arr) == len(v) and names_arr.dtype.kind in "US":
+            names = [s.decode("utf-8", "replace") if isinstance(s, bytes) else str(s)
+                     for s in names_arr.tolist()]
+        else:
+            notes.append(f"frame_names ignored: shape {names_arr.shape} of {names_arr.dtype}, "
+                         f"expected ({len(v)},) strings")
     progress(len(v))
     return RawSequence(
         vertices=np.ascontiguousarray(v, dtype=np.float32),
@@ -72,6 +126,7 @@ def read_npz(path: Path, template: Path | None = None, progress: Progress = no_p
         source=path,
         frame_names=names or default_frame_names(len(v)),
         fps=fps,
+        notes=notes,
     )
 
 
