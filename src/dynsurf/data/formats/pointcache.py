@@ -28,60 +28,104 @@ _PC2_HEADER = struct.Struct("<12siiffi")
 _MDD_HEADER = struct.Struct(">ii")
 
 
-def _read_bytes(path: Path) -> bytes:
+def _size_and_head(path: Path) -> tuple[int, bytes]:
     try:
-        data = path.read_bytes()
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            head = fh.read(_PC2_HEADER.size)
     except OSError as e:
         raise InputError(f"unreadable ({e.strerror or e})", path=path) from None
-    if not data:
+    if size == 0:
         raise InputError("empty file", path=path)
-    return data
+    return size, head
 
 
-def _pc2_header(data: bytes, path: Path) -> tuple[int, int]:
-    if len(data) < _PC2_HEADER.size:
-        raise InputError(f"too short for a PC2 header ({len(data)} bytes)", path=path)
-    magic, _version, points, _start, _rate, samples = _PC2_HEADER.unpack_from(data)
+def _pc2_header(head: bytes, size: int, path: Path) -> tuple[int, int]:
+    if len(head) < _PC2_HEADER.size:
+        raise InputError(f"too short for a PC2 header ({size} bytes)", path=path)
+    magic, _version, points, _start, _rate, samples = _PC2_HEADER.unpack_from(head)
     if magic != PC2_MAGIC:
         raise InputError(f"not a PC2 point cache (magic {magic!r})", path=path)
     expected = _PC2_HEADER.size + samples * points * 12
-    if points <= 0 or samples < 0 or len(data) != expected:
+    if points <= 0 or samples < 0 or size != expected:
         raise InputError(
             f"PC2 header says {samples} frames x {points} points ({expected} bytes), "
-            f"file has {len(data)} bytes (truncated or corrupt)",
+            f"file has {size} bytes (truncated or corrupt)",
             path=path,
         )
     return samples, points
 
 
-def _mdd_layout(data: bytes, path: Path) -> tuple[int, int, int]:
+def _mdd_layout(head: bytes, size: int, path: Path) -> tuple[int, int, int]:
     """(frames, points, byte offset of the first kept frame)."""
-    if len(data) < _MDD_HEADER.size:
-        raise InputError(f"too short for an MDD header ({len(data)} bytes)", path=path)
-    frames, points = _MDD_HEADER.unpack_from(data)
-    if frames < 0 or points <= 0 or frames > 10_000_000 or points > 100_000_000:
+    if len(head) < _MDD_HEADER.size:
+        raise InputError(f"too short for an MDD header ({size} bytes)", path=path)
+    frames, points = _MDD_HEADER.unpack_from(head)
+    if frames < 0 or points <= 0:
         raise InputError(f"not an MDD point cache (header {frames} frames, {points} points)",
                          path=path)
     body = _MDD_HEADER.size + 4 * frames
     exact = body + frames * points * 12
-    if len(data) == exact:
+    if size == exact:
         return frames, points, body
-    if len(data) == exact + points * 12:  # Blender's leading rest frame
+    if size == exact + points * 12:  # Blender's leading rest frame
         return frames, points, body + points * 12
     raise InputError(
         f"MDD header says {frames} frames x {points} points ({exact} bytes), file has "
-        f"{len(data)} bytes (truncated or corrupt)",
+        f"{size} bytes (truncated or corrupt)",
         path=path,
     )
 
 
 def probe_pointcache(path: Path) -> int:
     path = Path(path)
-    with open(path, "rb") as fh:
-        head = fh.read(_PC2_HEADER.size)
+    size, head = _size_and_head(path)
     if path.suffix.lower() == ".pc2":
-        return _PC2_HEADER.unpack_from(head)[5] if len(head) >= _PC2_HEADER.size else 0
-    return _MDD_HEADER.unpack_from(head)[0] if len(head) >= _MDD_HEADER.size else 0
+        return _pc2_header(head, size, path)[0]
+    return _mdd_layout(head, size, path)[0]
+
+
+def _read_floats(path: Path, dtype: str, count: int, offset: int) -> np.ndarray:
+    """`count` values at `offset` (the layout was checked against the file size)."""
+    try:
+        out = np.fromfile(path, dtype=dtype, count=count, offset=offset)
+    except OSError as e:
+        raise InputError(f"unreadable ({e.strerror or e})", path=path) from None
+    if len(out) != count:
+        raise InputError("file changed while being read (truncated)", path=path)
+    return out
+
+
+# Template check: with the template's faces, an edge of the cache's frame 0 should have about
+# the template's length (after scaling by the bounding-box ratio: the template may be in other
+# units or another pose). Measured on the three real captures, any frame as template for frame
+# 0: at most 0.34 % of edges change by more than 3x; a template whose vertex order differs
+# (1 % of the vertices swapped) changes 1.8-2 %, a fully scrambled one 90-99 %.
+TEMPLATE_EDGE_FACTOR = 3.0
+TEMPLATE_MAX_BAD_EDGES = 0.01
+
+
+def template_mismatch(template_vertices: np.ndarray, frame0: np.ndarray, faces: np.ndarray
+                      ) -> float | None:
+    """Fraction of the template's edges whose length in `frame0` differs by more than
+    TEMPLATE_EDGE_FACTOR; None when it cannot be measured (NaN, empty or flat meshes)."""
+    tv = np.asarray(template_vertices, np.float64)
+    cv = np.asarray(frame0, np.float64)
+    f = np.asarray(faces, np.int64)
+    n = len(tv)
+    if len(f) == 0 or f.ndim != 2 or f.shape[1] != 3 or f.min() < 0 or f.max() >= n:
+        return None  # validation reports bad faces
+    if not (np.isfinite(tv).all() and np.isfinite(cv).all()):
+        return None  # validation reports NaN/Inf
+    dt = float(np.linalg.norm(tv.max(0) - tv.min(0)))
+    dc = float(np.linalg.norm(cv.max(0) - cv.min(0)))
+    if dt <= 0 or dc <= 0:
+        return None
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    lt = np.linalg.norm(tv[e[:, 0]] - tv[e[:, 1]], axis=1) * (dc / dt)
+    lc = np.linalg.norm(cv[e[:, 0]] - cv[e[:, 1]], axis=1)
+    bad = np.abs(lc - lt) > np.maximum((TEMPLATE_EDGE_FACTOR - 1) * lt, 1e-3 * dc)
+    return float(bad.mean())
 
 
 def _with_template(vertices: np.ndarray, path: Path, template: Path | None,
@@ -100,6 +144,17 @@ def _with_template(vertices: np.ndarray, path: Path, template: Path | None,
             f"{vertices.shape[1]} points",
             path=path,
         )
+    if len(vertices):
+        bad = template_mismatch(tv, vertices[0], faces)
+        if bad is not None and bad > TEMPLATE_MAX_BAD_EDGES:
+            raise TopologyMismatchError(
+                f"template {template} does not fit the point cache: under the template's "
+                f"faces {100 * bad:.1f}% of frame 0's edges are over "
+                f"{TEMPLATE_EDGE_FACTOR:g}x longer or shorter than the template's own (the "
+                f"same mesh stays under {100 * TEMPLATE_MAX_BAD_EDGES:g}%): another vertex "
+                "order, or another mesh with the same vertex count",
+                path=path,
+            )
     progress(len(vertices))
     return RawSequence(
         vertices=vertices,
@@ -114,22 +169,25 @@ def _with_template(vertices: np.ndarray, path: Path, template: Path | None,
 def read_pc2(path: Path, template: Path | None = None, progress: Progress = no_progress
              ) -> RawSequence:
     path = Path(path)
-    data = _read_bytes(path)
-    samples, points = _pc2_header(data, path)
-    v = np.frombuffer(data, "<f4", offset=_PC2_HEADER.size).reshape(samples, points, 3)
-    return _with_template(v.astype(np.float32), path, template, None, progress)
+    size, head = _size_and_head(path)
+    samples, points = _pc2_header(head, size, path)
+    v = _read_floats(path, "<f4", samples * points * 3, _PC2_HEADER.size)
+    return _with_template(v.reshape(samples, points, 3).astype(np.float32, copy=False), path,
+                          template,
+                          None, progress)
 
 
 def read_mdd(path: Path, template: Path | None = None, progress: Progress = no_progress
              ) -> RawSequence:
     path = Path(path)
-    data = _read_bytes(path)
-    frames, points, offset = _mdd_layout(data, path)
-    times = np.frombuffer(data, ">f4", count=frames, offset=_MDD_HEADER.size).astype(np.float64)
-    v = np.frombuffer(data, ">f4", count=frames * points * 3, offset=offset)
+    size, head = _size_and_head(path)
+    frames, points, offset = _mdd_layout(head, size, path)
+    times = _read_floats(path, ">f4", frames, _MDD_HEADER.size).astype(np.float64)
+    v = _read_floats(path, ">f4", frames * points * 3, offset)
     fps = None
     dt = np.diff(times)
-    if len(dt) and np.all(dt > 0) and np.allclose(dt, dt[0], rtol=1e-3):
+    if len(dt) and np.isfinite(dt).all() and np.all(dt > 0) and np.allclose(dt, dt[0],
+                                                                            rtol=1e-3):
         fps = float(round(1.0 / float(dt.mean()), 3))
     return _with_template(v.reshape(frames, points, 3).astype(np.float32), path, template, fps,
                           progress)
