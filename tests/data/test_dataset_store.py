@@ -11,7 +11,7 @@ import pytest
 from dynsurf.data.centre import centre, root_trajectory
 from dynsurf.data.dataset import Dataset
 from dynsurf.data.exporter import export_dataset
-from dynsurf.data.formats import read_raw, read_sequence, write_sequence
+from dynsurf.data.formats import read_raw, read_sequence, template_path, write_sequence
 from dynsurf.data.importer import import_sequences, parse_root_vertices
 from dynsurf.errors import FormatError, InputError
 from tests.data.io_fixtures import leftovers, real, snapshot, write_obj_folder
@@ -91,7 +91,7 @@ def test_import_export_round_trip(tmp_path: Path, fmt: str) -> None:
     for out, want in (("c1", v), ("c2", np.asarray(ds.sequence("in").vertices))):
         path = tmp_path / out if fmt in ("obj", "ply") else (tmp_path / out).with_suffix(
             "." + ("usd" if fmt == "usd" else fmt))
-        got = read_sequence(path, template=path.with_suffix(".obj") if tpl else None)[0]
+        got = read_sequence(path, template=template_path(path) if tpl else None)[0]
         np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
 
 
@@ -101,9 +101,9 @@ def test_export_several_sequences_and_refusals(tmp_path: Path) -> None:
     b = write_sequence(tmp_path / "b.npz", v[::-1].copy(), f, "npz")[0]
     import_sequences([a, b], tmp_path / "ds")
     paths = export_dataset(tmp_path / "ds", tmp_path / "all", "pc2")
-    assert sorted(p.name for p in paths) == ["a.obj", "a.pc2", "b.obj", "b.pc2"]
+    assert sorted(p.name for p in paths) == ["a.pc2", "a.pc2.obj", "b.pc2", "b.pc2.obj"]
     assert all(p.is_file() for p in paths)
-    with pytest.raises(InputError, match="already exists: use --overwrite"):
+    with pytest.raises(InputError, match="all: already exists"):
         export_dataset(tmp_path / "ds", tmp_path / "all", "pc2")
     with pytest.raises(InputError, match="has no sequence 'c'"):
         export_dataset(tmp_path / "ds", tmp_path / "x", "npz", sequences=["c"])

@@ -30,7 +30,7 @@ def test_npz_round_trip_and_shared_layout(tmp_path: Path, shared_data: Path) -> 
 def test_point_cache_round_trip_with_template(tmp_path: Path, fmt: str) -> None:
     v, f = real("chickenCrossing", 9)
     paths = write_sequence(tmp_path / f"walk.{fmt}", v, f, fmt, fps=50.0)
-    assert [p.name for p in paths] == [f"walk.{fmt}", "walk.obj"]  # cache + template mesh
+    assert [p.name for p in paths] == [f"walk.{fmt}", f"walk.{fmt}.obj"]  # cache + template
     v2, f2, _ = read_sequence(paths[0], template=paths[1])
     np.testing.assert_array_equal(v2, v)
     np.testing.assert_array_equal(f2, f)

@@ -25,6 +25,16 @@ def sequence_positions(ds: Dataset, name: str, *, centred: bool = False) -> np.n
     return np.asarray(seq.vertices, np.float32) if centred else seq.captured()
 
 
+def original_frame_names(ds: Dataset, name: str) -> list[str] | None:
+    """The input's frame names as imported, if the dataset recorded all of them."""
+    names = ds.sequence_meta(name).extra.get("frame_names")
+    frames = ds.sequence_meta(name).frames
+    if isinstance(names, list) and len(names) == frames and all(isinstance(n, str)
+                                                                for n in names):
+        return names
+    return None
+
+
 def export_dataset(
     dataset: str | Path | Dataset,
     out: str | Path,
@@ -56,17 +66,20 @@ def export_dataset(
             raise InputError(f"--format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
                              path=out)
     if out.exists() and not overwrite:
-        raise InputError(f"{out} already exists: use --overwrite to replace it")
+        raise InputError("already exists (overwrite to replace it)", path=out)
+    if out.exists() and (len(names) > 1 or not suffix) and not out.is_dir():
+        raise InputError("exists and is not a folder: not replaced", path=out)
     common = dict(fps=ds.fps, up_axis=ds.meta.up_axis, units=ds.meta.units, template=template,
                   progress=progress)
     if len(names) == 1:
         v = sequence_positions(ds, names[0], centred=centred)
         return write_sequence(out, v, ds.faces, fmt, name=names[0], overwrite=overwrite,
-                              **common)
+                              frame_names=original_frame_names(ds, names[0]), **common)
     written: list[Path] = []
     with atomic_dir(out, overwrite=overwrite) as tmp:
         for n in names:
             v = sequence_positions(ds, n, centred=centred)
-            paths = write_sequence(tmp / f"{n}{suffix}", v, ds.faces, fmt, name=n, **common)
+            paths = write_sequence(tmp / f"{n}{suffix}", v, ds.faces, fmt, name=n,
+                                   frame_names=original_frame_names(ds, n), **common)
             written.extend(out / p.relative_to(tmp) for p in paths)
     return written

@@ -21,6 +21,7 @@ from dynsurf.data.validate import check_errors, check_same_topology, check_warni
 from dynsurf.errors import InputError
 
 DEFAULT_FPS = 30.0
+MAX_FRAME_NAME_CHARS = 1_000_000  # all frame names are kept (npz export) up to this total
 
 
 @dataclass
@@ -136,7 +137,10 @@ def import_sequences(
     def store(ds: Dataset, i: int, raw: RawSequence) -> None:
         warnings = check_warnings(raw)  # on the captured positions, before centring
         v, root, mode = _centre(raw, seq_names[i], centre, root_vertices)
-        extra = {"frame_names": raw.frame_names[:1] + raw.frame_names[-1:]}
+        names = raw.frame_names
+        if sum(len(n) for n in names) > MAX_FRAME_NAME_CHARS:
+            names = names[:1] + names[-1:]  # absurd names: keep dataset.json small
+        extra: dict[str, object] = {"frame_names": names}
         if mode == "vertices":
             extra["root_vertices"] = root_vertices.tolist()  # type: ignore[union-attr]
         if raw.fps is not None and abs(raw.fps - ds.fps) > 1e-6:

@@ -9,6 +9,8 @@ Library entry points (used by `dynsurf import`/`export` and by the render/export
 
 from __future__ import annotations
 
+import contextlib
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -30,7 +32,7 @@ from dynsurf.errors import InputError
 
 __all__ = [
     "EXPORT_FORMATS", "RawSequence", "detect_format", "probe_frames", "read_raw",
-    "read_sequence", "write_sequence",
+    "read_sequence", "template_path", "write_sequence",
 ]
 
 # export format -> suffix of what is written (obj/ply write a folder of per-frame files)
@@ -114,6 +116,30 @@ def read_sequence(path: str | Path, template: str | Path | None = None
     return raw.vertices, raw.faces.astype(np.int32), raw.frame_names
 
 
+def template_path(cache: str | Path) -> Path:
+    """Where a point-cache export puts its template mesh: `walk.pc2` -> `walk.pc2.obj` (unique
+    per cache, so a pc2 and an mdd of one stem, or an OBJ export beside them, never clash)."""
+    cache = Path(cache)
+    return cache.with_name(cache.name + ".obj")
+
+
+def _staged(path: Path) -> Path:
+    """A hidden sibling to write `path` under (same suffix: USD picks its encoding by it)."""
+    return path.with_name(f".{path.stem}.{os.getpid()}.partial{path.suffix}")
+
+
+def check_targets(targets: list[Path], overwrite: bool) -> None:
+    """Refuse, before anything is written, a target that exists (unless `overwrite`) or that
+    is not a regular file (a folder is never replaced by a file)."""
+    for t in targets:
+        if t.is_symlink() or (t.exists() and not t.is_file()):
+            raise InputError("exists and is not a regular file: not replaced", path=t)
+        if t.exists() and not overwrite:
+            raise InputError("already exists (overwrite to replace it)", path=t)
+        if t.parent.exists() and not t.parent.is_dir():
+            raise InputError(f"cannot write: {t.parent} is not a folder", path=t)
+
+
 def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
                    fmt: str | None = None, *, fps: float = 30.0, name: str | None = None,
                    frame_names: list[str] | None = None, up_axis: str = "y", units: str = "m",
@@ -123,8 +149,10 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
 
     `fmt` is one of EXPORT_FORMATS (default: from the suffix of `path`). obj/ply write a
     folder `path/` of `<name>_<frame>.<fmt>` files; pc2/mdd also write the first frame as the
-    template mesh `path` with suffix `.obj` unless `template=False`; usd writes `.usd`
-    (binary crate), `.usda` (text) or `.usdc` by the suffix of `path`."""
+    template mesh `template_path(path)` (`walk.pc2.obj`) unless `template=False`; usd writes
+    `.usd` (binary crate), `.usda` (text) or `.usdc` by the suffix of `path`. Every target is
+    checked before anything is written, and a cache and its template appear together or not
+    at all."""
     path = Path(path)
     fmt = (fmt or path.suffix.lstrip(".")).lower()
     if fmt in ("usda", "usdc"):
@@ -135,25 +163,41 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
     if v.ndim != 3 or v.shape[2] != 3:
         raise InputError(f"vertices must be (T, N, 3), got {v.shape}")
     f = np.asarray(faces, dtype=np.int32)
+    if not (np.isfinite(fps) and fps > 0):
+        raise InputError(f"fps must be a positive number, got {fps}")
+    if frame_names is not None and len(frame_names) != len(v):
+        raise InputError(f"{len(frame_names)} frame names for {len(v)} frames")
     name = name or path.stem or "mesh"
     if fmt in ("obj", "ply"):
+        if path.exists() and not overwrite:
+            raise InputError("already exists (overwrite to replace it)", path=path)
+        if path.exists() and not path.is_dir():
+            raise InputError("exists and is not a folder: not replaced", path=path)
         return write_mesh_folder(path, v, f, EXPORT_FORMATS[fmt], prefix=name,
                                  overwrite=overwrite, progress=progress)
     targets = [path]
     if fmt in ("pc2", "mdd") and template:
-        targets.append(path.with_suffix(".obj"))
-    for t in targets:
-        if t.exists() and not overwrite:
-            raise FileExistsError(f"{t} already exists (use --overwrite)")
-    if fmt == "npz":
-        write_npz(path, v, f, fps=fps, frame_names=frame_names)
-    elif fmt == "pc2":
-        write_pc2(path, v, fps=fps)
-    elif fmt == "mdd":
-        write_mdd(path, v, fps=fps)
-    else:
-        write_usd(path, v, f, fps=fps, name=name, up_axis=up_axis, units=units)
-    if len(targets) > 1:
-        write_mesh_file(targets[1], v[0], f)
+        targets.append(template_path(path))
+    check_targets(targets, overwrite)
+    staged = [_staged(t) for t in targets]
+    try:
+        if fmt == "npz":
+            write_npz(staged[0], v, f, fps=fps, frame_names=frame_names)
+        elif fmt == "pc2":
+            write_pc2(staged[0], v, fps=fps)
+        elif fmt == "mdd":
+            write_mdd(staged[0], v, fps=fps)
+        else:
+            write_usd(staged[0], v, f, fps=fps, name=name, up_axis=up_axis, units=units)
+        if len(targets) > 1:
+            write_mesh_file(staged[1], v[0], f)
+        for s, t in zip(staged, targets, strict=True):
+            os.replace(s, t)
+    except OSError as e:
+        raise InputError(f"cannot write ({e.strerror or e})", path=path) from None
+    finally:
+        for s in staged:
+            with contextlib.suppress(FileNotFoundError):
+                s.unlink()
     progress(len(v))
     return targets
