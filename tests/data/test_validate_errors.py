@@ -86,7 +86,8 @@ def test_empty_and_unreadable_files(tmp_path: Path) -> None:
     write_sequence(tmp_path / "plyseq", v, f, "ply", overwrite=True)
     bad = sorted((tmp_path / "plyseq").iterdir())[1]
     bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\nend_header\n")
-    refused(tmp_path, [tmp_path / "plyseq"], rf"{bad.name}, frame 1: not a readable PLY")
+    refused(tmp_path, [tmp_path / "plyseq"],
+            rf"{bad.name}, frame 1: PLY vertex element lacks x y z \(has none\)")
     (tmp_path / "c.xyz").write_text("1 2 3\n")
     refused(tmp_path, [tmp_path / "c.xyz"], r"c\.xyz: unknown input format")
 

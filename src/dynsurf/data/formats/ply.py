@@ -310,7 +310,8 @@ def parse_ply(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray, int]:
     pnames = [p.name for p in vel.props]
     if not {"x", "y", "z"} <= set(pnames) or any(
             vel.props[pnames.index(a)].count_dtype is not None for a in "xyz"):
-        raise InputError(f"PLY vertex element lacks x y z (has {', '.join(pnames)})", path=path)
+        raise InputError(f"PLY vertex element lacks x y z (has {', '.join(pnames) or 'none'})",
+                         path=path)
     if fmt == "ascii":
         arrays = _ascii(data, body, elements, path)
     else:
