@@ -64,7 +64,7 @@ def _check_numbering(folder: Path, files: list[Path]) -> None:
     if len(files) < 2:
         return
     patterns: dict[str, list[str]] = {}
-    numbers: dict[int, str] = {}
+    numbers: dict[int, list[str]] = {}
     for p in files:
         m = _LAST_NUMBER.search(p.name)
         if m is None:
@@ -73,15 +73,15 @@ def _check_numbering(folder: Path, files: list[Path]) -> None:
                              path=folder)
         key = (p.name[: m.start()] + "#" + p.name[m.end():]).lower()
         patterns.setdefault(key, []).append(p.name)
-        n = int(m.group(1))
-        if n in numbers:
-            raise InputError(f"{numbers[n]} and {p.name} are both frame {n}", path=folder)
-        numbers[n] = p.name
+        numbers.setdefault(int(m.group(1)), []).append(p.name)
     if len(patterns) > 1:
         (a, an), (b, bn) = sorted(patterns.items(), key=lambda kv: -len(kv[1]))[:2]
         raise InputError(
             f"folder mixes frame files named differently ({len(an)} like {an[0]}, {len(bn)} "
             f"like {bn[0]}): keep one sequence per folder", path=folder)
+    dup = next((n for n, names in numbers.items() if len(names) > 1), None)
+    if dup is not None:
+        raise InputError(f"{' and '.join(numbers[dup])} are both frame {dup}", path=folder)
 
 
 @dataclass
