@@ -17,7 +17,7 @@ import numpy as np
 
 from dynsurf.atomic import FILE_MODE
 from dynsurf.data.formats.base import UNITS_PER_METRE, Progress, RawSequence, no_progress
-from dynsurf.errors import InputError, TopologyMismatchError
+from dynsurf.errors import DynsurfError, InputError, TopologyMismatchError
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
@@ -48,11 +48,16 @@ def _animated_meshes(stage) -> tuple[list, list]:
 
 
 def probe_usd(path: Path) -> int:
-    stage = _open_stage(Path(path))  # held while its prims are used: they die with the stage
-    meshes, animated = _animated_meshes(stage)
-    if animated:
-        return int(animated[0].GetPointsAttr().GetNumTimeSamples())
-    return 1 if meshes else 0
+    try:
+        stage = _open_stage(Path(path))  # held while its prims are used: they die with it
+        meshes, animated = _animated_meshes(stage)
+        if animated:
+            return int(animated[0].GetPointsAttr().GetNumTimeSamples())
+        return 1 if meshes else 0
+    except DynsurfError:
+        raise
+    except Exception as e:  # corrupt file: the real read reports it
+        raise InputError(f"unreadable USD file ({_pxr_failure(e)})", path=path) from None
 
 
 def triangulate(counts: np.ndarray, indices: np.ndarray, path: Path) -> tuple[np.ndarray, int]:
@@ -77,11 +82,26 @@ def triangulate(counts: np.ndarray, indices: np.ndarray, path: Path) -> tuple[np
     return tris, int((counts > 3).sum())
 
 
+def _pxr_failure(e: Exception) -> str:
+    lines = [ln.strip() for ln in str(e).strip().splitlines() if ln.strip()]
+    return f"{type(e).__name__}: {lines[-1][:200]}" if lines else type(e).__name__
+
+
 def read_usd(path: Path, template: Path | None = None, progress: Progress = no_progress
              ) -> RawSequence:
+    """Read the first animated mesh (see the module docstring). pxr parses untrusted bytes:
+    anything it raises on a corrupt file becomes an InputError naming the file."""
+    try:
+        return _read_usd(Path(path), progress)
+    except DynsurfError:
+        raise
+    except Exception as e:  # Tf.ErrorException, RuntimeError, TypeError... from pxr
+        raise InputError(f"unreadable USD file ({_pxr_failure(e)})", path=path) from None
+
+
+def _read_usd(path: Path, progress: Progress) -> RawSequence:
     from pxr import Gf, Usd, UsdGeom
 
-    path = Path(path)
     stage = _open_stage(path)
     meshes, animated = _animated_meshes(stage)
     if not meshes:
