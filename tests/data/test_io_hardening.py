@@ -328,3 +328,20 @@ def test_export_refuses_before_writing_anything(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"cannot write: .*file is not a folder"):
         export_dataset(ds, out / "file" / "x.npz", "npz")
     assert leftovers(out) == []
+
+
+def test_output_under_a_file_or_unwritable_place_is_an_input_error(tmp_path: Path) -> None:
+    v, f = grid(3)
+    np.savez(tmp_path / "a.npz", vertices=v, faces=f)
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(InputError, match=r"afile/ds: cannot write: .*afile is not a folder"):
+        import_sequences([tmp_path / "a.npz"], tmp_path / "afile" / "ds")
+    import_sequences([tmp_path / "a.npz"], tmp_path / "ds")
+    for fmt, out in (("obj", "afile/y"), ("pc2", "afile/z/y.pc2")):
+        with pytest.raises(InputError, match=r"cannot write: .*afile is not a folder"):
+            export_dataset(tmp_path / "ds", tmp_path / out, fmt)
+    # /proc refuses new entries even to root: the OSError becomes an InputError naming it
+    with pytest.raises(InputError, match=r"/proc.*cannot (read or )?write"):
+        import_sequences([tmp_path / "a.npz"], Path("/proc/dynsurf-test-ds"))
+    with pytest.raises(InputError, match=r"/proc.*cannot (read or )?write"):
+        export_dataset(tmp_path / "ds", Path("/proc/dynsurf-test.npz"), "npz")

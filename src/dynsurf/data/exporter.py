@@ -14,8 +14,8 @@ import numpy as np
 
 from dynsurf.atomic import atomic_dir
 from dynsurf.data.dataset import Dataset
-from dynsurf.data.formats import EXPORT_FORMATS, write_sequence
-from dynsurf.data.formats.base import Progress, no_progress
+from dynsurf.data.formats import EXPORT_FORMATS, check_output_location, write_sequence
+from dynsurf.data.formats.base import Progress, no_progress, os_errors_as_input_errors
 from dynsurf.data.formats.usd import USD_SUFFIXES
 from dynsurf.errors import InputError
 
@@ -35,6 +35,7 @@ def original_frame_names(ds: Dataset, name: str) -> list[str] | None:
     return None
 
 
+@os_errors_as_input_errors
 def export_dataset(
     dataset: str | Path | Dataset,
     out: str | Path,
@@ -65,6 +66,7 @@ def export_dataset(
         elif out.suffix.lower() not in allowed:
             raise InputError(f"--format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
                              path=out)
+    check_output_location(out)
     if out.exists() and not overwrite:
         raise InputError("already exists (overwrite to replace it)", path=out)
     if out.exists() and (len(names) > 1 or not suffix) and not out.is_dir():

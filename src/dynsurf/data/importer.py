@@ -15,8 +15,13 @@ import numpy as np
 
 from dynsurf.data.centre import centre_inplace
 from dynsurf.data.dataset import UP_AXES, Dataset, check_sequence_name
-from dynsurf.data.formats import detect_format, probe_frames, read_raw
-from dynsurf.data.formats.base import Progress, RawSequence, no_progress
+from dynsurf.data.formats import check_output_location, detect_format, probe_frames, read_raw
+from dynsurf.data.formats.base import (
+    Progress,
+    RawSequence,
+    no_progress,
+    os_errors_as_input_errors,
+)
 from dynsurf.data.validate import check_errors, check_same_topology, check_warnings
 from dynsurf.errors import InputError
 
@@ -77,6 +82,7 @@ def _centre(raw: RawSequence, name: str, centred: bool, root_vertices: np.ndarra
     return v, root, "centroid" if root_vertices is None else "vertices"
 
 
+@os_errors_as_input_errors
 def import_sequences(
     inputs: Sequence[str | Path],
     out: str | Path,
@@ -116,6 +122,7 @@ def import_sequences(
         raise InputError("template mesh not found", path=template)
     for p in paths:
         detect_format(p)  # unknown or missing inputs fail before any reading
+    check_output_location(out)
     if append:
         if not (out / "dataset.json").is_file():
             raise InputError(f"no dataset at {out} to append to (drop --append to create it)")

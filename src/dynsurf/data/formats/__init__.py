@@ -32,7 +32,7 @@ from dynsurf.errors import InputError
 
 __all__ = [
     "EXPORT_FORMATS", "RawSequence", "detect_format", "probe_frames", "read_raw",
-    "read_sequence", "template_path", "write_sequence",
+    "check_output_location", "read_sequence", "template_path", "write_sequence",
 ]
 
 # export format -> suffix of what is written (obj/ply write a folder of per-frame files)
@@ -128,6 +128,15 @@ def _staged(path: Path) -> Path:
     return path.with_name(f".{path.stem}.{os.getpid()}.partial{path.suffix}")
 
 
+def check_output_location(path: str | Path) -> None:
+    """Refuse an output path whose nearest existing ancestor is not a folder (`-o file/x`)."""
+    for parent in Path(path).absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"cannot write: {parent} is not a folder", path=path)
+            return
+
+
 def check_targets(targets: list[Path], overwrite: bool) -> None:
     """Refuse, before anything is written, a target that exists (unless `overwrite`) or that
     is not a regular file (a folder is never replaced by a file)."""
@@ -136,8 +145,7 @@ def check_targets(targets: list[Path], overwrite: bool) -> None:
             raise InputError("exists and is not a regular file: not replaced", path=t)
         if t.exists() and not overwrite:
             raise InputError("already exists (overwrite to replace it)", path=t)
-        if t.parent.exists() and not t.parent.is_dir():
-            raise InputError(f"cannot write: {t.parent} is not a folder", path=t)
+        check_output_location(t)
 
 
 def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
@@ -169,12 +177,16 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
         raise InputError(f"{len(frame_names)} frame names for {len(v)} frames")
     name = name or path.stem or "mesh"
     if fmt in ("obj", "ply"):
+        check_output_location(path)
         if path.exists() and not overwrite:
             raise InputError("already exists (overwrite to replace it)", path=path)
         if path.exists() and not path.is_dir():
             raise InputError("exists and is not a folder: not replaced", path=path)
-        return write_mesh_folder(path, v, f, EXPORT_FORMATS[fmt], prefix=name,
-                                 overwrite=overwrite, progress=progress)
+        try:
+            return write_mesh_folder(path, v, f, EXPORT_FORMATS[fmt], prefix=name,
+                                     overwrite=overwrite, progress=progress)
+        except OSError as e:
+            raise InputError(f"cannot write ({e.strerror or e})", path=path) from None
     targets = [path]
     if fmt in ("pc2", "mdd") and template:
         targets.append(template_path(path))

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ParamSpec, TypeVar
 
 import numpy as np
+
+from dynsurf.errors import InputError
+
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
 
 # called with the number of frames just read (drives one progress bar over all inputs)
 Progress = Callable[[int], None]
@@ -52,3 +59,21 @@ def default_frame_names(n: int) -> list[str]:
 
 UNITS_PER_METRE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "dm": 0.1, "km": 1000.0, "in": 0.0254,
                    "ft": 0.3048}
+
+
+def os_errors_as_input_errors(fn: Callable[_P, _R]) -> Callable[_P, _R]:
+    """File-system failures while importing or exporting (a read-only or full disk, a path
+    under a regular file) reach the user as one InputError naming the path."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: _P.args, **kwargs: _P.kwargs) -> _R:
+        try:
+            return fn(*args, **kwargs)
+        except OSError as e:
+            where = None if e.filename is None else Path(e.filename)
+            if where is not None and where.name.startswith(".") and (
+                    ".tmp" in where.name or ".partial" in where.name):
+                where = where.parent  # our hidden temporary: name the folder it was to go in
+            raise InputError(f"cannot read or write ({e.strerror or e})", path=where) from None
+
+    return wrapper
