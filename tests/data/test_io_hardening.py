@@ -254,7 +254,12 @@ def test_npz_header_declaring_10_pib_is_refused_without_allocating(tmp_path: Pat
     tracemalloc.start()
     try:
         refused([p], tmp_path / "ds", r"big\.npz: array 'vertices' declares shape "
-                r"\(938249922368853, 1, 3\) of float32 .* but the archive holds \d+ bytes")
+                r"\(938249922368853, 1, 3\) of float32 \(10,485,760\.0 GiB unpacked\), more "
+                r"than this machine's memory")
+        # a smaller lie: the header promises more than the archive member holds
+        _npz_with_member(p, "vertices", (1000, 10, 3), b"\0" * 64, faces=f)
+        refused([p], tmp_path / "ds", r"big\.npz: array 'vertices' declares shape "
+                r"\(1000, 10, 3\) of float32 \(120,128 bytes\) but the archive holds 192 bytes")
         assert tracemalloc.get_traced_memory()[1] < 50e6
     finally:
         tracemalloc.stop()

@@ -5,6 +5,7 @@ The layout of the captures in ../shared/data. Written uncompressed, so round tri
 from __future__ import annotations
 
 import math
+import os
 import zipfile
 from pathlib import Path
 
@@ -16,6 +17,14 @@ from dynsurf.errors import InputError
 
 # deflate cannot expand more than ~1032:1; a member claiming more is corrupt or hostile
 _MAX_DEFLATE_RATIO = 1100
+
+
+def _memory_bytes() -> int:
+    """Physical memory of this machine (an upper bound on any array worth unpacking)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return 1 << 40
 
 
 def _open(path: Path) -> np.lib.npyio.NpzFile:
@@ -51,6 +60,11 @@ def _header(z: np.lib.npyio.NpzFile, key: str, path: Path, file_size: int
     stored = info.file_size
     plausible = (info.compress_size <= file_size
                  and stored <= _MAX_DEFLATE_RATIO * max(info.compress_size, 1) + 4096)
+    if need > _memory_bytes():
+        raise InputError(
+            f"array {key!r} declares shape {tuple(shape)} of {dtype} ({need / 2**30:,.1f} GiB "
+            f"unpacked), more than this machine's memory ({_memory_bytes() / 2**30:,.1f} GiB)",
+            path=path)
     if need != stored or not plausible:
         raise InputError(
             f"array {key!r} declares shape {tuple(shape)} of {dtype} ({need:,} bytes) but the "
