@@ -99,8 +99,8 @@ def _motion(a: np.ndarray, b: np.ndarray, quantile: float | None = QUANTILE) -> 
     out = np.empty(len(a), np.float64)
     step = max(1, a.shape[1] // MAX_SAMPLE)
     for s in range(0, len(a), _BLOCK):
-        disp = np.linalg.norm(np.asarray(a[s : s + _BLOCK, ::step], np.float32)
-                              - np.asarray(b[s : s + _BLOCK, ::step], np.float32), axis=2)
+        disp = np.linalg.norm(np.asarray(a[s : s + _BLOCK, ::step], np.float64)
+                              - np.asarray(b[s : s + _BLOCK, ::step], np.float64), axis=2)
         out[s : s + _BLOCK] = (disp.mean(axis=1) if quantile is None
                                else np.percentile(disp, quantile, axis=1))
     return out
