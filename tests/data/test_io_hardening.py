@@ -350,3 +350,32 @@ def test_output_under_a_file_or_unwritable_place_is_an_input_error(tmp_path: Pat
         import_sequences([tmp_path / "a.npz"], Path("/proc/dynsurf-test-ds"))
     with pytest.raises(InputError, match=r"/proc.*cannot (read or )?write"):
         export_dataset(tmp_path / "ds", Path("/proc/dynsurf-test.npz"), "npz")
+
+
+# --- USD -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("arc", ['(\n    subLayers = [@../outside.usda@]\n)\n',
+                                 'def Xform "x" (references = @/etc/hostname@</a>) {}\n',
+                                 'def Xform "x" (payload = @sub/../../outside.usda@) {}\n'])
+def test_usd_composition_outside_its_folder_is_refused(tmp_path: Path, arc: str) -> None:
+    from tests.data.synthetic import pxr_usd
+
+    v, f = grid(3)
+    pxr_usd(tmp_path / "outside.usda", v, f)
+    (tmp_path / "shared").mkdir()
+    p = tmp_path / "shared" / "take.usda"
+    p.write_text("#usda 1.0\n" + arc)
+    refused([p], tmp_path / "ds", r"take\.usda: refers to '.*' outside its own folder")
+
+
+def test_usd_reference_inside_its_folder_is_composed(tmp_path: Path) -> None:
+    from tests.data.synthetic import pxr_usd
+
+    v, f = grid(3)
+    pxr_usd(tmp_path / "body.usda", v, f)
+    p = tmp_path / "take.usda"
+    p.write_text('#usda 1.0\ndef Xform "Take" (references = @./body.usda@) {}\n')
+    raw = read_raw(p)
+    np.testing.assert_allclose(raw.vertices, v, atol=1e-6)
+    p.write_text('#usda 1.0\ndef Xform "Take" (references = @./missing.usda@) {}\n')
+    refused([p], tmp_path / "ds", r"take\.usda: refers to './missing\.usda', which does not")

@@ -1,7 +1,9 @@
 """USD (`.usd`, `.usda`, `.usdc`) via usd-core's `pxr`: one `UsdGeom.Mesh` with time-sampled
 `points`.
 
-Reading takes the first mesh (in stage traversal order) whose points are time-sampled, applies
+A file whose sublayers, references or payloads lie outside its own folder is refused before
+the stage is composed (shared files must not make dynsurf read elsewhere). Reading takes the
+first mesh (in stage traversal order) whose points are time-sampled, applies
 its local-to-world transform where that is not the identity, and fan-triangulates polygons
 (corner 0 with each following edge). Writing makes one mesh `/<name>` (the default prim) with
 one float32 `points` sample per frame at time codes 0..T-1, so round trips are exact."""
@@ -22,6 +24,38 @@ from dynsurf.errors import DynsurfError, InputError, TopologyMismatchError
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
 
+MAX_LAYERS = 256
+
+
+def check_dependencies(path: Path) -> None:
+    """Refuse a USD file whose sublayers, references or payloads (followed through every layer
+    it pulls in) lie outside its own folder: a shared file must not make us read elsewhere.
+    Only layers inside the folder are opened to look."""
+    from pxr import Sdf
+
+    root = path.resolve().parent
+    todo = [path.resolve()]
+    seen: set[Path] = set()
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        if len(seen) > MAX_LAYERS:
+            raise InputError(f"composes more than {MAX_LAYERS} layers", path=path)
+        layer = Sdf.Layer.FindOrOpen(str(p))
+        if layer is None:
+            raise InputError(f"unreadable USD layer {p.name}", path=path)
+        for dep in layer.GetCompositionAssetDependencies():
+            target = Path(dep) if os.path.isabs(dep) else p.parent / dep
+            if "://" in dep or not target.resolve().is_relative_to(root):
+                raise InputError(f"refers to {dep!r} outside its own folder (sublayer, "
+                                 "reference or payload); not opened", path=path)
+            if not target.is_file():
+                raise InputError(f"refers to {dep!r}, which does not exist", path=path)
+            todo.append(target.resolve())
+
+
 def _open_stage(path: Path):  # -> Usd.Stage
     from pxr import Tf, Usd
 
@@ -30,6 +64,7 @@ def _open_stage(path: Path):  # -> Usd.Stage
     if path.stat().st_size == 0:
         raise InputError("empty file", path=path)
     try:
+        check_dependencies(path)
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
         msg = str(e).strip().splitlines()[-1] if str(e).strip() else "parse error"
