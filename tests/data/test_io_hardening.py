@@ -379,3 +379,24 @@ def test_usd_reference_inside_its_folder_is_composed(tmp_path: Path) -> None:
     np.testing.assert_allclose(raw.vertices, v, atol=1e-6)
     p.write_text('#usda 1.0\ndef Xform "Take" (references = @./missing.usda@) {}\n')
     refused([p], tmp_path / "ds", r"take\.usda: refers to './missing\.usda', which does not")
+
+
+def test_overwrite_replaces_only_a_folder_that_looks_like_an_export(tmp_path: Path) -> None:
+    ds = _dataset(tmp_path)
+    thesis = tmp_path / "thesis"
+    thesis.mkdir()
+    (thesis / "thesis.tex").write_text("years of work")
+    (thesis / "figs").mkdir()
+    import_sequences([tmp_path / "take"] * 2, tmp_path / "ds2", names=["a", "b"], workers=1)
+    for d, fmt in ((ds, "obj"), (tmp_path / "ds2", "npz")):  # one folder; several sequences
+        with pytest.raises(InputError, match=r"thesis: not replaced: it holds thesis\.tex"):
+            export_dataset(d, thesis, fmt, overwrite=True)
+    (thesis / "thesis.tex").unlink()
+    (thesis / "figs" / "plot.png").write_bytes(b"png")
+    with pytest.raises(InputError, match=r"not replaced: it holds figs/plot\.png"):
+        export_dataset(ds, thesis, "obj", overwrite=True)
+    assert (thesis / "figs" / "plot.png").read_bytes() == b"png"
+    # an earlier export (or an empty folder) is replaced
+    export_dataset(ds, tmp_path / "frames", "obj")
+    export_dataset(ds, tmp_path / "frames", "ply", overwrite=True)
+    assert sorted(p.suffix for p in (tmp_path / "frames").iterdir()) == [".ply"] * 3

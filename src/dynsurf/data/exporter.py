@@ -14,7 +14,12 @@ import numpy as np
 
 from dynsurf.atomic import atomic_dir
 from dynsurf.data.dataset import Dataset
-from dynsurf.data.formats import EXPORT_FORMATS, check_output_location, write_sequence
+from dynsurf.data.formats import (
+    EXPORT_FORMATS,
+    check_output_location,
+    check_replaceable_folder,
+    write_sequence,
+)
 from dynsurf.data.formats.base import Progress, no_progress, os_errors_as_input_errors
 from dynsurf.data.formats.usd import USD_SUFFIXES
 from dynsurf.errors import InputError
@@ -69,8 +74,10 @@ def export_dataset(
     check_output_location(out)
     if out.exists() and not overwrite:
         raise InputError("already exists (overwrite to replace it)", path=out)
-    if out.exists() and (len(names) > 1 or not suffix) and not out.is_dir():
-        raise InputError("exists and is not a folder: not replaced", path=out)
+    if out.exists() and (len(names) > 1 or not suffix):
+        if not out.is_dir():
+            raise InputError("exists and is not a folder: not replaced", path=out)
+        check_replaceable_folder(out)
     common = dict(fps=ds.fps, up_axis=ds.meta.up_axis, units=ds.meta.units, template=template,
                   progress=progress)
     if len(names) == 1:

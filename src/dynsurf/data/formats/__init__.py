@@ -32,7 +32,8 @@ from dynsurf.errors import InputError
 
 __all__ = [
     "EXPORT_FORMATS", "RawSequence", "detect_format", "probe_frames", "read_raw",
-    "check_output_location", "read_sequence", "template_path", "write_sequence",
+    "check_output_location", "check_replaceable_folder", "read_sequence", "template_path",
+    "write_sequence",
 ]
 
 # export format -> suffix of what is written (obj/ply write a folder of per-frame files)
@@ -137,6 +138,28 @@ def check_output_location(path: str | Path) -> None:
             return
 
 
+_EXPORT_SUFFIXES = {".obj", ".ply", ".npz", ".pc2", ".mdd", ".usd", ".usda", ".usdc"}
+
+
+def check_replaceable_folder(folder: Path) -> None:
+    """With overwrite, a folder is replaced only if it is empty or looks like an export:
+    nothing but animated-mesh files, and folders of mesh files, one level deep. Anything else
+    (a thesis folder named by mistake) is refused, naming a file that is not ours."""
+    for entry in sorted(folder.iterdir()):
+        if entry.is_symlink() or entry.name.startswith("."):
+            raise InputError(f"not replaced: it holds {entry.name}, which no export writes",
+                             path=folder)
+        if entry.is_dir():
+            stray = next((e for e in sorted(entry.iterdir()) if e.is_symlink() or not e.is_file()
+                          or e.suffix.lower() not in MESH_SUFFIXES), None)
+            if stray is not None:
+                raise InputError(f"not replaced: it holds {entry.name}/{stray.name}, which no "
+                                 "export writes", path=folder)
+        elif not entry.is_file() or entry.suffix.lower() not in _EXPORT_SUFFIXES:
+            raise InputError(f"not replaced: it holds {entry.name}, which no export writes",
+                             path=folder)
+
+
 def check_targets(targets: list[Path], overwrite: bool) -> None:
     """Refuse, before anything is written, a target that exists (unless `overwrite`) or that
     is not a regular file (a folder is never replaced by a file)."""
@@ -182,6 +205,8 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
             raise InputError("already exists (overwrite to replace it)", path=path)
         if path.exists() and not path.is_dir():
             raise InputError("exists and is not a folder: not replaced", path=path)
+        if path.exists():
+            check_replaceable_folder(path)
         try:
             return write_mesh_folder(path, v, f, EXPORT_FORMATS[fmt], prefix=name,
                                      overwrite=overwrite, progress=progress)
