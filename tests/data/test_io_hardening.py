@@ -400,3 +400,15 @@ def test_overwrite_replaces_only_a_folder_that_looks_like_an_export(tmp_path: Pa
     export_dataset(ds, tmp_path / "frames", "obj")
     export_dataset(ds, tmp_path / "frames", "ply", overwrite=True)
     assert sorted(p.suffix for p in (tmp_path / "frames").iterdir()) == [".ply"] * 3
+
+
+def test_polygon_folders_say_they_were_triangulated(tmp_path: Path) -> None:
+    for suffix, data in ((".obj", QUAD + b"f 1 2 3 4\n"),
+                         (".ply", _ply("ascii", 4, 1, ASCII_BODY + b"4 0 1 2 3\n"))):
+        seq = tmp_path / suffix[1:]
+        seq.mkdir()
+        for t in range(2):
+            (seq / f"q_{t}{suffix}").write_bytes(data)
+        raw = read_raw(seq, workers=1)
+        assert raw.faces.tolist() == [[0, 1, 2], [0, 2, 3]]
+        assert raw.notes == ["fan-triangulated 1 polygons with more than 3 corners"]

@@ -18,7 +18,7 @@ from dynsurf.atomic import atomic_dir
 from dynsurf.data.formats.base import Progress, RawSequence, natural_key, no_progress
 from dynsurf.data.formats.meshes import MESH_SUFFIXES, format_mesh
 from dynsurf.data.formats.obj import format_obj, obj_face_text, read_obj
-from dynsurf.data.formats.ply import read_ply
+from dynsurf.data.formats.ply import read_ply, read_ply_split
 from dynsurf.errors import InputError, TopologyMismatchError
 
 CHUNK = 16  # frames per pool task
@@ -145,9 +145,8 @@ def read_mesh_folder(folder: Path, template: Path | None = None,
         ref = _Ref(fr.faces, fr.face_bytes)
         v0, split = fr.vertices, fr.split
     else:
-        v0, f0 = read_ply(first)
+        v0, f0, split = read_ply_split(first)
         ref = _Ref(f0, None)
-        split = 0
     notes: list[str] = []
     if split:
         notes.append(f"fan-triangulated {split} polygons with more than 3 corners")

@@ -339,14 +339,19 @@ def parse_ply(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray, int]:
     return np.ascontiguousarray(v, dtype=np.float32), faces, split
 
 
-def read_ply(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (N, 3) float32 in file order, faces (F, 3) int64)."""
+def read_ply_split(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """(vertices (N, 3) float32 in file order, faces (F, 3) int64, polygons split)."""
     path = Path(path)
     try:
         data = path.read_bytes()
     except OSError as e:
         raise InputError(f"unreadable ({e.strerror or e})", path=path) from None
-    v, f, _ = parse_ply(data, path)
+    return parse_ply(data, path)
+
+
+def read_ply(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (N, 3) float32 in file order, faces (F, 3) int64)."""
+    v, f, _ = read_ply_split(path)
     return v, f
 
 
