@@ -412,3 +412,11 @@ def test_polygon_folders_say_they_were_triangulated(tmp_path: Path) -> None:
         raw = read_raw(seq, workers=1)
         assert raw.faces.tolist() == [[0, 1, 2], [0, 2, 3]]
         assert raw.notes == ["fan-triangulated 1 polygons with more than 3 corners"]
+
+
+def test_template_without_a_point_cache_is_refused_not_ignored(tmp_path: Path) -> None:
+    v, f = grid(3)
+    np.savez(tmp_path / "a.npz", vertices=v, faces=f)
+    trimesh_obj(tmp_path / "t.obj", v[0], f)
+    refused([tmp_path / "a.npz"], tmp_path / "ds", r"t\.obj: a template mesh gives the faces "
+            r"of point caches", template=tmp_path / "t.obj")

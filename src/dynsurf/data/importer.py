@@ -120,8 +120,10 @@ def import_sequences(
         raise InputError(f"--fps must be positive, got {fps}")
     if template is not None and not Path(template).is_file():
         raise InputError("template mesh not found", path=template)
-    for p in paths:
-        detect_format(p)  # unknown or missing inputs fail before any reading
+    formats = [detect_format(p) for p in paths]  # unknown or missing inputs fail first
+    if template is not None and not {"pc2", "mdd"} & set(formats):
+        raise InputError("a template mesh gives the faces of point caches (.pc2, .mdd), and "
+                         "no input is one: it would be ignored", path=template)
     check_output_location(out)
     if append:
         if not (out / "dataset.json").is_file():
