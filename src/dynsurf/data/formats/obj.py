@@ -57,13 +57,21 @@ def _floats(text: bytes, dtype: type = np.float64) -> np.ndarray | None:
             return None
 
 
-def _tokens_per_line(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Number of whitespace-separated tokens on each line (bytes <= 32 separate)."""
-    solid = buf > 32
-    first = np.empty_like(solid)
-    first[0] = solid[0]
-    np.greater(solid[1:], solid[:-1], out=first[1:])
-    return np.add.reduceat(first.view(np.uint8), starts, dtype=np.int64)
+def _separators_per_line(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                         lines: np.ndarray) -> np.ndarray:
+    """Whitespace bytes (<= 32) inside each of `lines` (indices into starts/ends), a final
+    CR not counted. A line of a keyword and k numbers has at least k; exactly k on every line,
+    with k values per line on average, means exactly k values on each line."""
+    a, b = int(starts[lines[0]]), int(ends[lines[-1]])
+    ws = (buf[a : b + 1] <= 32).view(np.uint8)
+    idx = np.empty(2 * len(lines), np.int64)
+    idx[0::2] = starts[lines] - a
+    idx[1::2] = ends[lines] - a  # [start, end) then [end, next start)
+    if idx[-1] >= len(ws):
+        idx = idx[:-1]
+    inside = np.add.reduceat(ws, idx, dtype=np.int64)[0::2]
+    cr = buf[np.maximum(ends[lines] - 1, 0)] == 13
+    return inside - cr
 
 
 def _bad(path: Path, lineno: int, what: str, line: bytes) -> InputError:
@@ -157,10 +165,11 @@ def parse_obj(data: bytes, path: Path, *, want_faces: bool = True) -> ObjFrame:
     if len(v_idx) == 0:
         raise InputError("no vertices ('v' lines) found: not an OBJ mesh?", path=path)
     f_idx = np.flatnonzero(is_f)
-    ntok = _tokens_per_line(buf, starts)
-    k = int(ntok[v_idx[0]]) - 1
-    if not 3 <= k <= 7 or (ntok[v_idx] != k + 1).any() or (want_faces
-                                                            and (ntok[f_idx] != 4).any()):
+    nsep = _separators_per_line(buf, starts, ends, v_idx)
+    k = int(nsep[0])
+    if not 3 <= k <= 7 or (nsep != k).any() or (
+            want_faces and len(f_idx) and (_separators_per_line(buf, starts, ends, f_idx) != 3
+                                           ).any()):
         return _slow_frame(data, path, want_faces)
 
     nv = len(v_idx)
