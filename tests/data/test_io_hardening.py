@@ -420,3 +420,25 @@ def test_template_without_a_point_cache_is_refused_not_ignored(tmp_path: Path) -
     trimesh_obj(tmp_path / "t.obj", v[0], f)
     refused([tmp_path / "a.npz"], tmp_path / "ds", r"t\.obj: a template mesh gives the faces "
             r"of point caches", template=tmp_path / "t.obj")
+
+
+def test_usd_uneven_time_samples_are_noted_and_errors_are_readable(tmp_path: Path) -> None:
+    from pxr import Usd, UsdGeom
+
+    v, f = grid(3)
+    p = tmp_path / "gaps.usda"
+    stage = Usd.Stage.CreateNew(str(p))
+    mesh = UsdGeom.Mesh.Define(stage, "/m")
+    mesh.CreateFaceVertexCountsAttr([3] * len(f))
+    mesh.CreateFaceVertexIndicesAttr(f.ravel().tolist())
+    pts = mesh.CreatePointsAttr()
+    for t, time in enumerate((0.0, 1.0, 5.0)):
+        pts.Set([tuple(map(float, x)) for x in v[t]], time)
+    stage.GetRootLayer().Save()
+    raw = read_raw(p)
+    assert raw.notes == ["points time samples are not evenly spaced (step 1, then 4 after time "
+                         "1): imported as consecutive frames"]
+    p.write_text('#usda 1.0\ndef Mesh "m" { int[] x = [3] point3f[] p = [] }\n')
+    with pytest.raises(InputError, match=r"gaps\.usda: unreadable USD file \(.*gaps\.usda:2:\d+: "
+                       r"Expected \}"):
+        read_raw(p)

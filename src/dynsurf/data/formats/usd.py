@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -43,7 +44,11 @@ def check_dependencies(path: Path) -> None:
         seen.add(p)
         if len(seen) > MAX_LAYERS:
             raise InputError(f"composes more than {MAX_LAYERS} layers", path=path)
-        layer = Sdf.Layer.FindOrOpen(str(p))
+        layer = Sdf.Layer.Find(str(p))
+        if layer is not None:
+            layer.Reload()  # held elsewhere in this process: read what is on disk now
+        else:
+            layer = Sdf.Layer.FindOrOpen(str(p))
         if layer is None:
             raise InputError(f"unreadable USD layer {p.name}", path=path)
         for dep in layer.GetCompositionAssetDependencies():
@@ -67,8 +72,7 @@ def _open_stage(path: Path):  # -> Usd.Stage
         check_dependencies(path)
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
-        msg = str(e).strip().splitlines()[-1] if str(e).strip() else "parse error"
-        raise InputError(f"unreadable USD file ({msg})", path=path) from None
+        raise InputError(f"unreadable USD file ({_pxr_failure(e)})", path=path) from None
     if stage is None:
         raise InputError("unreadable USD file", path=path)
     return stage
@@ -117,7 +121,15 @@ def triangulate(counts: np.ndarray, indices: np.ndarray, path: Path) -> tuple[np
     return tris, int((counts > 3).sum())
 
 
+_TF_MESSAGE = re.compile(r"Error in '[^']*' at line \d+ in file [^:]*: '(.*?)'\s*(?:\n|$)",
+                         re.DOTALL)
+
+
 def _pxr_failure(e: Exception) -> str:
+    """The first error message pxr gives (its exceptions carry C++ function and file names)."""
+    found = _TF_MESSAGE.findall(str(e))
+    if found:
+        return " ".join(found[0].split())[:200]
     lines = [ln.strip() for ln in str(e).strip().splitlines() if ln.strip()]
     return f"{type(e).__name__}: {lines[-1][:200]}" if lines else type(e).__name__
 
@@ -147,6 +159,11 @@ def _read_usd(path: Path, progress: Progress) -> RawSequence:
         notes.append(f"{len(animated)} animated meshes; imported the first, {mesh.GetPath()}")
     pts_attr = mesh.GetPointsAttr()
     times = list(pts_attr.GetTimeSamples()) or [Usd.TimeCode.Default()]
+    steps = np.diff(np.asarray(times if len(times) > 1 else [0.0], np.float64))
+    if len(steps) and not np.allclose(steps, steps[0], rtol=1e-6):
+        i = int(np.flatnonzero(~np.isclose(steps, steps[0], rtol=1e-6))[0])
+        notes.append(f"points time samples are not evenly spaced (step {steps[0]:g}, then "
+                     f"{steps[i]:g} after time {times[i]:g}): imported as consecutive frames")
     counts0 = np.asarray(mesh.GetFaceVertexCountsAttr().Get(times[0]) or [], dtype=np.int64)
     idx0 = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(times[0]) or [], dtype=np.int64)
     if len(idx0) == 0:
