@@ -174,3 +174,40 @@ def test_unmutated_files_read_exactly() -> None:
             check_errors(raw)
             np.testing.assert_allclose(raw.vertices, V, atol=1e-6, err_msg=kind)
             np.testing.assert_array_equal(raw.faces, F, err_msg=kind)
+
+
+_DTYPES = st.sampled_from(["<f4", ">f8", "<f2", "<i4", ">u2", "u1", "?", "<c8", "<U3", "S2",
+                           "<M8[s]"])
+_SHAPES = st.lists(st.integers(0, 4), min_size=0, max_size=4).map(tuple)
+
+
+@settings(max_examples=int(os.environ.get("DYNSURF_FUZZ_EXAMPLES", "40")), deadline=None)
+@given(vshape=_SHAPES, vtype=_DTYPES, fshape=_SHAPES, ftype=_DTYPES,
+       fps=st.one_of(st.none(), st.floats(allow_nan=True), st.sampled_from(["30", b"x"]),
+                     st.lists(st.floats(0, 60), max_size=3)),
+       names=st.one_of(st.none(), st.lists(st.text(max_size=4), max_size=4),
+                       st.integers(-3, 3)),
+       seed=st.integers(0, 2**16))
+def test_npz_arrays_of_any_kind(vshape: tuple[int, ...], vtype: str, fshape: tuple[int, ...],
+                                ftype: str, fps: object, names: object, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    arrays = {"vertices": (rng.random(vshape) * 4).astype(vtype),
+              "faces": rng.integers(-1, 5, fshape).astype(ftype)}
+    if fps is not None:
+        arrays["fps"] = np.asarray(fps)
+    if names is not None:
+        arrays["frame_names"] = np.asarray(names)
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "x.npz"
+        np.savez(p, **arrays)
+        _check_read(p, None)
+
+
+@settings(max_examples=int(os.environ.get("DYNSURF_FUZZ_EXAMPLES", "40")), deadline=None)
+@given(edits=st.lists(st.one_of(_byte_edit, _line_edit), min_size=1, max_size=3))
+def test_mutated_point_cache_templates(edits: list[tuple]) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        _, write, template = _files("pc2", Path(tmp))
+        assert template is not None
+        template.write_bytes(_mutate(template.read_bytes(), edits))
+        _check_read(write(pc2_bytes(V)), template)
