@@ -24,9 +24,10 @@ def register(app: typer.Typer) -> None:
                                            "(repeatable; default: all)."),
         centred: bool = typer.Option(False, "--centred", help="Write centred positions (root "
                                      "trajectory not re-applied)."),
-        overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists "
+                                       "(a folder only if it holds an earlier export)."),
         no_template: bool = typer.Option(False, "--no-template", help="pc2/mdd: do not write "
-                                         "the template .obj beside the cache."),
+                                         "the template mesh OUT.obj (walk.pc2.obj)."),
     ) -> None:
         """Export sequences as obj/ply frame folders, npz, pc2, mdd or usd (atomic)."""
         ds = Dataset.open(dataset)
