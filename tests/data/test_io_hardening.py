@@ -187,7 +187,7 @@ def test_point_cache_template_with_another_vertex_order_is_refused(tmp_path: Pat
 
 
 @pytest.mark.parametrize("data,match", [
-    (pc2_bytes(np.zeros((0, 30, 3), np.float32)), r"has 0 frame"),
+    (pc2_bytes(np.zeros((0, 30, 3), np.float32)), r"has 0 frames;"),
     (pc2_bytes(np.zeros((1, 30, 3), np.float32)), r"has 1 frame"),
     (pc2_bytes(grid(2)[0])[:-1], r"truncated or corrupt"),
     (b"POINTCACHE2\0" + np.array([1, 30], "<i4").tobytes() + np.array([0, 1], "<f4").tobytes()

@@ -57,7 +57,8 @@ def check_errors(raw: RawSequence) -> None:
         if raw.source.is_file() and raw.source.suffix.lower() in (".obj", ".ply"):
             hint = " (for per-frame meshes, pass the folder that holds them as one input)"
         raise InputError(
-            f"has {len(v)} frame; a sequence needs at least 2 frames{hint}", path=raw.source)
+            f"has {len(v)} frame{'' if len(v) == 1 else 's'}; a sequence needs at least 2 "
+            f"frames{hint}", path=raw.source)
     if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
         raise InputError(f"no triangle faces (faces shape {f.shape})", path=ref_file)
     n = v.shape[1]
