@@ -90,7 +90,11 @@ def test_obj_relative_faces_compared_by_place_not_bytes(tmp_path: Path) -> None:
 @pytest.mark.parametrize("names,match", [
     (["walk_1.obj", "walk_2.obj", "run_1.obj"], r"folder mixes frame files named differently "
      r"\(2 like walk_1\.obj, 1 like run_1\.obj\)"),
-    (["a.obj", "b.obj"], r"frame file a\.obj has no frame number"),
+    (["a.obj", "b.obj"], r"folder mixes frame files named differently"),
+    (["Take.obj", "take.obj"], r"frame files Take\.obj, take\.obj, \.\.\. have no frame "
+     r"number"),
+    (["cam1_f1.obj", "cam1_f2.obj", "cam2_f1.obj"], r"more than one number changes across "
+     r"the frame names"),
     (["m_1.obj", "m_01.obj"], r"m_1\.obj and m_01\.obj are both frame 1"),
 ])
 def test_mesh_folder_naming_is_one_numbered_sequence(tmp_path: Path, names: list[str],
@@ -107,8 +111,8 @@ def test_mesh_folder_gap_and_stray_files(tmp_path: Path) -> None:
     v, f = grid(4)
     seq = tmp_path / "seq"
     seq.mkdir()
-    for t in (0, 1, 3, 4):
-        trimesh_obj(seq / f"m_{t}.obj", v[min(t, 3)], f)
+    for t in (0, 1, 3, 4):  # a constant number after the frame number is not the frame
+        trimesh_obj(seq / f"take2_{t}_lod0.obj", v[min(t, 3)], f)
     (seq / "README.md").write_text("not a frame")
     (seq / "sub").mkdir()
     raw = read_raw(seq, workers=1)

@@ -44,44 +44,52 @@ def list_frames(folder: Path) -> list[Path]:
             path=folder,
         )
     files = sorted(files, key=lambda p: natural_key(p.name))
-    _check_numbering(folder, files)
+    frame_numbers(folder, files)
     return files
 
 
-_LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
+_DIGIT_RUNS = re.compile(r"(\d+)")
 
 
-def frame_number_gaps(files: list[Path]) -> list[tuple[int, int]]:
-    """(previous, next) frame numbers where the numbering of sorted frame files skips."""
-    nums = [int(m.group(1)) for p in files if (m := _LAST_NUMBER.search(p.name))]
-    return [(a, b) for a, b in zip(nums, nums[1:], strict=False) if b != a + 1]
-
-
-def _check_numbering(folder: Path, files: list[Path]) -> None:
-    """One numbered sequence per folder: `<prefix><number><rest>` with one prefix and rest,
-    each number once. Anything else (two takes in one folder, a stray mesh) is refused: the
-    frame order would be a guess."""
+def frame_numbers(folder: Path, files: list[Path]) -> list[int]:
+    """The frame number of each frame file: the one number in the names that changes from
+    file to file. The folder must hold one numbered sequence: every name the same text around
+    its numbers (case-insensitive), exactly one number that changes, each value once. Two
+    takes in one folder (`walk_1`, `run_1`; `cam1_f1`, `cam2_f1`), a stray mesh beside the
+    frames or `m_1` with `m_01` are refused: the frame order would be a guess."""
     if len(files) < 2:
-        return
-    patterns: dict[str, list[str]] = {}
-    numbers: dict[int, list[str]] = {}
-    for p in files:
-        m = _LAST_NUMBER.search(p.name)
-        if m is None:
-            raise InputError(f"frame file {p.name} has no frame number: name the frames "
-                             "<prefix><number> (e.g. mesh_0001.obj), one sequence per folder",
-                             path=folder)
-        key = (p.name[: m.start()] + "#" + p.name[m.end():]).lower()
-        patterns.setdefault(key, []).append(p.name)
-        numbers.setdefault(int(m.group(1)), []).append(p.name)
-    if len(patterns) > 1:
-        (a, an), (b, bn) = sorted(patterns.items(), key=lambda kv: -len(kv[1]))[:2]
+        return [0] * len(files)
+    parts = [_DIGIT_RUNS.split(p.name.lower()) for p in files]
+    shapes: dict[tuple[str, ...], list[str]] = {}
+    for p, pp in zip(files, parts, strict=True):
+        shapes.setdefault(tuple(pp[0::2]), []).append(p.name)
+    if len(shapes) > 1:
+        (_, an), (_, bn) = sorted(shapes.items(), key=lambda kv: -len(kv[1]))[:2]
         raise InputError(
             f"folder mixes frame files named differently ({len(an)} like {an[0]}, {len(bn)} "
             f"like {bn[0]}): keep one sequence per folder", path=folder)
-    dup = next((n for n, names in numbers.items() if len(names) > 1), None)
-    if dup is not None:
-        raise InputError(f"{' and '.join(numbers[dup])} are both frame {dup}", path=folder)
+    fields = len(parts[0]) // 2
+    if fields == 0:
+        raise InputError(f"frame files {files[0].name}, {files[1].name}, ... have no frame "
+                         "number: name them <prefix><number> (e.g. mesh_0001.obj)", path=folder)
+    values = [[int(pp[2 * j + 1]) for pp in parts] for j in range(fields)]
+    varying = [j for j in range(fields) if len(set(values[j])) > 1]
+    if len(varying) > 1:
+        raise InputError(
+            f"more than one number changes across the frame names ({files[0].name}, "
+            f"{files[-1].name}, ...): keep one sequence per folder", path=folder)
+    nums = values[varying[0] if varying else fields - 1]
+    seen: dict[int, str] = {}
+    for p, n in zip(files, nums, strict=True):
+        if n in seen:
+            raise InputError(f"{seen[n]} and {p.name} are both frame {n}", path=folder)
+        seen[n] = p.name
+    return nums
+
+
+def frame_number_gaps(numbers: list[int]) -> list[tuple[int, int]]:
+    """(previous, next) frame numbers where the numbering skips."""
+    return [(a, b) for a, b in zip(numbers, numbers[1:], strict=False) if b != a + 1]
 
 
 @dataclass
@@ -150,7 +158,7 @@ def read_mesh_folder(folder: Path, template: Path | None = None,
     notes: list[str] = []
     if split:
         notes.append(f"fan-triangulated {split} polygons with more than 3 corners")
-    gaps = frame_number_gaps(files)
+    gaps = frame_number_gaps(frame_numbers(folder, files))
     if gaps:
         a, b = gaps[0]
         notes.append(f"frame numbers skip in {len(gaps)} place(s), first from {a} to {b}: "
