@@ -141,7 +141,10 @@ ASCII_BODY = b"0 0 0 9\n1 0 0 9\n1 1 0 9\n0 1 0 9\n"
     (_ply("ascii", 4, 1, ASCII_BODY + b"3 0 1 2.5\n"), r"face indices are not integers"),
     (_ply("binary_little_endian", 10**15, 0, b"\0" * 40), r"declares 1,000,000,000,000,000 "
      r"vertex elements"),
-    (_ply("binary_little_endian", 1, 5, b"\0" * 13 + b"\3"), r"ends inside face 0 of 5"),
+    (_ply("binary_little_endian", 1, 5, b"\0" * 13 + b"\3"), r"declares 5 face elements \(at "
+     r"least 5 bytes\) but only 1 bytes follow"),
+    (_ply("binary_little_endian", 1, 2, b"\0" * 13 + b"\3" + b"\0" * 12 + b"\4" + b"\0" * 8),
+     r"ends inside face 1 of 2"),
     (_ply("binary_little_endian", 1, 0, b"\0" * 13 + b"\1" * 13),
      r"13 bytes after the last PLY element"),
     (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n",

@@ -112,6 +112,12 @@ def _binary(data: bytes, body: int, elements: list[_Element], order: str, path: 
 
 def _binary_lists(data: bytes, pos: int, el: _Element, order: str, path: Path
                   ) -> tuple[list[np.ndarray], int]:
+    min_row = sum(np.dtype(p.count_dtype or p.dtype).itemsize for p in el.props)
+    if pos + el.count * min_row > len(data):  # even with empty lists: a lying header
+        raise InputError(
+            f"PLY header declares {el.count:,} {el.name} elements (at least "
+            f"{el.count * min_row:,} bytes) but only {len(data) - pos:,} bytes follow "
+            "(truncated or corrupt)", path=path)
     # fast path: every row has the list lengths of the first row -> one structured dtype
     fields: list[tuple[str, str] | tuple[str, str, tuple[int]]] = []
     p = pos
