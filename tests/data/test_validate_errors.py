@@ -69,7 +69,8 @@ def test_face_index_out_of_range(tmp_path: Path) -> None:
     g = f.copy()
     g[3, 0] = -1  # written 1-based as "f 0 ...": OBJ has no vertex 0
     write_obj_folder(tmp_path / "seq", v, g)
-    refused(tmp_path, [tmp_path / "seq"], r"mesh_0\.obj: face 3 references vertex -1")
+    refused(tmp_path, [tmp_path / "seq"], r"mesh_0\.obj: line 7066: face corner index 0 \(OBJ "
+            r"indices start at 1\): 'f 0 ")
 
 
 def test_empty_and_unreadable_files(tmp_path: Path) -> None:
@@ -85,7 +86,8 @@ def test_empty_and_unreadable_files(tmp_path: Path) -> None:
     write_sequence(tmp_path / "plyseq", v, f, "ply", overwrite=True)
     bad = sorted((tmp_path / "plyseq").iterdir())[1]
     bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\nend_header\n")
-    refused(tmp_path, [tmp_path / "plyseq"], rf"{bad.name}, frame 1: not a readable PLY")
+    refused(tmp_path, [tmp_path / "plyseq"],
+            rf"{bad.name}, frame 1: PLY vertex element lacks x y z \(has none\)")
     (tmp_path / "c.xyz").write_text("1 2 3\n")
     refused(tmp_path, [tmp_path / "c.xyz"], r"c\.xyz: unknown input format")
 

@@ -6,6 +6,7 @@ leaves no dataset behind, and with `append` the previous dataset stays byte-iden
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,12 +15,18 @@ import numpy as np
 
 from dynsurf.data.centre import centre_inplace
 from dynsurf.data.dataset import UP_AXES, Dataset, check_sequence_name
-from dynsurf.data.formats import detect_format, probe_frames, read_raw
-from dynsurf.data.formats.base import Progress, RawSequence, no_progress
+from dynsurf.data.formats import check_output_location, detect_format, probe_frames, read_raw
+from dynsurf.data.formats.base import (
+    Progress,
+    RawSequence,
+    no_progress,
+    os_errors_as_input_errors,
+)
 from dynsurf.data.validate import check_errors, check_same_topology, check_warnings
 from dynsurf.errors import InputError
 
 DEFAULT_FPS = 30.0
+MAX_FRAME_NAME_CHARS = 1_000_000  # all frame names are kept (npz export) up to this total
 
 
 @dataclass
@@ -75,6 +82,7 @@ def _centre(raw: RawSequence, name: str, centred: bool, root_vertices: np.ndarra
     return v, root, "centroid" if root_vertices is None else "vertices"
 
 
+@os_errors_as_input_errors
 def import_sequences(
     inputs: Sequence[str | Path],
     out: str | Path,
@@ -108,12 +116,15 @@ def import_sequences(
         raise InputError("--append and --overwrite exclude each other")
     if up_axis is not None and up_axis not in UP_AXES:
         raise InputError(f"--up-axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
-    if fps is not None and fps <= 0:
+    if fps is not None and not (math.isfinite(fps) and fps > 0):
         raise InputError(f"--fps must be positive, got {fps}")
     if template is not None and not Path(template).is_file():
         raise InputError("template mesh not found", path=template)
-    for p in paths:
-        detect_format(p)  # unknown or missing inputs fail before any reading
+    formats = [detect_format(p) for p in paths]  # unknown or missing inputs fail first
+    if template is not None and not {"pc2", "mdd"} & set(formats):
+        raise InputError("a template mesh gives the faces of point caches (.pc2, .mdd), and "
+                         "no input is one: it would be ignored", path=template)
+    check_output_location(out)
     if append:
         if not (out / "dataset.json").is_file():
             raise InputError(f"no dataset at {out} to append to (drop --append to create it)")
@@ -135,7 +146,10 @@ def import_sequences(
     def store(ds: Dataset, i: int, raw: RawSequence) -> None:
         warnings = check_warnings(raw)  # on the captured positions, before centring
         v, root, mode = _centre(raw, seq_names[i], centre, root_vertices)
-        extra = {"frame_names": raw.frame_names[:1] + raw.frame_names[-1:]}
+        names = raw.frame_names
+        if sum(len(n) for n in names) > MAX_FRAME_NAME_CHARS:
+            names = names[:1] + names[-1:]  # absurd names: keep dataset.json small
+        extra: dict[str, object] = {"frame_names": names}
         if mode == "vertices":
             extra["root_vertices"] = root_vertices.tolist()  # type: ignore[union-attr]
         if raw.fps is not None and abs(raw.fps - ds.fps) > 1e-6:

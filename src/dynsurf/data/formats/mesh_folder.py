@@ -7,6 +7,7 @@ checked against it (OBJ: by comparing its face-line bytes, parsing them only if 
 from __future__ import annotations
 
 import os
+import re
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,7 @@ from dynsurf.atomic import atomic_dir
 from dynsurf.data.formats.base import Progress, RawSequence, natural_key, no_progress
 from dynsurf.data.formats.meshes import MESH_SUFFIXES, format_mesh
 from dynsurf.data.formats.obj import format_obj, obj_face_text, read_obj
-from dynsurf.data.formats.ply import read_ply
+from dynsurf.data.formats.ply import read_ply, read_ply_split
 from dynsurf.errors import InputError, TopologyMismatchError
 
 CHUNK = 16  # frames per pool task
@@ -42,7 +43,53 @@ def list_frames(folder: Path) -> list[Path]:
             "format per folder",
             path=folder,
         )
-    return sorted(files, key=lambda p: natural_key(p.name))
+    files = sorted(files, key=lambda p: natural_key(p.name))
+    frame_numbers(folder, files)
+    return files
+
+
+_DIGIT_RUNS = re.compile(r"(\d+)")
+
+
+def frame_numbers(folder: Path, files: list[Path]) -> list[int]:
+    """The frame number of each frame file: the one number in the names that changes from
+    file to file. The folder must hold one numbered sequence: every name the same text around
+    its numbers (case-insensitive), exactly one number that changes, each value once. Two
+    takes in one folder (`walk_1`, `run_1`; `cam1_f1`, `cam2_f1`), a stray mesh beside the
+    frames or `m_1` with `m_01` are refused: the frame order would be a guess."""
+    if len(files) < 2:
+        return [0] * len(files)
+    parts = [_DIGIT_RUNS.split(p.name.lower()) for p in files]
+    shapes: dict[tuple[str, ...], list[str]] = {}
+    for p, pp in zip(files, parts, strict=True):
+        shapes.setdefault(tuple(pp[0::2]), []).append(p.name)
+    if len(shapes) > 1:
+        (_, an), (_, bn) = sorted(shapes.items(), key=lambda kv: -len(kv[1]))[:2]
+        raise InputError(
+            f"folder mixes frame files named differently ({len(an)} like {an[0]}, {len(bn)} "
+            f"like {bn[0]}): keep one sequence per folder", path=folder)
+    fields = len(parts[0]) // 2
+    if fields == 0:
+        raise InputError(f"frame files {files[0].name}, {files[1].name}, ... have no frame "
+                         "number: name them <prefix><number> (e.g. mesh_0001.obj)", path=folder)
+    values = [[int(pp[2 * j + 1]) for pp in parts] for j in range(fields)]
+    varying = [j for j in range(fields) if len(set(values[j])) > 1]
+    if len(varying) > 1:
+        raise InputError(
+            f"more than one number changes across the frame names ({files[0].name}, "
+            f"{files[-1].name}, ...): keep one sequence per folder", path=folder)
+    nums = values[varying[0] if varying else fields - 1]
+    seen: dict[int, str] = {}
+    for p, n in zip(files, nums, strict=True):
+        if n in seen:
+            raise InputError(f"{seen[n]} and {p.name} are both frame {n}", path=folder)
+        seen[n] = p.name
+    return nums
+
+
+def frame_number_gaps(numbers: list[int]) -> list[tuple[int, int]]:
+    """(previous, next) frame numbers where the numbering skips."""
+    return [(a, b) for a, b in zip(numbers, numbers[1:], strict=False) if b != a + 1]
 
 
 @dataclass
@@ -104,10 +151,18 @@ def read_mesh_folder(folder: Path, template: Path | None = None,
         fr = read_obj(first)
         assert fr.faces is not None
         ref = _Ref(fr.faces, fr.face_bytes)
-        v0 = fr.vertices
+        v0, split = fr.vertices, fr.split
     else:
-        v0, f0 = read_ply(first)
+        v0, f0, split = read_ply_split(first)
         ref = _Ref(f0, None)
+    notes: list[str] = []
+    if split:
+        notes.append(f"fan-triangulated {split} polygons with more than 3 corners")
+    gaps = frame_number_gaps(frame_numbers(folder, files))
+    if gaps:
+        a, b = gaps[0]
+        notes.append(f"frame numbers skip in {len(gaps)} place(s), first from {a} to {b}: "
+                     "missing frames?")
     n = len(v0)
     out = np.empty((len(files), n, 3), np.float32)
     out[0] = v0
@@ -155,6 +210,7 @@ def read_mesh_folder(folder: Path, template: Path | None = None,
         source=folder,
         frame_names=[p.name for p in files],
         frame_files=files,
+        notes=notes,
     )
 
 

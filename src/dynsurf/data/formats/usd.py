@@ -1,7 +1,9 @@
 """USD (`.usd`, `.usda`, `.usdc`) via usd-core's `pxr`: one `UsdGeom.Mesh` with time-sampled
 `points`.
 
-Reading takes the first mesh (in stage traversal order) whose points are time-sampled, applies
+A file whose sublayers, references or payloads lie outside its own folder is refused before
+the stage is composed (shared files must not make dynsurf read elsewhere). Reading takes the
+first mesh (in stage traversal order) whose points are time-sampled, applies
 its local-to-world transform where that is not the identity, and fan-triangulates polygons
 (corner 0 with each following edge). Writing makes one mesh `/<name>` (the default prim) with
 one float32 `points` sample per frame at time codes 0..T-1, so round trips are exact."""
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -17,9 +20,45 @@ import numpy as np
 
 from dynsurf.atomic import FILE_MODE
 from dynsurf.data.formats.base import UNITS_PER_METRE, Progress, RawSequence, no_progress
-from dynsurf.errors import InputError, TopologyMismatchError
+from dynsurf.errors import DynsurfError, InputError, TopologyMismatchError
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+MAX_LAYERS = 256
+
+
+def check_dependencies(path: Path) -> None:
+    """Refuse a USD file whose sublayers, references or payloads (followed through every layer
+    it pulls in) lie outside its own folder: a shared file must not make us read elsewhere.
+    Only layers inside the folder are opened to look."""
+    from pxr import Sdf
+
+    root = path.resolve().parent
+    todo = [path.resolve()]
+    seen: set[Path] = set()
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        if len(seen) > MAX_LAYERS:
+            raise InputError(f"composes more than {MAX_LAYERS} layers", path=path)
+        layer = Sdf.Layer.Find(str(p))
+        if layer is not None:
+            layer.Reload()  # held elsewhere in this process: read what is on disk now
+        else:
+            layer = Sdf.Layer.FindOrOpen(str(p))
+        if layer is None:
+            raise InputError(f"unreadable USD layer {p.name}", path=path)
+        for dep in layer.GetCompositionAssetDependencies():
+            target = Path(dep) if os.path.isabs(dep) else p.parent / dep
+            if "://" in dep or not target.resolve().is_relative_to(root):
+                raise InputError(f"refers to {dep!r} outside its own folder (sublayer, "
+                                 "reference or payload); not opened", path=path)
+            if not target.is_file():
+                raise InputError(f"refers to {dep!r}, which does not exist", path=path)
+            todo.append(target.resolve())
 
 
 def _open_stage(path: Path):  # -> Usd.Stage
@@ -30,10 +69,10 @@ def _open_stage(path: Path):  # -> Usd.Stage
     if path.stat().st_size == 0:
         raise InputError("empty file", path=path)
     try:
+        check_dependencies(path)
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
-        msg = str(e).strip().splitlines()[-1] if str(e).strip() else "parse error"
-        raise InputError(f"unreadable USD file ({msg})", path=path) from None
+        raise InputError(f"unreadable USD file ({_pxr_failure(e)})", path=path) from None
     if stage is None:
         raise InputError("unreadable USD file", path=path)
     return stage
@@ -48,10 +87,16 @@ def _animated_meshes(stage) -> tuple[list, list]:
 
 
 def probe_usd(path: Path) -> int:
-    meshes, animated = _animated_meshes(_open_stage(Path(path)))
-    if animated:
-        return animated[0].GetPointsAttr().GetNumTimeSamples()
-    return 1 if meshes else 0
+    try:
+        stage = _open_stage(Path(path))  # held while its prims are used: they die with it
+        meshes, animated = _animated_meshes(stage)
+        if animated:
+            return int(animated[0].GetPointsAttr().GetNumTimeSamples())
+        return 1 if meshes else 0
+    except DynsurfError:
+        raise
+    except Exception as e:  # corrupt file: the real read reports it
+        raise InputError(f"unreadable USD file ({_pxr_failure(e)})", path=path) from None
 
 
 def triangulate(counts: np.ndarray, indices: np.ndarray, path: Path) -> tuple[np.ndarray, int]:
@@ -76,11 +121,34 @@ def triangulate(counts: np.ndarray, indices: np.ndarray, path: Path) -> tuple[np
     return tris, int((counts > 3).sum())
 
 
+_TF_MESSAGE = re.compile(r"Error in '[^']*' at line \d+ in file [^:]*: '(.*?)'\s*(?:\n|$)",
+                         re.DOTALL)
+
+
+def _pxr_failure(e: Exception) -> str:
+    """The first error message pxr gives (its exceptions carry C++ function and file names)."""
+    found = _TF_MESSAGE.findall(str(e))
+    if found:
+        return " ".join(found[0].split())[:200]
+    lines = [ln.strip() for ln in str(e).strip().splitlines() if ln.strip()]
+    return f"{type(e).__name__}: {lines[-1][:200]}" if lines else type(e).__name__
+
+
 def read_usd(path: Path, template: Path | None = None, progress: Progress = no_progress
              ) -> RawSequence:
+    """Read the first animated mesh (see the module docstring). pxr parses untrusted bytes:
+    anything it raises on a corrupt file becomes an InputError naming the file."""
+    try:
+        return _read_usd(Path(path), progress)
+    except DynsurfError:
+        raise
+    except Exception as e:  # Tf.ErrorException, RuntimeError, TypeError... from pxr
+        raise InputError(f"unreadable USD file ({_pxr_failure(e)})", path=path) from None
+
+
+def _read_usd(path: Path, progress: Progress) -> RawSequence:
     from pxr import Gf, Usd, UsdGeom
 
-    path = Path(path)
     stage = _open_stage(path)
     meshes, animated = _animated_meshes(stage)
     if not meshes:
@@ -91,6 +159,11 @@ def read_usd(path: Path, template: Path | None = None, progress: Progress = no_p
         notes.append(f"{len(animated)} animated meshes; imported the first, {mesh.GetPath()}")
     pts_attr = mesh.GetPointsAttr()
     times = list(pts_attr.GetTimeSamples()) or [Usd.TimeCode.Default()]
+    steps = np.diff(np.asarray(times if len(times) > 1 else [0.0], np.float64))
+    if len(steps) and not np.allclose(steps, steps[0], rtol=1e-6):
+        i = int(np.flatnonzero(~np.isclose(steps, steps[0], rtol=1e-6))[0])
+        notes.append(f"points time samples are not evenly spaced (step {steps[0]:g}, then "
+                     f"{steps[i]:g} after time {times[i]:g}): imported as consecutive frames")
     counts0 = np.asarray(mesh.GetFaceVertexCountsAttr().Get(times[0]) or [], dtype=np.int64)
     idx0 = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(times[0]) or [], dtype=np.int64)
     if len(idx0) == 0:
