@@ -69,7 +69,8 @@ def test_face_index_out_of_range(tmp_path: Path) -> None:
     g = f.copy()
     g[3, 0] = -1  # written 1-based as "f 0 ...": OBJ has no vertex 0
     write_obj_folder(tmp_path / "seq", v, g)
-    refused(tmp_path, [tmp_path / "seq"], r"mesh_0\.obj: line 7066: face corner index 0 \(OBJ "
+    line = v.shape[1] + 5  # a header line, the vertex lines, then faces 0..3
+    refused(tmp_path, [tmp_path / "seq"], rf"mesh_0\.obj: line {line}: face corner index 0 \(OBJ "
             r"indices start at 1\): 'f 0 ")
 
 
