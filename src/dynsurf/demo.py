@@ -20,12 +20,16 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dynsurf.atomic import atomic_write_json
 from dynsurf.errors import FormatError, InputError
+
+if TYPE_CHECKING:
+    from dynsurf.synth.player import PlayerFrame
 
 FORMAT_NAME = "dynsurf.demo"
 FORMAT_VERSION = 1
@@ -284,21 +288,18 @@ def render_demo_video(
     from dynsurf.bundle import load_character
     from dynsurf.synth.player import Player
     from dynsurf.synth.script import parse_script
-    from dynsurf.view.offline import render_run, script_frames
-    from dynsurf.view.video import write_frames
+    from dynsurf.view.offline import render_video, script_frames
 
     ch = load_character(character)
     actions = parse_script(script, ch.motions)
-    player = Player(ch, motion=actions[0].motion)
-    frames = list(script_frames(player, actions))
-    done = [0]
 
-    def rendered(n: int) -> None:
-        done[0] += n
-        report.stage_progress(done[0], len(frames), "rendering")
+    def run() -> Iterator[PlayerFrame]:
+        return script_frames(Player(ch, motion=actions[0].motion), actions)
 
-    images = render_run(ch, frames, player.fps, size=size, progress=rendered)
-    return write_frames(path, images, player.fps, overwrite=True)
+    def rendered(done: int, total: int) -> None:
+        report.stage_progress(done, total, "rendering")
+
+    return render_video(ch, run, float(ch.fps), path, size, overwrite=True, progress=rendered)
 
 
 STAGE_TITLES = {

@@ -97,8 +97,8 @@ class Player:
                  heading_correction: bool = True):
         self.character = character
         self.graph = character.graph
-        self.fps = float(fps or character.fps)
-        if self.fps <= 0:
+        self.fps = float(character.fps if fps is None else fps)
+        if not (math.isfinite(self.fps) and self.fps > 0):  # 0 is refused, not the default
             raise InputError(f"player fps must be positive, got {fps}")
         self.source_fps = float(character.fps)
         self.up_axis = character.up_axis

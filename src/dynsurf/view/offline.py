@@ -3,14 +3,17 @@ stream of Player frames, then a shaded video / PNG frames and optionally an expo
 sequence; `interpolation_strip` draws the paper's Fig 7 (latent interpolation, blue->red).
 
 The camera follows the character: its target is the root trajectory smoothed over about a
-second (the whole run is synthesised first, so the smoothing looks ahead and never lags),
-seen from the side of the overall direction of travel."""
+second (the whole run is surveyed first, so the smoothing looks ahead and never lags), seen
+from the side of the overall direction of travel. Long runs are rendered in two passes of the
+(deterministic) Player: the first keeps a few numbers per frame (`Surveyor`), the second
+streams the shaded images to the encoder (`render_frames`), so memory does not grow with the
+length of the run."""
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -90,6 +93,22 @@ def frame_colour(character: Any, frame: PlayerFrame) -> np.ndarray:
     return blend_colour(c_src, motion_colour(idx[frame.target_motion]), frame.blend_weight)
 
 
+#: the longest run one render makes (seconds of output)
+MAX_SECONDS = 600.0
+
+
+def limit_frames(frames: Iterable[PlayerFrame], fps: float,
+                 max_seconds: float = MAX_SECONDS) -> Iterator[PlayerFrame]:
+    """Pass `frames` through, refusing the run once it passes `max_seconds` of output."""
+    limit = int(math.ceil(max_seconds * fps))
+    for n, f in enumerate(frames, start=1):
+        if n > limit:
+            raise InputError(
+                f"the animation runs longer than {max_seconds:g} s ({limit} frames at {fps:g} "
+                "fps), the most one render makes: shorten the script or path")
+        yield f
+
+
 # ---------------------------------------------------------------------------- rendering
 @dataclass
 class Track:
@@ -110,16 +129,49 @@ def _nice(x: float) -> float:
     return 10 * e
 
 
-def plan_track(renderer: Renderer, frames: Sequence[PlayerFrame], fps: float,
-               fov_y_deg: float = 35.0) -> Track:
-    pos = np.array([renderer.to_render_space(f.position[None])[0] for f in frames])
-    lows, highs = [], []
-    for f in frames[:: max(1, len(frames) // 64)]:
-        v = renderer.to_render_space(f.vertices)
-        lows.append(float(v[:, 1].min()))
-        highs.append(float(np.ptp(v[:, 1])))
-    ground = min(lows)
-    height = float(np.median(highs))
+@dataclass
+class Survey:
+    """What the camera needs from every frame of a run, a few numbers each (render space):
+    the root position, the lowest vertex height and the mesh's height."""
+
+    positions: np.ndarray  # (T, 3)
+    lows: np.ndarray  # (T,)
+    heights: np.ndarray  # (T,)
+
+
+class Surveyor:
+    """Collects a `Survey` frame by frame (bounded memory: no meshes are kept)."""
+
+    def __init__(self, renderer: Renderer) -> None:
+        self.renderer = renderer
+        self._pos: list[np.ndarray] = []
+        self._low: list[float] = []
+        self._height: list[float] = []
+
+    def add(self, frame: PlayerFrame) -> None:
+        r = self.renderer
+        self._pos.append(r.to_render_space(frame.position[None])[0])
+        y = r.to_render_space(frame.vertices)[:, 1]
+        self._low.append(float(y.min()))
+        self._height.append(float(np.ptp(y)))
+
+    def __len__(self) -> int:
+        return len(self._pos)
+
+    def survey(self) -> Survey:
+        return Survey(np.array(self._pos, np.float64).reshape(-1, 3),
+                      np.array(self._low, np.float64), np.array(self._height, np.float64))
+
+
+def track_from_survey(s: Survey, fps: float, fov_y_deg: float = 35.0) -> Track:
+    """The camera track: look-at points smoothed over about a second (looking ahead), seen
+    from the side of the overall direction of travel, framing the median mesh height."""
+    pos = s.positions
+    if len(pos) == 0:
+        raise InputError("nothing to render: the run has no frames")
+    sub = slice(None, None, max(1, len(pos) // 64))
+    ground = float(s.lows[sub].min())
+    height = float(np.median(s.heights[sub]))
     smooth = gaussian_filter1d(pos, sigma=max(1.0, 0.6 * fps), axis=0, mode="nearest")
     targets = smooth.copy()
     targets[:, 1] = ground + 0.5 * height
@@ -136,18 +188,81 @@ def plan_track(renderer: Renderer, frames: Sequence[PlayerFrame], fps: float,
     return Track(targets, az, dist, ground, _nice(height / 3.5))
 
 
+def plan_track(renderer: Renderer, frames: Sequence[PlayerFrame], fps: float,
+               fov_y_deg: float = 35.0) -> Track:
+    s = Surveyor(renderer)
+    for f in frames:
+        s.add(f)
+    return track_from_survey(s.survey(), fps, fov_y_deg)
+
+
+def make_renderer(character: Any, size: tuple[int, int] = (640, 480),
+                  style: Style | None = None) -> Renderer:
+    return Renderer(character.faces, character.num_vertices, size[0], size[1],
+                    character.up_axis, style)
+
+
+def render_frames(character: Any, renderer: Renderer, track: Track,
+                  frames: Iterable[PlayerFrame],
+                  progress: Callable[[int], None] | None = None) -> Iterator[np.ndarray]:
+    """Shaded images of a stream of frames on a planned camera track (frame i of the stream
+    uses the track's point i), one at a time."""
+    for i, f in enumerate(frames):
+        if i >= len(track.targets):
+            raise InputError(f"the run has more frames than its camera track ({i + 1} > "
+                             f"{len(track.targets)})")
+        cam = orbit_camera(track.targets[i], track.distance, track.azimuth_deg, 12.0)
+        yield renderer.render(f.vertices, frame_colour(character, f), cam, track.ground,
+                              track.grid)
+        if progress:
+            progress(1)
+
+
 def render_run(character: Any, frames: Sequence[PlayerFrame], fps: float,
                size: tuple[int, int] = (640, 480), style: Style | None = None,
                progress: Callable[[int], None] | None = None) -> Iterator[np.ndarray]:
-    """Shaded images of synthesised frames, the camera tracking the character."""
-    r = Renderer(character.faces, character.num_vertices, size[0], size[1], character.up_axis,
-                 style)
+    """Shaded images of synthesised frames (all in memory), the camera tracking the
+    character. For long runs use `Surveyor` + `render_frames` on a replayed stream."""
+    r = make_renderer(character, size, style)
     track = plan_track(r, frames, fps)
+    yield from render_frames(character, r, track, frames, progress)
+
+
+def replayed(frames: Iterable[PlayerFrame], survey: Survey,
+             renderer: Renderer) -> Iterator[PlayerFrame]:
+    """A second pass of a run, checked against the survey of the first (the camera track was
+    planned on it; the Player is deterministic)."""
     for i, f in enumerate(frames):
-        cam = orbit_camera(track.targets[i], track.distance, track.azimuth_deg, 12.0)
-        yield r.render(f.vertices, frame_colour(character, f), cam, track.ground, track.grid)
+        p = renderer.to_render_space(f.position[None])[0]
+        if i >= len(survey.positions) or not np.allclose(p, survey.positions[i], atol=1e-6):
+            raise RuntimeError(f"the replayed run differs from the first pass at frame {i}")
+        yield f
+
+
+def render_video(character: Any, run: Callable[[], Iterable[PlayerFrame]], fps: float,
+                 path: Any, size: tuple[int, int] = (640, 480), *, overwrite: bool = False,
+                 progress: Callable[[int, int], None] | None = None) -> int:
+    """Render the run that `run()` replays (each call starts it afresh) to a video or PNG
+    folder in two passes with bounded memory; returns the number of frames. `progress(done,
+    total)` is called per rendered frame."""
+    from dynsurf.view.video import write_frames
+
+    r = make_renderer(character, size)
+    surveyor = Surveyor(r)
+    for f in limit_frames(run(), fps):
+        surveyor.add(f)
+    survey = surveyor.survey()
+    track = track_from_survey(survey, fps)
+    total = len(survey.positions)
+    done = [0]
+
+    def rendered(n: int) -> None:
+        done[0] += n
         if progress:
-            progress(1)
+            progress(done[0], total)
+
+    images = render_frames(character, r, track, replayed(run(), survey, r), rendered)
+    return write_frames(path, images, fps, overwrite=overwrite, count=total)
 
 
 # ---------------------------------------------------------------------------- Fig 7 strip
