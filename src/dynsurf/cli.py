@@ -13,6 +13,7 @@ import typer
 
 from dynsurf import __version__
 from dynsurf.errors import DynsurfError
+from dynsurf.progress import error_line
 
 # Verbs in the order of the pipeline; modules found in dynsurf.commands but not listed here
 # are appended alphabetically.
@@ -25,7 +26,7 @@ app = typer.Typer(
     name="dynsurf",
     help="Turn 4D performance capture into a compact, generative, animatable character.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,  # --install-completion / --show-completion [bash|zsh|fish|pwsh]
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
@@ -65,11 +66,11 @@ def main() -> None:
     try:
         app()
     except DynsurfError as e:
-        typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        typer.echo(error_line(str(e)), err=True)  # red only on a terminal without NO_COLOR
         sys.exit(2)
     except SystemExit as e:
         if e.code == 130:
-            typer.secho("interrupted", fg=typer.colors.YELLOW, err=True)
+            typer.echo("interrupted", err=True)
         raise
 
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from dynsurf.progress import info, quiet_option
+
 
 def register(app: typer.Typer) -> None:
     @app.command("bundle")
@@ -14,6 +16,7 @@ def register(app: typer.Typer) -> None:
         graph: Path = typer.Argument(..., help="Motion graph built from that model."),
         output: Path = typer.Option(..., "-o", "--output", help="Character directory to write."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing bundle."),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Bundle decoder, latents, faces, root paths and graph into one character directory."""
         from dynsurf.bundle import build_bundle, describe
@@ -22,7 +25,7 @@ def register(app: typer.Typer) -> None:
         d = describe(path)
         s = d["sizes"]
         mb = 1e6
-        typer.echo(
+        info(
             f"wrote {path}: {len(d['motions'])} motions, {d['frames']} frames, "
             f"{s['total_bytes'] / mb:.2f} MB (decoder {s['decoder_bytes'] / mb:.2f}, latents "
             f"{s['latent_bytes'] / mb:.3f}, graph {s['graph_bytes'] / mb:.3f}, faces "

@@ -2,67 +2,57 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
-from typing import Any
 
 import typer
 
+from dynsurf.commands._options import check_number
 from dynsurf.demo import DEMO_SCRIPT, StageResult
+from dynsurf.progress import Task, bars, console, is_quiet, quiet_option
 
 
-class RichReporter:
-    """One line per stage, with a progress bar while it builds."""
+class CliReporter:
+    """One line per stage on stdout (silenced by --quiet), with a progress bar on stderr while
+    it builds (only on a terminal, see dynsurf.progress)."""
 
     def __init__(self) -> None:
-        from rich.console import Console
+        from dynsurf.progress import console
 
-        self.console = Console()
-        self._progress: Any = None
-        self._task: Any = None
+        self.console = console()
+        self._stack: contextlib.ExitStack | None = None
+        self._task: Task | None = None
+
+    def print(self, markup: str) -> None:
+        if not is_quiet():
+            self.console.print(markup)
 
     def stage_start(self, index: int, total: int, name: str, what: str) -> None:
-        from rich.progress import (
-            BarColumn,
-            Progress,
-            SpinnerColumn,
-            TextColumn,
-            TimeElapsedColumn,
-        )
-
-        self.console.print(f"[bold][{index}/{total}] {name}[/bold]  {what}")
-        if not self.console.is_terminal:
-            return  # a log file gets the stage lines only, no bars
-        self._progress = Progress(
-            SpinnerColumn(),
-            TextColumn("  {task.description:<28}"),
-            BarColumn(),
-            TimeElapsedColumn(),
-            console=self.console,
-            transient=True,
-        )
-        self._progress.start()
-        self._task = self._progress.add_task("checking", total=None)
+        self.print(f"[bold][{index}/{total}] {name}[/bold]  {what}")
+        self._stack = contextlib.ExitStack()
+        self._task = self._stack.enter_context(bars()).add("checking")
 
     def stage_progress(self, done: float, total: float, note: str = "") -> None:
-        if self._progress is not None:
-            self._progress.update(self._task, completed=done, total=total, description=note)
+        if self._task is not None:
+            self._task.update(completed=done, total=total, description=note)
 
     def _stop_bar(self) -> None:
-        if self._progress is not None:
-            self._progress.stop()
-            self._progress = None
+        if self._stack is not None:
+            self._stack.close()
+            self._stack, self._task = None, None
 
     def stage_failed(self, name: str, error: BaseException) -> None:
         self._stop_bar()
         what = "interrupted" if isinstance(error, KeyboardInterrupt) else "failed"
-        self.console.print(f"      [red]{what}[/red]: {name} (the stages before it stay cached)")
+        console(stderr=True).print(f"      [red]{what}[/red]: {name} (the stages before it "
+                                   "stay cached)")
 
     def stage_end(self, result: StageResult) -> None:
         self._stop_bar()
         if result.status == "cached":
-            self.console.print(f"      [green]cached[/green]  {result.path}")
+            self.print(f"      [green]cached[/green]  {result.path}")
         else:
-            self.console.print(
+            self.print(
                 f"      [cyan]built[/cyan] in {result.seconds:.1f} s ({result.reason})  "
                 f"{result.path}"
             )
@@ -80,7 +70,8 @@ def register(app: typer.Typer) -> None:
         ),
         out: Path = typer.Option(Path("dynsurf-demo"), "--out", help="Working directory."),
         minutes: float = typer.Option(
-            None, "--minutes", help="Training budget in minutes (default 2; 0.5 with --quick)."
+            None, "--minutes", help="Training budget in minutes, more than 0 (default 2; 0.5 "
+            "with --quick)."
         ),
         codec: str = typer.Option(None, "--codec", help="Codec to train (default: dynsurf)."),
         clips: str = typer.Option(
@@ -100,13 +91,15 @@ def register(app: typer.Typer) -> None:
             [], "--rebuild", help="Rebuild this stage (and what follows) even if cached: "
             "dataset, model, graph, character, video. Repeatable."
         ),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Sample a character, train, build its motion graph and bundle, then play it in the
         browser (or render demo.mp4). Every stage is cached in --out."""
         from dynsurf.commands.render import parse_size
         from dynsurf.demo import DemoConfig, run_demo
 
-        reporter = RichReporter()
+        check_number("--minutes", minutes, low=0, low_open=True)
+        reporter = CliReporter()
         cfg = DemoConfig(
             out=out, quick=quick, headless=headless, minutes=minutes, codec=codec,
             clips=clips, script=script,
@@ -115,9 +108,9 @@ def register(app: typer.Typer) -> None:
         )
         result = run_demo(cfg, reporter)
         total = sum(r.seconds for r in result.stages.values())
-        reporter.console.print(f"[bold]ready[/bold] in {total:.1f} s: {result.character}")
+        reporter.print(f"[bold]ready[/bold] in {total:.1f} s: {result.character}")
         if headless:
-            reporter.console.print(f"video: {result.video}")
+            reporter.print(f"video: {result.video}")
             return
         from dynsurf.view.viewer import serve_until_interrupted
         from dynsurf.view.viewer_source import open_source

@@ -2,21 +2,32 @@
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import typer
+
+from dynsurf.commands._options import check_number
+from dynsurf.progress import bar, info, is_quiet, quiet_option
+
+
+def _to_stderr(message: str) -> None:
+    """An info line while stdout carries the JSON (silenced by --quiet too)."""
+    if not is_quiet():
+        typer.echo(message, err=True)
 
 
 def _fmt(v: Any, scale: float = 1.0, digits: int = 3) -> str:
     return "-" if v is None else f"{v * scale:.{digits}g}"
 
 
-def print_summary(r: dict[str, Any]) -> None:
-    from rich.console import Console
+def print_summary(r: dict[str, Any], *, stderr: bool = False) -> None:
     from rich.table import Table
 
     from dynsurf.commands.train import error_scale
+    from dynsurf.progress import console
 
     scale, unit = error_scale(r.get("units", "m"))
     t = Table(title=f"{r['codec']} (latent {r['latent_dim']}) on {r['dataset']}")
@@ -33,7 +44,7 @@ def print_summary(r: dict[str, Any]) -> None:
             t.add_row(name, split, str(s["frames"]), _fmt(s["mean_error"], scale),
                       _fmt(s["mean_error_pct_diag"]), _fmt(s["max_error_pct_diag"]),
                       _fmt(s["hausdorff"], scale), _fmt(s["hausdorff_pct_diag"]), _fmt(s["kg"]))
-    con = Console()
+    con = console(stderr=stderr)
     con.print(t)
     z = r["sizes"]
     con.print(
@@ -58,38 +69,44 @@ def register(app: typer.Typer) -> None:
         model: Path = typer.Argument(..., help="Model directory (from `dynsurf train`)."),
         dataset: Path = typer.Argument(..., help="Dataset directory of the same topology."),
         report: Path = typer.Option(None, "--report", help="Write a Markdown report here."),
-        json_path: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
+        json_path: Path = typer.Option(
+            None, "--json", help="Write the figures as JSON (- for stdout; the table then goes "
+            "to stderr)."),
         hausdorff_frames: int = typer.Option(
-            8, "--hausdorff-frames", help="Frames per split measured with Hausdorff."
+            8, "--hausdorff-frames", help="Frames per split measured with Hausdorff, 0 or more."
         ),
         sweep_json: Path = typer.Option(
             None, "--sweep-json", help="Latent-size sweep (benchmarks/compression JSON) "
             "to tabulate in the report (Table 1)."
         ),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Evaluate a model against a dataset (figures schema: docs/codecs.md)."""
-        from rich.progress import Progress
-
         from dynsurf.atomic import atomic_write_json
         from dynsurf.codec.evaluate import evaluate
         from dynsurf.codec.store import load_model
         from dynsurf.data.dataset import Dataset
 
+        check_number("--hausdorff-frames", hausdorff_frames, low=0)
+        to_stdout = json_path is not None and str(json_path) == "-"
         m = load_model(model)
         ds = Dataset.open(dataset)
-        with Progress(transient=True) as bar:
-            task = bar.add_task("evaluating", total=len(ds))
+        with bar("evaluating", total=len(ds)) as task:
 
             def progress(done: int, total: int, name: str) -> None:
-                bar.update(task, completed=done, description=f"evaluated {name}")
+                task.update(completed=done, description=f"evaluated {name}")
 
             r = evaluate(m, ds, hausdorff_frames=hausdorff_frames, progress=progress)
-        print_summary(r)
-        if json_path is not None:
+        if not is_quiet():
+            print_summary(r, stderr=to_stdout)
+        if to_stdout:
+            sys.stdout.write(json.dumps(r, indent=2) + "\n")
+            sys.stdout.flush()
+        elif json_path is not None:
             atomic_write_json(json_path, r)
-            typer.echo(f"wrote {json_path}")
+            info(f"wrote {json_path}")
         if report is not None:
             from dynsurf.codec.report import write_report
 
             write_report(m, ds, r, report, sweep_json=sweep_json)
-            typer.echo(f"wrote {report / 'report.md'}")
+            (_to_stderr if to_stdout else info)(f"wrote {report / 'report.md'}")

@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from tqdm import tqdm
 
 from dynsurf.data.dataset import Dataset
 from dynsurf.data.exporter import export_dataset
 from dynsurf.data.formats import EXPORT_FORMATS
+from dynsurf.progress import bar, info, quiet_option
 
 
 def register(app: typer.Typer) -> None:
@@ -27,15 +27,15 @@ def register(app: typer.Typer) -> None:
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
         no_template: bool = typer.Option(False, "--no-template", help="pc2/mdd: do not write "
                                          "the template .obj beside the cache."),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Export sequences as obj/ply frame folders, npz, pc2, mdd or usd (atomic)."""
         ds = Dataset.open(dataset)
         names = sequence or ds.sequence_names
         total = sum(ds.sequence_meta(n).frames for n in names if n in ds.sequence_names)
-        with tqdm(total=total, unit="frame", desc="export", dynamic_ncols=True,
-                  leave=False) as bar:
+        with bar("export", total=total) as task:
             paths = export_dataset(ds, output, fmt, sequences=sequence or None,
                                    centred=centred, overwrite=overwrite,
-                                   template=not no_template, progress=bar.update)
-        typer.echo(f"wrote {len(names)} sequence(s) to {output}"
+                                   template=not no_template, progress=task.advance)
+        info(f"wrote {len(names)} sequence(s) to {output}"
                    f" ({len(paths)} {'path' if len(paths) == 1 else 'paths'})")

@@ -6,6 +6,9 @@ from pathlib import Path
 
 import typer
 
+from dynsurf.commands._options import check_number
+from dynsurf.progress import Task, bars, info, quiet_option, warn
+
 
 def register(app: typer.Typer) -> None:
     @app.command("graph")
@@ -35,10 +38,9 @@ def register(app: typer.Typer) -> None:
         ),
         report: Path = typer.Option(None, "--report", help="Write pictures and tables here."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing graph."),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Build the motion graph: similarity, loops, DTW transitions, Dijkstra pruning."""
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
         from dynsurf.graph.build import GraphParams, build_graph, open_input
         from dynsurf.graph.store import save_graph
 
@@ -47,18 +49,23 @@ def register(app: typer.Typer) -> None:
         params = GraphParams(alpha=alpha, blend_min=blend_min, blend_max=blend_max,
                              vertices=vertices, seed=seed, max_cost=max_cost,
                              cyclic_factor=cyclic_factor)
+        check_number("--alpha", alpha, low=0, low_open=True)
+        check_number("--blend-min", blend_min, low=0, low_open=True)
+        check_number("--blend-max", blend_max, low=0, low_open=True)
+        check_number("--max-cost", max_cost, low=0, low_open=True)
+        check_number("--cyclic-factor", cyclic_factor, low=0, low_open=True)
+        check_number("--seed", seed, low=0)
         params.check()
         src = open_input(source)
-        typer.echo(f"{src.kind} {src.name}: {len(src.motions)} motions, {sum(src.frames)} "
+        info(f"{src.kind} {src.name}: {len(src.motions)} motions, {sum(src.frames)} "
                    f"frames, {src.num_vertices} vertices, {src.fps:g} fps")
-        with Progress(TextColumn("{task.description:12}"), BarColumn(), TextColumn(
-                "{task.completed}/{task.total}"), TimeElapsedColumn(), transient=True) as bar:
-            tasks: dict[str, int] = {}
+        with bars() as shown:
+            tasks: dict[str, Task] = {}
 
             def progress(stage: str, done: int, total: int) -> None:
                 if stage not in tasks:
-                    tasks[stage] = bar.add_task(stage, total=total)
-                bar.update(tasks[stage], completed=done, total=total)
+                    tasks[stage] = shown.add(stage, total=total)
+                tasks[stage].update(completed=done, total=total)
 
             result = build_graph(src, params, progress)
         g = result.graph
@@ -66,18 +73,18 @@ def register(app: typer.Typer) -> None:
         st = result.stats
         b, a = st["edges_before"], st["edges_after"]
         cyc = [c["motion"] for c in st["clips"] if c["cyclic"]]
-        typer.echo(f"alpha {st['alpha']:.4g}, blend windows {st['b_min']}-{st['b_max']} frames, "
+        info(f"alpha {st['alpha']:.4g}, blend windows {st['b_min']}-{st['b_max']} frames, "
                    f"{st['candidates']['evaluated']} candidate pairs evaluated")
-        typer.echo(f"edges per node {b['per_node']:.3f} -> {a['per_node']:.3f} after pruning "
+        info(f"edges per node {b['per_node']:.3f} -> {a['per_node']:.3f} after pruning "
                    f"({b['transition']} -> {a['transition']} transitions, {a['loop']} loops)")
-        typer.echo(f"cyclic clips: {', '.join(cyc) if cyc else 'none'}")
-        typer.echo(f"built in {st['timings']['total_s']:.1f} s -> {output}")
+        info(f"cyclic clips: {', '.join(cyc) if cyc else 'none'}")
+        info(f"built in {st['timings']['total_s']:.1f} s -> {output}")
         for p in g.meta["reachability"]["problems"]:
             from dynsurf.graph.store import problem_line
 
-            typer.secho(f"warning: {problem_line(p)}", fg=typer.colors.YELLOW, err=True)
+            warn(problem_line(p))
         if report is not None:
             from dynsurf.graph.report import write_report
 
             files = write_report(result, report)
-            typer.echo(f"report: {', '.join(str(f) for f in files)}")
+            info(f"report: {', '.join(str(f) for f in files)}")

@@ -5,9 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from tqdm import tqdm
 
+from dynsurf.commands._options import check_number
 from dynsurf.data.importer import import_sequences, parse_root_vertices
+from dynsurf.progress import Task, bars, info, quiet_option, warn
 
 
 def register(app: typer.Typer) -> None:
@@ -36,33 +37,29 @@ def register(app: typer.Typer) -> None:
             "(default: all vertices)."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing "
                                        "dataset."),
-        workers: int = typer.Option(None, "--workers", help="Processes reading mesh folders "
-                                    "(default: CPU count, at most 4)."),
+        workers: int = typer.Option(None, "--workers", help="Processes reading mesh folders, "
+                                    "at least 1 (default: CPU count, at most 4)."),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Import captured sequences of one character into a dataset (all or nothing)."""
-        bars: list[tqdm] = []  # made once the inputs are checked and the total is known
+        check_number("--fps", fps, low=0, low_open=True)
+        check_number("--workers", workers, low=1)
+        with bars() as shown:
+            task: list[Task] = []  # made once the inputs are checked and the total is known
 
-        def on_total(n: int) -> None:
-            bars.append(tqdm(total=n, unit="frame", desc="import", dynamic_ncols=True,
-                             leave=False))
+            def on_total(n: int) -> None:
+                task.append(shown.add("import", total=n))
 
-        def progress(n: int) -> None:
-            if bars:
-                bars[0].update(n)
+            def progress(n: int) -> None:
+                if task:
+                    task[0].advance(n)
 
-        def warn(msg: str) -> None:
-            tqdm.write(typer.style(f"warning: {msg}", fg=typer.colors.YELLOW), file=None)
-
-        try:
             res = import_sequences(
                 inputs, output, names=name or None, fps=fps, template=template,
                 append=append, units=units, up_axis=up_axis, centre=not no_centre,
                 root_vertices=parse_root_vertices(root_vertices), overwrite=overwrite,
                 workers=workers, progress=progress, on_total=on_total, warn=warn)
-        finally:
-            for b in bars:
-                b.close()
         frames = sum(n for _, n in res.sequences)
-        typer.echo(f"{'appended to' if append else 'wrote'} {res.path}: "
+        info(f"{'appended to' if append else 'wrote'} {res.path}: "
                    f"{len(res.sequences)} sequence(s), {frames} frames"
                    + (f", {len(res.warnings)} warning(s)" if res.warnings else ""))

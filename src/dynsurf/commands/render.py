@@ -3,11 +3,24 @@ shaded headless rendering and mesh export."""
 
 from __future__ import annotations
 
+import math
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import typer
 
+from dynsurf.commands._options import check_number
 from dynsurf.errors import InputError
+from dynsurf.progress import info, quiet_option
+
+#: bounds of a render (stated in --help): output length (view.offline.MAX_SECONDS), frame
+#: rate, image size, strip steps
+MIN_FPS, MAX_FPS = 1.0, 240.0
+MIN_SIDE, MAX_SIDE = 16, 3840
+MAX_PIXELS = 3840 * 2160
+MAX_STEPS = 64
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -15,9 +28,20 @@ def parse_size(text: str) -> tuple[int, int]:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
         raise InputError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 640x480") from None
-    if not (16 <= w <= 8192 and 16 <= h <= 8192):
-        raise InputError(f"--size {text!r}: sides must be between 16 and 8192 pixels")
+    if not (MIN_SIDE <= w <= MAX_SIDE and MIN_SIDE <= h <= MAX_SIDE) or w * h > MAX_PIXELS:
+        raise InputError(f"--size {text!r}: sides must be between {MIN_SIDE} and {MAX_SIDE} "
+                         f"pixels, and at most {MAX_SIDE}x2160 in all")
     return w, h
+
+
+def check_fps(fps: float | None) -> None:
+    check_number("--fps", fps, low=MIN_FPS, high=MAX_FPS)
+
+
+def max_frames(fps: float) -> int:
+    from dynsurf.view.offline import MAX_SECONDS
+
+    return int(math.ceil(MAX_SECONDS * fps))
 
 
 def parse_actions(items: list[str]) -> list[tuple[float, str]]:
@@ -50,94 +74,164 @@ def register(app: typer.Typer) -> None:
                                          "e.g. 0.6:jump (repeatable)."),
         interpolate: str = typer.Option(None, "--interpolate", help="Still strip of latent "
                                         "interpolation A:B, e.g. walk:10:run:5 (paper Fig 7)."),
-        steps: int = typer.Option(7, "--steps", help="Meshes in an --interpolate strip."),
-        fps: float = typer.Option(None, "--fps", help="Output frame rate (default: the "
-                                  "character's; 60 upsamples 30 fps data)."),
-        size: str = typer.Option("640x480", "--size", help="Image size WIDTHxHEIGHT."),
+        steps: int = typer.Option(7, "--steps", help="Meshes in an --interpolate strip "
+                                  f"(2 to {MAX_STEPS})."),
+        fps: float = typer.Option(None, "--fps", help="Output frame rate, "
+                                  f"{MIN_FPS:g} to {MAX_FPS:g} (default: the character's; 60 "
+                                  "upsamples 30 fps data; a GIF plays at most 50)."),
+        size: str = typer.Option("640x480", "--size", help="Image size WIDTHxHEIGHT, sides "
+                                 f"{MIN_SIDE} to {MAX_SIDE}, at most {MAX_SIDE}x2160 in all "
+                                 "(an .mp4 needs even sides: odd ones are rounded down)."),
         export: Path = typer.Option(None, "--export", help="Also write the meshes (world "
                                     "coordinates): .npz, .pc2, .mdd, .usd/.usda, or an .obj/.ply "
                                     "folder name ending in _obj/_ply or given with a suffix."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing outputs."),
+        quiet: bool = quiet_option(),
     ) -> None:
-        """Render a scripted or path-following animation of a character, headless."""
-        from tqdm import tqdm
+        """Render a scripted or path-following animation of a character, headless.
 
-        from dynsurf.bundle import load_character
-        from dynsurf.synth.path_follow import parse_path
-        from dynsurf.synth.player import Player
-        from dynsurf.synth.script import parse_script
-        from dynsurf.view.offline import (
-            interpolation_strip,
-            parse_interpolate,
-            path_frames,
-            render_run,
-            script_frames,
-        )
-        from dynsurf.view.video import output_kind, write_frames, write_image
+        One render makes at most 10 minutes of animation; frames are streamed to the
+        encoder, so memory does not grow with its length."""
+        run_render(character, output=output, script=script, path=path, motion=motion,
+                   action=action, interpolate=interpolate, steps=steps, fps=fps, size=size,
+                   export=export, overwrite=overwrite)
 
-        w, h = parse_size(size)
-        if output is None and export is None:
-            raise InputError("give -o OUTPUT (video, image or frames folder) and/or --export")
-        if output is not None:
-            output_kind(output)  # refuse an unknown output type before any work
-        if not (script or path or interpolate):
-            raise InputError("nothing to render: give --script, --path or --interpolate")
-        if interpolate is not None and (script or path):
-            raise InputError("--interpolate makes a still strip; it does not combine with "
-                             "--script/--path")
-        ch = load_character(character)
 
-        if interpolate is not None:
-            if output is None or output.suffix.lower() != ".png":
-                raise InputError("--interpolate writes a still: give -o STRIP.png")
-            a, b = parse_interpolate(interpolate, ch.motions)
-            img = interpolation_strip(ch, a, b, steps=steps,
-                                      size=(w, h) if size != "640x480" else (1400, 420))
-            write_image(output, img, overwrite=overwrite)
-            typer.echo(f"wrote {output}: {steps} meshes from {a[0]}:{a[1]} to {b[0]}:{b[1]}")
-            return
+def run_render(character: Path, *, output: Path | None, script: str | None, path: str | None,
+               motion: str | None, action: list[str], interpolate: str | None, steps: int,
+               fps: float | None, size: str, export: Path | None, overwrite: bool) -> None:
+    """The `render` verb (module level so that its memory can be measured in-process)."""
+    import numpy as np
 
-        actions = parse_script(script, ch.motions) if script else []
-        start = actions[0].motion if actions else motion
-        player = Player(ch, fps=fps, motion=start)
-        out_fps = player.fps
-        if path is not None:
-            points = parse_path(path)
-            gen = path_frames(player, points, parse_actions(action), motion=motion)
+    from dynsurf.bundle import load_character
+    from dynsurf.progress import bars
+    from dynsurf.synth.path_follow import parse_path
+    from dynsurf.synth.player import Player
+    from dynsurf.synth.script import parse_script
+    from dynsurf.view.offline import (
+        MAX_SECONDS,
+        Surveyor,
+        interpolation_strip,
+        limit_frames,
+        make_renderer,
+        parse_interpolate,
+        path_frames,
+        render_frames,
+        replayed,
+        script_frames,
+        track_from_survey,
+    )
+    from dynsurf.view.video import check_gif, output_kind, read_size, write_frames, write_image
+
+    check_fps(fps)
+    w, h = parse_size(size)
+    if output is None and export is None:
+        raise InputError("give -o OUTPUT (video, image or frames folder) and/or --export")
+    kind = output_kind(output) if output is not None else None  # refuse unknown types early
+    for target in (output, export):
+        if target is not None and target.exists() and not overwrite:
+            raise InputError("already exists (use --overwrite to replace it)", path=target)
+    if not (script or path or interpolate):
+        raise InputError("nothing to render: give --script, --path or --interpolate")
+    if interpolate is not None and (script or path):
+        raise InputError("--interpolate makes a still strip; it does not combine with "
+                         "--script/--path")
+    rounded = ""
+    if kind == "mp4" and (w % 2 or h % 2):
+        rounded = f" (asked {w}x{h}: H.264 needs even sides)"
+        w, h = w - w % 2, h - h % 2
+    ch = load_character(character)
+
+    if interpolate is not None:
+        if output is None or kind != "png":
+            raise InputError("--interpolate writes a still: give -o STRIP.png")
+        if not 2 <= steps <= MAX_STEPS:
+            raise InputError(f"--steps must be between 2 and {MAX_STEPS}, got {steps}")
+        a, b = parse_interpolate(interpolate, ch.motions)
+        img = interpolation_strip(ch, a, b, steps=steps,
+                                  size=(w, h) if size != "640x480" else (1400, 420))
+        write_image(output, img, overwrite=overwrite)
+        info(f"wrote {output}: {steps} meshes from {a[0]}:{a[1]} to {b[0]}:{b[1]}")
+        return
+
+    actions = parse_script(script, ch.motions) if script else []
+    start = actions[0].motion if actions else motion
+    out_fps = float(fps) if fps is not None else float(ch.fps)
+    if kind == "gif":
+        check_gif(out_fps, path=output)
+    limit = max_frames(out_fps)
+    planned = sum(a.duration_frames(out_fps) or 0 for a in actions)
+    if planned > limit:
+        raise InputError(f"--script lasts {planned / out_fps:g} s, more than the "
+                         f"{MAX_SECONDS:g} s one render makes")
+    if action and path is None:
+        raise InputError("--action needs --path (use the script for timed actions)")
+    points = parse_path(path) if path is not None else None
+    path_actions = parse_actions(action)
+
+    def run() -> Iterator[Any]:
+        """The run from its start; the Player is deterministic, so every call replays it."""
+        player = Player(ch, fps=out_fps, motion=start)
+        if points is not None:
+            gen = path_frames(player, points, path_actions, motion=motion)
         else:
-            if action:
-                raise InputError("--action needs --path (use the script for timed actions)")
             gen = script_frames(player, actions)
-        frames = list(tqdm(gen, desc="synthesise", unit="frame", leave=False, mininterval=0.5))
-        if not frames:
+        return limit_frames(gen, out_fps)
+
+    renderer = make_renderer(ch, (w, h))
+    surveyor = Surveyor(renderer)
+    blends, previous = 0, None
+    with tempfile.TemporaryFile(prefix="dynsurf-render-") as spool, bars() as shown:
+        task = shown.add("synthesise")
+        for f in run():  # pass 1: the camera survey, and the meshes spooled for --export
+            surveyor.add(f)
+            if previous is not None and previous.state == "play" and f.state == "blend":
+                blends += 1
+            previous = f
+            if export is not None:
+                spool.write(np.ascontiguousarray(f.vertices, np.float32).tobytes())
+            task.advance()
+        n = len(surveyor)
+        if n == 0:
             raise InputError("the script produced no frames")
+        if kind == "gif":
+            check_gif(out_fps, n, (w, h), path=output)
         if export is not None:
-            import numpy as np
+            _export(ch, export, spool, n, out_fps, overwrite)
+        if output is None:
+            return
+        survey = surveyor.survey()
+        track = track_from_survey(survey, out_fps)
+        task = shown.add("render", total=1 if kind == "png" else n)
+        images = render_frames(ch, renderer, track, replayed(run(), survey, renderer),
+                               progress=task.advance)
+        if kind == "png":
+            write_image(output, next(iter(images)), overwrite=overwrite)
+        else:
+            write_frames(output, images, out_fps, overwrite=overwrite, count=n)
+    rw, rh = read_size(output)
+    info(f"wrote {output}: {n} frame{'s' if n != 1 else ''} at {out_fps:g} fps, {rw}x{rh}"
+         f"{rounded}, {blends} transition(s)"
+         + (" (a still of the first frame)" if kind == "png" else ""))
 
-            from dynsurf.data.formats import write_sequence
 
-            fmt = None
-            name = export.name.lower()
-            for tag in ("obj", "ply"):
-                if name.endswith(f"_{tag}") or export.suffix.lower() == f".{tag}":
-                    fmt = tag
-            written = write_sequence(
-                export, np.stack([f.vertices for f in frames]), ch.faces, fmt, fps=out_fps,
-                name=Path(ch.meta.get("name") or "character").stem, up_axis=ch.up_axis,
-                units=ch.units,
-                overwrite=overwrite,
-            )
-            typer.echo(f"exported {len(frames)} frames to {written[0]}")
-        if output is not None:
-            with tqdm(total=len(frames), desc="render", unit="frame", leave=False,
-                      mininterval=0.5) as bar:
-                images = render_run(ch, frames, out_fps, size=(w, h), progress=bar.update)
-                if output_kind(output) == "png":
-                    write_image(output, next(iter(images)), overwrite=overwrite)
-                    n = 1
-                else:
-                    n = write_frames(output, images, out_fps, overwrite=overwrite)
-            blends = sum(1 for a, b in zip(frames, frames[1:], strict=False)
-                         if a.state == "play" and b.state == "blend")
-            typer.echo(f"wrote {output}: {n} frames at {out_fps:g} fps, {w}x{h}, "
-                       f"{blends} transition(s)")
+def _export(ch: Any, export: Path, spool: Any, n: int, fps: float, overwrite: bool) -> None:
+    """Write the run's meshes, read back from the on-disk spool (not held in memory)."""
+    import numpy as np
+
+    from dynsurf.data.formats import write_sequence
+
+    spool.flush()
+    vertices = np.memmap(spool, dtype=np.float32, mode="r", shape=(n, ch.num_vertices, 3))
+    fmt = None
+    name = export.name.lower()
+    for tag in ("obj", "ply"):
+        if name.endswith(f"_{tag}") or export.suffix.lower() == f".{tag}":
+            fmt = tag
+    written = write_sequence(
+        export, vertices, ch.faces, fmt, fps=fps,
+        name=Path(ch.meta.get("name") or "character").stem, up_axis=ch.up_axis,
+        units=ch.units, overwrite=overwrite,
+    )
+    del vertices
+    info(f"exported {n} frames to {written[0]}")

@@ -6,6 +6,9 @@ from pathlib import Path
 
 import typer
 
+from dynsurf.commands._options import check_number
+from dynsurf.progress import bar, info, quiet_option
+
 
 def register(app: typer.Typer) -> None:
     @app.command("sample")
@@ -20,26 +23,26 @@ def register(app: typer.Typer) -> None:
         bodies: int = typer.Option(
             1, "--bodies", min=1, help="Number of body shapes; sequences become b1-walk, ..."
         ),
-        fps: float = typer.Option(30.0, "--fps", help="Frame rate of the dataset."),
-        seed: int = typer.Option(0, "--seed", help="Seed of the body shapes b2..bK."),
+        fps: float = typer.Option(
+            30.0, "--fps", help="Frame rate of the dataset, more than 0 and at most 240."
+        ),
+        seed: int = typer.Option(0, "--seed", help="Seed of the body shapes b2..bK, 0 or more."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Make a multi-motion dataset: the open anny body model performing the motion-capture
         clips that ship with pybullet (see docs/sample.md)."""
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
         from dynsurf.data.sample.clips import resolve_clip_names
         from dynsurf.data.sample.generate import build_sample
 
+        check_number("--fps", fps, low=0, high=240, low_open=True)
+        check_number("--seed", seed, low=0)
         resolve_clip_names(clips)  # fail on a bad name before the model is built
-        with Progress(
-            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), transient=True
-        ) as bar:
-            task = bar.add_task("loading the anny body model", total=None)
+        with bar("loading the anny body model") as task:
 
             def progress(done: int, total: int, name: str) -> None:
-                bar.update(task, completed=done, total=total,
-                           description=f"posing {name}" if name else "done")
+                task.update(completed=done, total=total,
+                            description=f"posing {name}" if name else "done")
 
             path = build_sample(
                 out, clips=clips, resolution=resolution, bodies=bodies, fps=fps, seed=seed,
@@ -48,7 +51,7 @@ def register(app: typer.Typer) -> None:
         from dynsurf.data.dataset import Dataset
 
         ds = Dataset.open(path)
-        typer.echo(
+        info(
             f"wrote {path}: {len(ds)} sequences, {ds.total_frames} frames at {ds.fps:g} fps, "
             f"{ds.num_vertices} vertices"
         )

@@ -7,7 +7,9 @@ from typing import Any
 
 import typer
 
+from dynsurf.commands._options import check_number
 from dynsurf.errors import InputError
+from dynsurf.progress import bar, info, quiet_option
 
 
 def parse_options(pairs: list[str]) -> dict[str, Any]:
@@ -47,16 +49,23 @@ def register(app: typer.Typer) -> None:
         codec: str = typer.Option(
             DEFAULT_CODEC, "--codec", help=f"Codec: {', '.join(CODECS)}."
         ),
-        latent: int = typer.Option(128, "--latent", help="Latent dimension (paper: 128)."),
-        minutes: float = typer.Option(None, "--minutes", help="Wall-clock training budget."),
-        epochs: int = typer.Option(None, "--epochs", help="Epoch budget."),
+        latent: int = typer.Option(
+            128, "--latent", help="Latent dimension, at least 1 (paper: 128)."
+        ),
+        minutes: float = typer.Option(
+            None, "--minutes", help="Wall-clock training budget, more than 0."
+        ),
+        epochs: int = typer.Option(None, "--epochs", help="Epoch budget, at least 1."),
         val_fraction: float = typer.Option(
-            0.2, "--val-fraction", help="Fraction of training frames sampled for validation."
+            0.2, "--val-fraction", help="Fraction of training frames sampled for validation, "
+            "0 to below 1."
         ),
         holdout: list[str] = typer.Option(
             [], "--holdout", help="Keep this whole sequence out of training (repeatable)."
         ),
-        seed: int = typer.Option(0, "--seed", help="Random seed (training is deterministic)."),
+        seed: int = typer.Option(
+            0, "--seed", help="Random seed, 0 or more (training is deterministic)."
+        ),
         resume: bool = typer.Option(
             False, "--resume", help="Continue from MODEL.checkpoint.pt of an earlier run."
         ),
@@ -64,23 +73,29 @@ def register(app: typer.Typer) -> None:
             [], "--opt", help="Codec option key=value (repeatable), see docs/codecs.md."
         ),
         device: str = typer.Option("auto", "--device", help="auto | cpu | cuda"),
-        batch_size: int = typer.Option(None, "--batch-size", help="Mini-batch size."),
+        batch_size: int = typer.Option(None, "--batch-size", help="Mini-batch size, at least 1."),
         threads: int = typer.Option(
             None, "--threads", help="CPU threads for torch (default: torch's choice; 1 is "
             "often fastest on a busy machine)."
         ),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing model."),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Train a codec on a dataset and write a model (codec + latents of every frame)."""
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
         from dynsurf.codec.base import FitConfig
         from dynsurf.codec.train import default_checkpoint, train_model
         from dynsurf.data.dataset import Dataset
 
+        check_number("--latent", latent, low=1)
+        check_number("--minutes", minutes, low=0, low_open=True)
+        check_number("--epochs", epochs, low=1)
+        check_number("--val-fraction", val_fraction, low=0)
+        if not val_fraction < 1:
+            raise InputError(f"--val-fraction must be below 1, got {val_fraction:g}")
+        check_number("--seed", seed, low=0)
+        check_number("--batch-size", batch_size, low=1)
+        check_number("--threads", threads, low=1)
         if threads is not None:
-            if threads < 1:
-                raise InputError(f"--threads must be at least 1, got {threads}")
             import torch
 
             torch.set_num_threads(threads)
@@ -99,18 +114,14 @@ def register(app: typer.Typer) -> None:
         def fmt(e: float | None) -> str:
             return "-" if e is None else f"{e * scale:.2f} {unit}"
 
-        with Progress(
-            TextColumn(f"[bold]{codec}[/]"), BarColumn(), TextColumn("{task.description}"),
-            TimeElapsedColumn(), transient=False,
-        ) as bar:
-            task = bar.add_task("starting", total=None)
+        with bar(f"{codec}: starting") as task:
 
             def progress(rec: dict[str, Any]) -> None:
                 total = rec.get("epochs")
-                bar.update(
-                    task, completed=rec.get("epoch", 0), total=total,
-                    description=f"epoch {rec.get('epoch')}/{total or '?'}  "
-                    f"train {fmt(rec.get('train_error'))}  val {fmt(rec.get('val_error'))}",
+                task.update(
+                    completed=rec.get("epoch", 0), total=total,
+                    description=f"{codec}: train {fmt(rec.get('train_error'))}  "
+                    f"val {fmt(rec.get('val_error'))}  epoch",
                 )
 
             path = train_model(
@@ -121,7 +132,7 @@ def register(app: typer.Typer) -> None:
 
         d = describe(path)
         t = d["training"]
-        typer.echo(
+        info(
             f"wrote {path}: {d['codec']} latent {d['latent_dim']}, decoder "
             f"{d['sizes'].get('decoder_bytes', 0) / 1e6:.2f} MB, latents "
             f"{d['sizes'].get('latent_bytes', 0) / 1e6:.3f} MB, {t.get('epochs')} epochs in "
