@@ -196,3 +196,16 @@ def test_streamed_render_matches_the_in_memory_one(sample_character):
     got = list(render_frames(ch, r, track_from_survey(survey, ch.fps), replayed(run(), survey, r)))
     assert len(got) == len(expected) == 60
     assert all(np.array_equal(a, b) for a, b in zip(got, expected, strict=True))
+
+
+def test_gif_writer_times_frames_exactly_without_a_frame_count(tmp_path):
+    """The library writer, given a bare iterator (no count), still alternates delays."""
+    from dynsurf.view.video import gif_delays_cs, write_frames
+
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (16, 16, 3), dtype=np.uint8) for _ in range(45)]
+    assert write_frames(tmp_path / "a.gif", iter(frames), 30) == 45
+    delays = gif_delays_ms(tmp_path / "a.gif")
+    assert len(delays) == 45 and sum(delays) == 1500
+    assert delays == [10 * d for d in gif_delays_cs(45, 30)]
+    assert gif_delays_cs(6, 30) == [3, 4, 3, 3, 4, 3]

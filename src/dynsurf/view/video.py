@@ -137,8 +137,10 @@ def _write_gif(path: Path, frames: Iterable[np.ndarray], fps: float, count: int 
                 check_gif(fps, seen[0], (w, h), path)
             yield Image.fromarray(f)
 
-    # Pillow asks for frame i's delay after pulling frame i, so delays are made as needed
-    delays = _Delays(fps)
+    # a known count gets the plain list; else Pillow (which asks for frame i's delay after
+    # pulling frame i) gets a list that makes each delay as it is asked for
+    delays: list[int] = ([10 * d for d in gif_delays_cs(count, fps)] if count is not None
+                         else _Delays(fps))
     with atomic_path(path, ".gif") as tmp:
         Image.fromarray(first).save(tmp, format="GIF", save_all=True, append_images=rest(),
                                     duration=delays, loop=0, disposal=1)
