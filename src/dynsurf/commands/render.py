@@ -121,7 +121,14 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
         script_frames,
         track_from_survey,
     )
-    from dynsurf.view.video import check_gif, output_kind, read_size, write_frames, write_image
+    from dynsurf.view.video import (
+        MAX_GIF_FPS,
+        check_gif,
+        output_kind,
+        read_size,
+        write_frames,
+        write_image,
+    )
 
     check_fps(fps)
     w, h = parse_size(size)
@@ -157,6 +164,10 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
     actions = parse_script(script, ch.motions) if script else []
     start = actions[0].motion if actions else motion
     out_fps = float(fps) if fps is not None else float(ch.fps)
+    if kind == "gif" and fps is None and out_fps > MAX_GIF_FPS:
+        rounded += (f" (GIF at {MAX_GIF_FPS:g} fps: the character's {out_fps:g} is faster than "
+                    "a GIF plays)")
+        out_fps = MAX_GIF_FPS
     if kind == "gif":
         check_gif(out_fps, path=output)
     limit = max_frames(out_fps)
