@@ -186,6 +186,8 @@ def test_progress_goes_to_a_terminal_stderr_only(sample_character: Path, tmp_pat
     (["sample", "@S", "--fps", "inf"], "--fps must be more than 0 and at most 240"),
     (["sample", "@S", "--seed", "-2"], "--seed must be at least 0, got -2"),
     (["demo", "--minutes", "-1"], "--minutes must be more than 0, got -1"),
+    (["play", "@C", "--fps", "0"], "--fps must be between 1 and 240, got 0"),
+    (["play", "@C", "--fps", "nan"], "--fps must be between 1 and 240, got nan"),
 ])
 def test_absurd_numbers_are_refused_before_any_work(tmp_path: Path, args: list[str],
                                                     message: str) -> None:

@@ -18,10 +18,13 @@ def register(app: typer.Typer) -> None:
             "127.0.0.1", "--host", help="Interface to listen on; 0.0.0.0 exposes it to the LAN."
         ),
         fps: float = typer.Option(
-            None, "--fps", help="Output frame rate (default: the character's own)."
+            None, "--fps", help="Output frame rate, 1 to 240 (default: the character's own)."
         ),
     ) -> None:
         """Animate a character in the browser: motion buttons, blends coloured, path following."""
+        from dynsurf.commands.render import check_fps
+
+        check_fps(fps)
         from dynsurf.view.viewer import serve_until_interrupted
         from dynsurf.view.viewer_source import open_source
 
