@@ -209,3 +209,17 @@ def test_gif_writer_times_frames_exactly_without_a_frame_count(tmp_path):
     assert len(delays) == 45 and sum(delays) == 1500
     assert delays == [10 * d for d in gif_delays_cs(45, 30)]
     assert gif_delays_cs(6, 30) == [3, 4, 3, 3, 4, 3]
+
+
+def test_existing_outputs_are_refused_before_any_work(sample_character, tmp_path):
+    for target in ("-o", "--export"):
+        existing = tmp_path / ("old.mp4" if target == "-o" else "old.npz")
+        existing.write_bytes(b"keep me")
+        other = ["--export", str(tmp_path / "n.npz")] if target == "-o" else \
+            ["-o", str(tmp_path / "n.mp4")]
+        code, _, exc = render(sample_character, "--script", "walk 1s", target, str(existing),
+                              *other)
+        assert code != 0 and isinstance(exc, InputError)
+        assert str(exc) == f"{existing}: already exists (use --overwrite to replace it)"
+        assert existing.read_bytes() == b"keep me"
+        assert not (tmp_path / "n.npz").exists() and not (tmp_path / "n.mp4").exists()

@@ -57,7 +57,7 @@ def check_gif(fps: float, count: int | None = None, size: tuple[int, int] | None
 
 def _refuse_existing(path: Path, overwrite: bool) -> None:
     if path.exists() and not overwrite:
-        raise InputError("already exists (give overwrite to replace it)", path=path)
+        raise InputError("already exists", path=path)
 
 
 def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float,
