@@ -178,6 +178,8 @@ def test_progress_goes_to_a_terminal_stderr_only(sample_character: Path, tmp_pat
     (["train", "@DS", "-o", "@M", "--val-fraction", "1"], "--val-fraction must be below 1"),
     (["eval", "@M", "@DS", "--hausdorff-frames", "-1"], "--hausdorff-frames must be at least 0"),
     (["graph", "@M", "-o", "@G", "--blend-max", "inf"], "--blend-max must be more than 0"),
+    (["graph", "@M", "-o", "@G", "--blend-max", "1e9"], "--blend-max must be more than 0 and "
+     "at most 60, got 1e+09"),
     (["graph", "@M", "-o", "@G", "--cyclic-factor", "nan"], "--cyclic-factor must be more than"),
     (["graph", "@M", "-o", "@G", "--max-cost", "-1"], "--max-cost must be more than 0"),
     (["import", "@X.npz", "-o", "@D", "--fps", "nan"], "--fps must be more than 0, got nan"),

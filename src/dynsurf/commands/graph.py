@@ -9,6 +9,8 @@ import typer
 from dynsurf.commands._options import check_number
 from dynsurf.progress import Task, bars, info, quiet_option, warn
 
+MAX_BLEND_S = 60.0  # a blend window longer than a minute is not a transition
+
 
 def register(app: typer.Typer) -> None:
     @app.command("graph")
@@ -21,8 +23,8 @@ def register(app: typer.Typer) -> None:
             None, "--alpha", help="Weight of blend duration vs deformation (default: the "
             "median frame-to-frame similarity)."
         ),
-        blend_min: float = typer.Option(0.33, "--blend-min", help="Shortest blend, seconds."),
-        blend_max: float = typer.Option(2.0, "--blend-max", help="Longest blend, seconds."),
+        blend_min: float = typer.Option(0.33, "--blend-min", help="Shortest blend, seconds (more than 0, at most 60)."),
+        blend_max: float = typer.Option(2.0, "--blend-max", help="Longest blend, seconds (more than 0, at most 60)."),
         vertices: int = typer.Option(
             None, "--vertices", help="Measure similarity on a random subset of K vertices "
             "(seeded; default all)."
@@ -50,8 +52,8 @@ def register(app: typer.Typer) -> None:
                              vertices=vertices, seed=seed, max_cost=max_cost,
                              cyclic_factor=cyclic_factor)
         check_number("--alpha", alpha, low=0, low_open=True)
-        check_number("--blend-min", blend_min, low=0, low_open=True)
-        check_number("--blend-max", blend_max, low=0, low_open=True)
+        check_number("--blend-min", blend_min, low=0, high=MAX_BLEND_S, low_open=True)
+        check_number("--blend-max", blend_max, low=0, high=MAX_BLEND_S, low_open=True)
         check_number("--max-cost", max_cost, low=0, low_open=True)
         check_number("--cyclic-factor", cyclic_factor, low=0, low_open=True)
         check_number("--seed", seed, low=0)
