@@ -23,8 +23,12 @@ def register(app: typer.Typer) -> None:
             None, "--alpha", help="Weight of blend duration vs deformation (default: the "
             "median frame-to-frame similarity)."
         ),
-        blend_min: float = typer.Option(0.33, "--blend-min", help="Shortest blend, seconds (more than 0, at most 60)."),
-        blend_max: float = typer.Option(2.0, "--blend-max", help="Longest blend, seconds (more than 0, at most 60)."),
+        blend_min: float = typer.Option(
+            0.33, "--blend-min", help="Shortest blend, seconds (more than 0, at most 60)."
+        ),
+        blend_max: float = typer.Option(
+            2.0, "--blend-max", help="Longest blend, seconds (more than 0, at most 60)."
+        ),
         vertices: int = typer.Option(
             None, "--vertices", help="Measure similarity on a random subset of K vertices "
             "(seeded; default all)."
