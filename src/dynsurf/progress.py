@@ -70,7 +70,11 @@ def colour_on(stream: IO[str]) -> bool:
 def console(*, stderr: bool = False) -> Console:
     """A rich console on the current stdout/stderr (made per call: tests swap the streams)."""
     stream = sys.stderr if stderr else sys.stdout
-    return Console(file=stream, no_color=not colour_on(stream), highlight=False)
+    isatty = getattr(stream, "isatty", None)
+    tty = callable(isatty) and bool(isatty())
+    # a pipe or file gets 120 columns (rich's 80 cuts table cells) unless COLUMNS says
+    width = None if tty or "COLUMNS" in os.environ else 120
+    return Console(file=stream, no_color=not colour_on(stream), highlight=False, width=width)
 
 
 def info(message: str) -> None:
