@@ -223,3 +223,14 @@ def test_existing_outputs_are_refused_before_any_work(sample_character, tmp_path
         assert str(exc) == f"{existing}: already exists (use --overwrite to replace it)"
         assert existing.read_bytes() == b"keep me"
         assert not (tmp_path / "n.npz").exists() and not (tmp_path / "n.mp4").exists()
+
+
+def test_renderer_refuses_bad_input_with_dynsurf_errors():
+    """A corrupt up axis or a tiny image is a one-line CLI error, not a ValueError trace."""
+    from dynsurf.view.render import Renderer
+
+    faces = np.array([[0, 1, 2]])
+    with pytest.raises(InputError, match="up axis must be x, y or z, got 'w'"):
+        Renderer(faces, 3, 64, 48, up_axis="w")
+    with pytest.raises(InputError, match="image size 8x8 is too small"):
+        Renderer(faces, 3, 8, 8)
