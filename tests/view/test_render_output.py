@@ -234,3 +234,25 @@ def test_renderer_refuses_bad_input_with_dynsurf_errors():
         Renderer(faces, 3, 64, 48, up_axis="w")
     with pytest.raises(InputError, match="image size 8x8 is too small"):
         Renderer(faces, 3, 8, 8)
+
+
+def test_a_60_fps_character_makes_a_50_fps_gif_by_default(tmp_path):
+    """Without --fps, a GIF of a character faster than 50 fps is synthesised at 50 fps (the
+    Player resamples) and says so; asking for 60 explicitly is refused (above)."""
+    from dynsurf.bundle import build_bundle
+    from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.train import train_model
+    from dynsurf.data.sample.generate import build_sample
+    from dynsurf.graph.build import build_graph, open_input
+    from dynsurf.graph.store import save_graph
+
+    ds = build_sample(tmp_path / "ds", clips="walk", resolution="low", fps=60.0)
+    model = train_model(ds, tmp_path / "model", codec_name="pca",
+                        config=FitConfig(latent_dim=8))
+    save_graph(build_graph(open_input(model)).graph, tmp_path / "graph")
+    char = build_bundle(model, tmp_path / "graph", tmp_path / "char")
+    out = tmp_path / "walk.gif"
+    code, output, _ = render(char, "--script", "walk 1s", "-o", str(out), "--size", "32x24")
+    assert code == 0, output
+    assert "50 frames at 50 fps" in output and "the character's 60 is faster" in output
+    assert sum(gif_delays_ms(out)) == 1000
