@@ -31,3 +31,29 @@ class FormatError(DynsurfError):
 
 class TopologyMismatchError(InputError):
     """Two pieces of data that must share one mesh connectivity do not."""
+
+
+class InvalidValueError(InputError, ValueError):
+    """A value passed to a library call is out of range or of the wrong kind (also a
+    `ValueError`, for callers that catch the builtin)."""
+
+
+class UnknownNameError(InputError, KeyError):
+    """A name (sequence, motion) that the artifact does not have (also a `KeyError`)."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class OutputError(InputError, OSError):
+    """An output path cannot be written (under a regular file, read-only, no space...);
+    names the path once. Also an `OSError`."""
+
+
+class OutputExistsError(OutputError, FileExistsError):
+    """The output path exists and replacing it was not asked for (also a `FileExistsError`)."""
+
+
+class UnsafeOverwriteError(OutputError):
+    """Replacing the output was asked for, but what is there is not an output of the same kind
+    (another artifact, a folder with other files): refused, nothing is deleted."""

@@ -1,17 +1,267 @@
 """Reading the JSON manifest that heads every dynsurf artifact (dataset, model, graph,
-character): one place decides what "not ours", "unreadable" and "wrong version" say."""
+character): one place decides what "not ours", "unreadable" and "wrong version" say, and a
+small declarative checker (`Obj`, `ListOf`, `Int`, ...) that each artifact kind uses to check
+every field's type and range when it is opened.
+
+Artifacts are shared between people and machines, so a manifest is untrusted input: a
+field that becomes a path (a sequence or motion name, a payload file) must stay inside the
+artifact's directory (`check_name`, `contained`), a number must be finite and in range (an
+`fps` of 0, NaN or "30" is refused), and anything wrong is a `FormatError` naming the file
+and the field, never another exception."""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
-from pathlib import Path
+import math
+import re
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from dynsurf import __version__
 from dynsurf.errors import FormatError
 
+#: a sequence / motion name: it becomes a file or folder name, so no separators, no leading
+#: dot (hence no `..`), at most 200 characters
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,199}$")
+#: largest manifest read (real ones are a few KB; refuse a multi-GB file before reading it)
+MAX_MANIFEST_BYTES = 64 << 20
+#: bound on counts (frames, vertices, ...): beyond this a shape check would overflow
+MAX_COUNT = 2**31 - 1
 
+
+def valid_name(name: object) -> bool:
+    return isinstance(name, str) and NAME_RE.match(name) is not None
+
+
+class SchemaError(Exception):
+    """A manifest field failed its check (`where` is the field path, e.g. `motions[2].fps`)."""
+
+    def __init__(self, where: str, problem: str):
+        super().__init__(f"{where}: {problem}" if where else problem)
+
+
+# ------------------------------------------------------------------ the declarative checker
+Spec = Callable[[Any, str], None]
+
+
+def _kind(v: Any) -> str:
+    return "null" if v is None else type(v).__name__
+
+
+@dataclass(frozen=True)
+class Int:
+    """An integer (not a bool) in [lo, hi]."""
+
+    lo: int = 0
+    hi: int = MAX_COUNT
+
+    def __call__(self, v: Any, where: str) -> None:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise SchemaError(where, f"expected an integer, got {_kind(v)} {v!r:.40}")
+        if not self.lo <= v <= self.hi:
+            raise SchemaError(where, f"{v} is out of range {self.lo}..{self.hi}")
+
+
+@dataclass(frozen=True)
+class Num:
+    """A finite number (int or float, not a bool); `positive` excludes 0 and negatives."""
+
+    positive: bool = False
+    lo: float = -math.inf
+    hi: float = math.inf
+
+    def __call__(self, v: Any, where: str) -> None:
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise SchemaError(where, f"expected a number, got {_kind(v)} {v!r:.40}")
+        if not math.isfinite(v):
+            raise SchemaError(where, f"{v} is not finite")
+        if self.positive and v <= 0:
+            raise SchemaError(where, f"{v} must be positive")
+        if not self.lo <= v <= self.hi:
+            raise SchemaError(where, f"{v} is out of range {self.lo:g}..{self.hi:g}")
+
+
+#: frames per second: positive, finite and not absurd (a player stepping at 1e9 fps freezes)
+FPS = Num(positive=True, hi=10_000.0)
+
+
+@dataclass(frozen=True)
+class Str:
+    """A string; optionally one of `choices`, or matching `pattern`; at most `max_len`."""
+
+    choices: tuple[str, ...] = ()
+    pattern: re.Pattern[str] | None = None
+    max_len: int = 100_000
+
+    def __call__(self, v: Any, where: str) -> None:
+        if not isinstance(v, str):
+            raise SchemaError(where, f"expected a string, got {_kind(v)} {v!r:.40}")
+        if self.choices and v not in self.choices:
+            raise SchemaError(where, f"{v!r:.60} is not one of {', '.join(self.choices)}")
+        if self.pattern is not None and not self.pattern.match(v):
+            raise SchemaError(where, f"{v!r:.60} is not a valid value")
+        if len(v) > self.max_len:
+            raise SchemaError(where, f"longer than {self.max_len} characters")
+
+
+def Name(v: Any, where: str) -> None:  # noqa: N802  (a spec, used like the classes)
+    """A sequence / motion name (`NAME_RE`): safe as a file name."""
+    if not valid_name(v):
+        raise SchemaError(where, f"{v!r:.60} is not a valid name (letters, digits, '_', '-', "
+                                 "'.', starting with a letter or digit)")
+
+
+def Bool(v: Any, where: str) -> None:  # noqa: N802
+    if not isinstance(v, bool):
+        raise SchemaError(where, f"expected true or false, got {_kind(v)} {v!r:.40}")
+
+
+def Anything(v: Any, where: str) -> None:  # noqa: N802
+    """Any JSON value (free-form provenance and statistics)."""
+
+
+@dataclass(frozen=True)
+class Nullable:
+    spec: Spec
+
+    def __call__(self, v: Any, where: str) -> None:
+        if v is not None:
+            self.spec(v, where)
+
+
+@dataclass(frozen=True)
+class ListOf:
+    """A list of `item`s, `lo`..`hi` long; `unique` names a key of dict items (or "" for the
+    items themselves) that must not repeat."""
+
+    item: Spec
+    lo: int = 0
+    hi: int = MAX_COUNT
+    unique: str | None = None
+
+    def __call__(self, v: Any, where: str) -> None:
+        if not isinstance(v, list):
+            raise SchemaError(where, f"expected a list, got {_kind(v)}")
+        if not self.lo <= len(v) <= self.hi:
+            raise SchemaError(where, f"has {len(v)} entries, expected {self.lo}..{self.hi}")
+        for i, x in enumerate(v):
+            self.item(x, f"{where}[{i}]")
+        if self.unique is not None:
+            keys = [x if self.unique == "" else x[self.unique] for x in v]
+            seen: set[Any] = set()
+            for k in keys:
+                if k in seen:
+                    raise SchemaError(where, f"{k!r:.60} appears twice")
+                seen.add(k)
+
+
+@dataclass(frozen=True)
+class DictOf:
+    """A JSON object with arbitrary keys, each checked by `key`, each value by `value`."""
+
+    value: Spec = Anything
+    key: Spec | None = None
+
+    def __call__(self, v: Any, where: str) -> None:
+        if not isinstance(v, dict):
+            raise SchemaError(where, f"expected an object, got {_kind(v)}")
+        for k, x in v.items():
+            if self.key is not None:
+                self.key(k, f"{where} key")
+            self.value(x, f"{where}[{k!r:.60}]")
+
+
+@dataclass(frozen=True)
+class Obj:
+    """A JSON object with `required` and `optional` keys, each with its spec; other keys are
+    allowed (newer writers may add some) unless `closed`."""
+
+    required: Mapping[str, Spec] = field(default_factory=dict)
+    optional: Mapping[str, Spec] = field(default_factory=dict)
+    closed: bool = False
+
+    def __call__(self, v: Any, where: str) -> None:
+        if not isinstance(v, dict):
+            raise SchemaError(where, f"expected an object, got {_kind(v)}")
+        for k, spec in self.required.items():
+            if k not in v:
+                raise SchemaError(where, f"no {k!r}")
+            spec(v[k], f"{where}.{k}" if where else k)
+        for k, spec in self.optional.items():
+            if k in v:
+                spec(v[k], f"{where}.{k}" if where else k)
+        if self.closed:
+            extra = set(v) - set(self.required) - set(self.optional)
+            if extra:
+                raise SchemaError(where, f"unexpected key {sorted(extra)[0]!r:.60}")
+
+
+def RelPath(v: Any, where: str) -> None:  # noqa: N802
+    """A relative POSIX path inside the artifact: no absolute path, no `..`, no empty or
+    hidden component, no backslash or NUL."""
+    if not isinstance(v, str) or not v:
+        raise SchemaError(where, f"expected a relative path, got {_kind(v)} {v!r:.40}")
+    p = PurePosixPath(v)
+    if (p.is_absolute() or "\\" in v or "\0" in v or v != p.as_posix()
+            or any(part in ("", ".", "..") or part.startswith(".") for part in p.parts)
+            or len(v) > 1000):
+        raise SchemaError(where, f"{v!r:.80} is not a path inside the artifact")
+
+
+def check(doc: Any, spec: Spec, jpath: Path) -> None:
+    """Run `spec` over a parsed manifest; a failure is a FormatError naming file and field."""
+    try:
+        spec(doc, "")
+    except SchemaError as e:
+        raise FormatError(f"{jpath}: malformed {jpath.name}: {e}") from None
+
+
+def check_offsets(items: list[dict[str, Any]], where: str, jpath: Path) -> None:
+    """`offset` of each entry is the sum of the frames before it (global node numbering)."""
+    o = 0
+    for i, m in enumerate(items):
+        if m["offset"] != o:
+            raise FormatError(f"{jpath}: malformed {jpath.name}: {where}[{i}].offset is "
+                              f"{m['offset']}, expected {o} (the frames before it)")
+        o += m["frames"]
+
+
+# ------------------------------------------------------------------ paths inside an artifact
+def contained(root: str | Path, rel: str | Path) -> Path:
+    """`root/rel`, refused (FormatError) when it would leave `root`: an absolute path, `..`,
+    or a symbolic link on the way (a shared artifact must never read outside itself)."""
+    root = Path(root)
+    relp = Path(rel)
+    if relp.is_absolute() or ".." in relp.parts:
+        raise FormatError(f"{root}: {str(rel)!r} is not a path inside the artifact")
+    p = root
+    for part in relp.parts:
+        p = p / part
+        if p.is_symlink():
+            raise FormatError(f"{p}: a symbolic link inside the artifact (refused: it could "
+                              "point outside)")
+    return p
+
+
+def check_tree(root: str | Path) -> list[str]:
+    """Every regular file under `root` (relative POSIX paths, sorted); a symbolic link or a
+    special file anywhere under it is refused."""
+    root = Path(root)
+    out = []
+    for p in sorted(root.rglob("*")):
+        if p.is_symlink():
+            raise FormatError(f"{p}: a symbolic link inside the artifact (refused: it could "
+                              "point outside)")
+        if p.is_file():
+            out.append(p.relative_to(root).as_posix())
+        elif not p.is_dir():
+            raise FormatError(f"{p}: not a regular file")
+    return out
+
+
+# ------------------------------------------------------------------ reading
 def read_manifest(
     directory: str | Path,
     filename: str,
@@ -21,8 +271,9 @@ def read_manifest(
     kind: str,
     rebuild: str,
     required: Iterable[str] = (),
+    schema: Spec | None = None,
 ) -> dict[str, Any]:
-    """`directory/filename` parsed, with its `format` and `version` checked.
+    """`directory/filename` parsed, with its `format` and `version` checked, then `schema`.
 
     `kind` names the artifact in messages ("dataset", "model", ...); `rebuild` is the command
     that makes a fresh one, suggested when the version is older than this dynsurf reads."""
@@ -30,26 +281,33 @@ def read_manifest(
     jpath = directory / filename
     if not jpath.is_file():
         raise FormatError(f"{directory}: not a dynsurf {kind} (no {filename})")
+    contained(directory, filename)
     try:
-        d = json.loads(jpath.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise FormatError(f"{jpath}: unreadable ({e})") from e
+        size = jpath.stat().st_size
+        if size > MAX_MANIFEST_BYTES:
+            raise FormatError(f"{jpath}: {size} bytes, too large for a {kind} manifest")
+        d = json.loads(jpath.read_bytes().decode("utf-8"))
+    except (OSError, ValueError, RecursionError) as e:  # JSONDecodeError, UnicodeDecodeError
+        raise FormatError(f"{jpath}: unreadable ({type(e).__name__}: {e})") from e
     if not isinstance(d, dict) or d.get("format") != fmt:
         got = d.get("format") if isinstance(d, dict) else None
-        raise FormatError(f"{jpath}: not a dynsurf {kind} (format={got!r})")
+        raise FormatError(f"{jpath}: not a dynsurf {kind} (format={got!r:.60})")
     v = d.get("version")
-    if v != version:
-        by = f" (written by {d['written_by']})" if "written_by" in d else ""
+    if v != version or isinstance(v, bool):
+        wb = d.get("written_by")
+        by = f" (written by {wb:.60})" if isinstance(wb, str) else ""
         hint = (
             "upgrade dynsurf to read it"
-            if isinstance(v, int) and v > version
+            if isinstance(v, int) and not isinstance(v, bool) and v > version
             else f"rebuild it with `{rebuild}`"
         )
         raise FormatError(
-            f"{jpath}: {kind} format version {v!r}{by} is not supported: this "
+            f"{jpath}: {kind} format version {v!r:.40}{by} is not supported: this "
             f"dynsurf {__version__} reads version {version}; {hint}"
         )
     for key in required:
         if key not in d:
             raise FormatError(f"{jpath}: malformed {filename} (no {key!r})")
+    if schema is not None:
+        check(d, schema, jpath)
     return d

@@ -24,11 +24,46 @@ import numpy as np
 
 from dynsurf.atomic import atomic_dir, atomic_write_json
 from dynsurf.codec.base import Codec
-from dynsurf.errors import FormatError, TopologyMismatchError
-from dynsurf.manifest import read_manifest
+from dynsurf.errors import DynsurfError, FormatError, InvalidValueError, TopologyMismatchError
+from dynsurf.manifest import (
+    FPS,
+    Anything,
+    DictOf,
+    Int,
+    ListOf,
+    Name,
+    Obj,
+    Str,
+    check_tree,
+    contained,
+    read_manifest,
+)
 
 MODEL_FORMAT = "dynsurf.model"
 MODEL_VERSION = 1
+
+#: every model.json field the code reads, checked on open (dynsurf.manifest): sequence names
+#: become latents.npz keys and, on export, file names
+SCHEMA = Obj(
+    required={
+        "codec": Obj(required={"name": Str(max_len=100)}, optional={"config": DictOf()}),
+        "latent_dim": Int(lo=1, hi=1 << 20),
+        "num_vertices": Int(lo=1),
+        "topology_hash": Str(max_len=200),
+        "fps": FPS,
+        "sequences": ListOf(Obj(required={"name": Name, "frames": Int(lo=1)}), lo=1,
+                            unique="name"),
+    },
+    optional={
+        "units": Str(max_len=100),
+        "up_axis": Str(choices=("x", "y", "z")),
+        "dataset": DictOf(),
+        "split": Obj(optional={"validation": DictOf(ListOf(Int()), key=Name),
+                               "holdout": ListOf(Name)}),
+        "training": DictOf(Anything),
+        "sizes": DictOf(Anything),
+    },
+)
 
 
 @dataclass
@@ -117,7 +152,7 @@ def save_model(
     names = [s["name"] for s in meta["sequences"]]
     missing = [n for n in names if n not in latents or n not in roots]
     if missing:
-        raise ValueError(f"latents/roots missing for sequences {missing}")
+        raise InvalidValueError(f"latents/roots missing for sequences {missing}")
     lat = {n: np.ascontiguousarray(latents[n], dtype=np.float32) for n in names}
     rts = {n: np.ascontiguousarray(roots[n], dtype=np.float32) for n in names}
     faces = np.ascontiguousarray(faces, dtype=np.int32)
@@ -150,37 +185,74 @@ def save_model(
 
 
 def read_model_json(path: str | Path) -> dict[str, Any]:
-    return read_manifest(
+    """model.json with every field checked (types, ranges, names, the split's frames)."""
+    m = read_manifest(
         path, "model.json", fmt=MODEL_FORMAT, version=MODEL_VERSION, kind="model",
-        rebuild="dynsurf train",
-        required=("codec", "topology_hash", "sequences", "latent_dim", "num_vertices", "fps"),
+        rebuild="dynsurf train", schema=SCHEMA,
     )
+    frames = {s["name"]: s["frames"] for s in m["sequences"]}
+    split = m.get("split", {})
+    for seq, idx in split.get("validation", {}).items():
+        if seq not in frames or any(i >= frames[seq] for i in idx):
+            raise FormatError(f"{Path(path) / 'model.json'}: malformed model.json: "
+                              f"split.validation[{seq!r}] names frames the model does not have")
+    for seq in split.get("holdout", []):
+        if seq not in frames:
+            raise FormatError(f"{Path(path) / 'model.json'}: malformed model.json: "
+                              f"split.holdout names {seq!r}, not a sequence of the model")
+    return m
 
 
-def _load_npz(path: Path, names: list[str], shape_tail: tuple[int, ...], frames: dict[str, int]):
+#: what a codec's `load` may raise on corrupt files it did not anticipate; turned into one
+#: FormatError naming the directory (codec files are as untrusted as the manifest)
+_CODEC_FILE_ERRORS = (OSError, ValueError, TypeError, KeyError, IndexError, AttributeError,
+                      RuntimeError, EOFError, zipfile.BadZipFile)
+
+
+def load_codec_dir(name: str, directory: Path) -> Codec:
+    """The codec `name` loaded from `directory` (inside an artifact): no symbolic link in it,
+    any failure a FormatError."""
+    from dynsurf.codec.registry import get_codec_class
+
+    cls = get_codec_class(name)
+    if not directory.is_dir():
+        raise FormatError(f"{directory}: missing (the codec's files)")
+    check_tree(directory)
+    try:
+        return cls.load(directory)
+    except DynsurfError:
+        raise
+    except _CODEC_FILE_ERRORS as e:
+        raise FormatError(f"{directory}: codec files unreadable ({type(e).__name__}: {e})"
+                          ) from e
+
+
+def _load_npz(path: Path, names: list[str], shape_tail: tuple[int, ...], frames: dict[str, int]
+              ) -> dict[str, np.ndarray]:
+    if path.is_symlink():
+        raise FormatError(f"{path}: a symbolic link inside the artifact (refused)")
     try:
         with np.load(path, allow_pickle=False) as z:
             out = {n: np.asarray(z[n], dtype=np.float32) for n in names}
     except KeyError as e:
         raise FormatError(f"{path}: missing sequence {e}") from e
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise FormatError(f"{path}: unreadable ({e})") from e
     for n, a in out.items():
         if a.shape != (frames[n], *shape_tail):
             raise FormatError(
                 f"{path}: sequence {n!r} has shape {a.shape}, expected {(frames[n], *shape_tail)}"
             )
+        if not np.isfinite(a).all():
+            raise FormatError(f"{path}: sequence {n!r} holds NaN or infinite values")
     return out
 
 
 def load_model(path: str | Path) -> Model:
     """Open a model directory (codec, latents, roots, faces), validating it."""
-    from dynsurf.codec.registry import get_codec_class
-
     path = Path(path)
     meta = read_model_json(path)
-    codec_cls = get_codec_class(meta["codec"]["name"])
-    codec = codec_cls.load(path / "codec")
+    codec = load_codec_dir(meta["codec"]["name"], contained(path, "codec"))
     names = [s["name"] for s in meta["sequences"]]
     frames = {s["name"]: int(s["frames"]) for s in meta["sequences"]}
     d = int(meta["latent_dim"])
@@ -189,13 +261,18 @@ def load_model(path: str | Path) -> Model:
             f"{path}: codec files (latent {codec.latent_dim}, {codec.num_vertices} vertices) "
             f"disagree with model.json (latent {d}, {meta['num_vertices']} vertices)"
         )
-    latents = _load_npz(path / "latents.npz", names, (d,), frames)
-    roots = _load_npz(path / "roots.npz", names, (3,), frames)
-    fpath = path / "faces.npy"
+    latents = _load_npz(contained(path, "latents.npz"), names, (d,), frames)
+    roots = _load_npz(contained(path, "roots.npz"), names, (3,), frames)
+    fpath = contained(path, "faces.npy")
     try:
-        faces = np.load(fpath).astype(np.int32)
-    except (OSError, ValueError) as e:
+        faces = np.load(fpath, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as e:
         raise FormatError(f"{fpath}: unreadable ({e})") from e
+    n_v = int(meta["num_vertices"])
+    if (faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu"
+            or faces.size and (int(faces.min()) < 0 or int(faces.max()) >= n_v)):
+        raise FormatError(f"{fpath}: not (F, 3) vertex indices below {n_v}")
+    faces = faces.astype(np.int32)
     return Model(path, meta, codec, latents, roots, faces)
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -29,13 +28,57 @@ from typing import Any
 import numpy as np
 
 from dynsurf.atomic import DIR_MODE, atomic_dir, atomic_write_json
-from dynsurf.errors import FormatError, InputError, TopologyMismatchError
-from dynsurf.manifest import read_manifest
+from dynsurf.errors import (
+    FormatError,
+    InputError,
+    InvalidValueError,
+    OutputExistsError,
+    TopologyMismatchError,
+    UnknownNameError,
+)
+from dynsurf.manifest import (
+    FPS,
+    NAME_RE,
+    Anything,
+    Bool,
+    DictOf,
+    Int,
+    ListOf,
+    Name,
+    Obj,
+    Str,
+    contained,
+    read_manifest,
+    valid_name,
+)
 
 FORMAT_NAME = "dynsurf.dataset"
 FORMAT_VERSION = 1
 UP_AXES = ("x", "y", "z")
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+_NAME_RE = NAME_RE
+
+#: every dataset.json field, checked on open (dynsurf.manifest): names become folder names
+SCHEMA = Obj(
+    required={
+        "name": Str(max_len=1000),
+        "fps": FPS,
+        "num_vertices": Int(lo=1),
+        "num_faces": Int(lo=1),
+        "topology_hash": Str(max_len=200),
+        "sequences": ListOf(Obj(
+            required={"name": Name, "frames": Int(lo=2)},
+            optional={"source": Str(), "centred": Bool, "root": Str(max_len=200),
+                      "extra": DictOf()},
+            closed=True,
+        ), unique="name"),
+    },
+    optional={
+        "units": Str(max_len=100),
+        "up_axis": Str(choices=("x", "y", "z")),
+        "warnings": ListOf(Str()),
+        "extra": DictOf(Anything),
+    },
+)
 
 
 def topology_hash(faces: np.ndarray, num_vertices: int) -> str:
@@ -48,7 +91,7 @@ def topology_hash(faces: np.ndarray, num_vertices: int) -> str:
 
 
 def check_sequence_name(name: str) -> str:
-    if not _NAME_RE.match(name):
+    if not valid_name(name):
         raise InputError(
             f"invalid sequence name {name!r}: use letters, digits, '_', '-', '.' "
             "(starting with a letter or digit)"
@@ -152,16 +195,18 @@ class Dataset:
         jpath = path / "dataset.json"
         d = read_manifest(
             path, "dataset.json", fmt=FORMAT_NAME, version=FORMAT_VERSION, kind="dataset",
-            rebuild="dynsurf import",
+            rebuild="dynsurf import", schema=SCHEMA,
         )
         meta = DatasetMeta.from_json(d, jpath)
-        fpath = path / "faces.npy"
+        fpath = contained(path, "faces.npy")
         try:
-            faces = np.load(fpath)
-        except (OSError, ValueError) as e:
+            faces = np.load(fpath, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as e:
             raise FormatError(f"{fpath}: unreadable ({e})") from e
-        if faces.shape != (meta.num_faces, 3):
+        if faces.shape != (meta.num_faces, 3) or faces.dtype.kind not in "iu":
             raise FormatError(f"{fpath}: shape {faces.shape} != ({meta.num_faces}, 3)")
+        if faces.size and (int(faces.min()) < 0 or int(faces.max()) >= meta.num_vertices):
+            raise FormatError(f"{fpath}: vertex indices outside 0..{meta.num_vertices - 1}")
         if topology_hash(faces, meta.num_vertices) != meta.topology_hash:
             raise FormatError(f"{fpath}: faces do not match the topology hash in dataset.json")
         return cls(path, meta, faces)
@@ -200,18 +245,18 @@ class Dataset:
         for s in self.meta.sequences:
             if s.name == name:
                 return s
-        raise KeyError(
-            f"dataset {self.path} has no sequence {name!r} "
-            f"(it has: {', '.join(self.sequence_names)})"
+        raise UnknownNameError(
+            f"no sequence {name!r} (it has: {', '.join(self.sequence_names)})", path=self.path
         )
 
     def sequence(self, name: str, *, mmap: bool = True) -> Sequence:
         meta = self.sequence_meta(name)
         d = self._seq_dir(name)
         try:
-            v = np.load(d / "vertices.npy", mmap_mode="r" if mmap else None)
-            r = np.load(d / "root.npy")
-        except (OSError, ValueError) as e:
+            v = np.load(contained(self.path, f"sequences/{name}/vertices.npy"),
+                        mmap_mode="r" if mmap else None, allow_pickle=False)
+            r = np.load(contained(self.path, f"sequences/{name}/root.npy"), allow_pickle=False)
+        except (OSError, ValueError, EOFError) as e:
             raise FormatError(f"{d}: sequence {name!r} unreadable ({e})") from e
         if v.shape != (meta.frames, self.num_vertices, 3) or r.shape != (meta.frames, 3):
             raise FormatError(
@@ -254,9 +299,9 @@ class Dataset:
         """Create a new dataset atomically: it appears at `path` only if the block succeeds."""
         path = Path(path)
         if path.exists() and not overwrite:
-            raise FileExistsError(f"{path} already exists (use --overwrite or --append)")
-        if fps <= 0:
-            raise InputError(f"fps must be positive, got {fps}")
+            raise OutputExistsError("already exists", path=path)
+        if not (isinstance(fps, int | float) and np.isfinite(fps) and 0 < fps <= 10_000):
+            raise InvalidValueError(f"fps must be a positive finite number, got {fps}")
         if up_axis not in UP_AXES:
             raise InputError(f"up axis must be one of {UP_AXES}, got {up_axis!r}")
         faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int32))
