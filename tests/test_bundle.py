@@ -98,5 +98,5 @@ def test_graph_from_another_model_is_refused(sample_model_and_graph, low_res_sam
 
 def test_existing_output_needs_overwrite(sample_model_and_graph, sample_character):
     model, graph = sample_model_and_graph
-    with pytest.raises(InputError, match="overwrite"):
+    with pytest.raises(InputError, match="already exists"):
         build_bundle(model, graph, Path(sample_character))

@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
+import re
 import shutil
+import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from dynsurf.errors import OutputError, OutputExistsError, UnsafeOverwriteError
 
 
 def _umask() -> int:
@@ -36,8 +42,11 @@ def _fsync_dir(path: Path) -> None:
 def atomic_file(path: str | Path, mode: str = "wb") -> Iterator[Any]:
     """Open a temporary sibling of `path` for writing; on success it replaces `path`."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with output_errors(path):
+        if path.is_dir() and not path.is_symlink():
+            raise UnsafeOverwriteError("is a directory, not a file: refused", path=path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.chmod(tmp, FILE_MODE)
     try:
         with os.fdopen(fd, mode) as fh:
@@ -64,27 +73,228 @@ def atomic_write_json(path: str | Path, obj: Any) -> None:
 
 
 @contextlib.contextmanager
-def atomic_dir(path: str | Path, *, overwrite: bool = False) -> Iterator[Path]:
+def atomic_dir(path: str | Path, *, overwrite: bool = False,
+               kind: Replaceable | None = None) -> Iterator[Path]:
     """Build a directory under a temporary name; rename it into place only on success.
 
     With `overwrite`, an existing directory at `path` is replaced (the old one is removed only
-    after the new one is complete)."""
+    after the new one is complete) if it is an output of the same `kind` (see `Replaceable`;
+    without a kind only an empty directory) — anything else is refused, nothing deleted."""
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} already exists")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    prepare_output(path, overwrite=overwrite, kind=kind)
+    with output_errors(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     os.chmod(tmp, DIR_MODE)
     try:
-        yield tmp
-        if path.exists():
-            old = path.with_name(f".{path.name}.old-{os.getpid()}")
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
+        with output_errors(path, inside=tmp):
+            yield tmp
+        if os.path.lexists(path):
+            check_replaceable(path, kind)  # again: it may have appeared while we worked
+        swap_into_place(tmp, path)
         _fsync_dir(path.parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+# ---------------------------------------------------------------------- safe replacement
+@dataclass(frozen=True)
+class Replaceable:
+    """What an existing output may be for `overwrite` to replace it: `what` names the kind in
+    messages; `owns(path)` says whether the existing `path` is one (an artifact directory
+    whose manifest says so, a folder holding only files we write, or a regular file)."""
+
+    what: str
+    owns: Callable[[Path], bool]
+    directory: bool = True
+
+
+def artifact_kind(what: str, manifest: str, fmt: str) -> Replaceable:
+    """A dynsurf artifact directory: replaceable when `manifest` in it has `"format": fmt`."""
+
+    def owns(path: Path) -> bool:
+        m = path / manifest
+        try:
+            if m.is_symlink() or not m.is_file() or m.stat().st_size > (64 << 20):
+                return False
+            d = json.loads(m.read_bytes().decode("utf-8"))
+        except (OSError, ValueError, RecursionError):
+            return False
+        return isinstance(d, dict) and d.get("format") == fmt
+
+    return Replaceable(what, owns)
+
+
+def folder_kind(what: str, files: str, subfolders: str | None = None) -> Replaceable:
+    """A plain output folder: replaceable when every entry is a regular file whose name
+    matches `files` (a regex), or a folder matching `subfolders` that holds only such files."""
+    file_re = re.compile(files)
+    sub_re = re.compile(subfolders) if subfolders else None
+
+    def only_ours(path: Path, depth: int) -> bool:
+        try:
+            entries = list(os.scandir(path))
+        except OSError:
+            return False
+        for e in entries:
+            if e.is_symlink():
+                return False
+            if e.is_file():
+                if not file_re.fullmatch(e.name):
+                    return False
+            elif e.is_dir():
+                if depth or sub_re is None or not sub_re.fullmatch(e.name):
+                    return False
+                if not only_ours(Path(e.path), depth + 1):
+                    return False
+            else:
+                return False
+        return True
+
+    return Replaceable(what, lambda p: only_ours(p, 0))
+
+
+def file_kind(what: str = "file") -> Replaceable:
+    """A single output file: replaceable when the existing path is a regular file."""
+    return Replaceable(what, lambda p: p.is_file() and not p.is_symlink(), directory=False)
+
+
+def _describe_existing(path: Path) -> str:
+    if path.is_symlink():
+        return "a symbolic link"
+    if path.is_dir():
+        for manifest in ("dataset.json", "model.json", "graph.json", "character.json"):
+            if (path / manifest).is_file():
+                return f"a directory with {manifest} of another kind"
+        return "a directory holding other files"
+    if path.is_file():
+        return "a regular file"
+    return "not a regular file or directory"
+
+
+def check_replaceable(path: str | Path, kind: Replaceable | None) -> None:
+    """Refuse (UnsafeOverwriteError, naming `path` and what it is) to replace an existing
+    `path` that is not an output of `kind`; an empty directory may always be replaced by a
+    directory output. Nothing is deleted here."""
+    path = Path(path)
+    if not os.path.lexists(path):
+        return
+    is_dir = path.is_dir() and not path.is_symlink()
+    if (kind is None or kind.directory) and is_dir:
+        with contextlib.suppress(OSError):
+            if not any(os.scandir(path)):
+                return
+    if kind is not None and not path.is_symlink() and kind.owns(path):
+        return
+    what = kind.what if kind is not None else "empty directory"
+    article = "an" if what[:1] in "aeiou" else "a"
+    raise UnsafeOverwriteError(
+        f"refusing to replace it: it is {_describe_existing(path)}, not {article} {what}"
+        + (" or an empty directory" if kind is None or kind.directory else "")
+        + "; nothing was deleted (remove it yourself or choose another output)", path=path)
+
+
+def prepare_output(path: str | Path, *, overwrite: bool,
+                   kind: Replaceable | None = None) -> None:
+    """The one check before writing an output: an existing `path` is an OutputExistsError
+    unless `overwrite`, and with `overwrite` it must be replaceable (`check_replaceable`)."""
+    path = Path(path)
+    check_parent(path)
+    if not os.path.lexists(path):
+        return
+    if not overwrite:
+        raise OutputExistsError("already exists", path=path)
+    check_replaceable(path, kind)
+
+
+def check_parent(path: str | Path) -> None:
+    """Fail early (OutputError naming `path`) when `path` cannot be created: an existing
+    ancestor is a regular file, or the nearest existing one is not a writable directory."""
+    path = Path(path)
+    for parent in path.absolute().parents:
+        if os.path.lexists(parent):
+            if not parent.is_dir():
+                raise OutputError("cannot be written: a parent of it is a regular file, not a "
+                                  f"directory ({parent})", path=path)
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise OutputError(f"cannot be written: permission denied ({parent})", path=path)
+            return
+
+
+def _force_remove(path: Path) -> None:
+    """Remove a file or a whole tree, making read-only directories writable on the way."""
+
+    def retry(func: Callable[..., Any], p: str, _exc: object) -> None:
+        parent = os.path.dirname(p)
+        with contextlib.suppress(OSError):
+            os.chmod(parent, os.stat(parent).st_mode | stat.S_IRWXU)
+        if os.path.isdir(p) and not os.path.islink(p):
+            with contextlib.suppress(OSError):
+                os.chmod(p, os.stat(p).st_mode | stat.S_IRWXU)
+        func(p)
+
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, onerror=retry)  # onexc is 3.12+
+    else:
+        path.unlink()
+
+
+def swap_into_place(tmp: Path, path: Path) -> None:
+    """Rename the finished `tmp` to `path`. An existing `path` is first moved aside and removed
+    only once `tmp` is in place; if that rename fails it is put back. No `.NAME.old-PID` stays
+    behind: if the old one cannot be removed the error names it."""
+    if not os.path.lexists(path):
+        with output_errors(path):
+            os.replace(tmp, path)
+        return
+    old = path.with_name(f".{path.name}.old-{os.getpid()}")
+    with output_errors(path):
+        os.replace(path, old)
+    try:
+        with output_errors(path):
+            os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.replace(old, path)  # the previous version back where it was
+        raise
+    try:
+        _force_remove(old)
+    except OSError as e:
+        raise OutputError(f"written, but the version it replaced could not be removed from "
+                          f"{old} ({e.strerror or e})", path=path) from e
+
+
+_WHY = {
+    errno.ENOTDIR: "a parent of it is a regular file, not a directory",
+    errno.EEXIST: "a parent of it is a regular file, not a directory",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "permission denied",
+    errno.EROFS: "read-only file system",
+    errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EISDIR: "it is a directory",
+    errno.ENAMETOOLONG: "file name too long",
+}
+_OUTPUT_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
+
+
+@contextlib.contextmanager
+def output_errors(path: str | Path, *, inside: Path | None = None) -> Iterator[None]:
+    """Turn an OSError about the output `path` into one OutputError naming it (why it cannot
+    be written: parent is a file, permission, read-only, no space). With `inside`, only errors
+    on files under `inside` (our temporary build directory) or a full / read-only disk count;
+    other OSErrors (reading an input) pass through."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except OSError as e:
+        if inside is not None:
+            fn = str(e.filename or "")
+            if not (fn.startswith(str(inside)) or e.errno in _OUTPUT_ERRNOS):
+                raise
+        why = _WHY.get(e.errno or 0, e.strerror or str(e))
+        if e.errno == errno.EEXIST and Path(path).exists() and not Path(path).parent.is_file():
+            why = "already exists"
+        raise OutputError(f"cannot be written: {why}", path=path) from e

@@ -19,7 +19,7 @@ hash, so a truncated or tampered bundle is refused with the file named."""
 from __future__ import annotations
 
 import hashlib
-import json
+import re
 import shutil
 import zipfile
 from dataclasses import dataclass
@@ -29,13 +29,59 @@ from typing import Any
 import numpy as np
 
 from dynsurf import __version__
-from dynsurf.atomic import atomic_dir, atomic_write_json
+from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
 from dynsurf.errors import FormatError, InputError, TopologyMismatchError
+from dynsurf.manifest import (
+    FPS,
+    Anything,
+    DictOf,
+    Int,
+    ListOf,
+    Name,
+    Nullable,
+    Obj,
+    RelPath,
+    Str,
+    check_offsets,
+    check_tree,
+    contained,
+)
 from dynsurf.manifest import read_manifest as _read_manifest
 
 CHARACTER_FORMAT = "dynsurf.character"
 CHARACTER_VERSION = 1
 MANIFEST = "character.json"
+#: what `overwrite` may replace: only another character (or an empty directory)
+KIND = artifact_kind("dynsurf character", MANIFEST, CHARACTER_FORMAT)
+
+#: payload files every bundle has (besides the codec's files under codec/)
+REQUIRED_FILES = ("latents.npz", "roots.npz", "faces.npy", "graph/graph.json", "graph/graph.npz")
+
+_SHA256 = Str(pattern=re.compile(r"^[0-9a-f]{64}$"))
+#: every character.json field the code reads, checked on open (dynsurf.manifest)
+SCHEMA = Obj(
+    required={
+        "motions": ListOf(Obj(required={"name": Name, "frames": Int(lo=1), "offset": Int()}),
+                          lo=1, unique="name"),
+        "fps": FPS,
+        "up_axis": Str(choices=("x", "y", "z")),
+        "codec": Obj(required={"name": Str(max_len=100)}, optional={"config": DictOf()}),
+        "files": DictOf(Obj(required={"sha256": _SHA256, "bytes": Int(hi=2**62)},
+                            optional={"role": Str(max_len=100)}), key=RelPath),
+        "num_vertices": Int(lo=1),
+        "latent_dim": Int(lo=1, hi=1 << 20),
+        "topology_hash": Str(max_len=200),
+    },
+    optional={
+        "written_by": Str(max_len=200),
+        "name": Str(max_len=1000),
+        "units": Str(max_len=100),
+        "num_faces": Int(),
+        "graph": DictOf(Anything),
+        "source": DictOf(Anything),
+        "sizes": DictOf(Nullable(Int(hi=2**62))),
+    },
+)
 
 #: which size bucket each payload belongs to (for `dynsurf info`)
 _ROLES = {"codec": "decoder", "latents.npz": "latents", "roots.npz": "roots",
@@ -117,10 +163,9 @@ class Character:
 
 # ---------------------------------------------------------------------------- writing
 def _graph_identity(graph_path: Path) -> dict[str, Any]:
-    try:
-        return json.loads((graph_path / "graph.json").read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise FormatError(f"{graph_path / 'graph.json'}: unreadable ({e})") from e
+    from dynsurf.graph.store import read_manifest as read_graph_json
+
+    return read_graph_json(graph_path)
 
 
 def check_graph_matches(model: Any, graph: Any, graph_path: Path) -> None:
@@ -180,15 +225,14 @@ def build_bundle(
     from dynsurf.graph.motion_graph import MotionGraph
 
     model_path, graph_path, out = Path(model_path), Path(graph_path), Path(out)
-    if out.exists() and not overwrite:
-        raise InputError(f"{out} already exists (use --overwrite)", path=out)
+    prepare_output(out, overwrite=overwrite, kind=KIND)
     model = load_model(model_path)
     graph = MotionGraph.load(graph_path)
     check_graph_matches(model, graph, graph_path)
     names = list(model.sequence_names)
     offsets = model.frame_offsets()
     codec_cls = get_codec_class(model.codec_name)
-    with atomic_dir(out, overwrite=overwrite) as tmp:
+    with atomic_dir(out, overwrite=overwrite, kind=KIND) as tmp:
         (tmp / "codec").mkdir()
         _write_decoder(model.codec, model_path / "codec", tmp / "codec")
         np.savez(tmp / "latents.npz", **{n: model.latents[n].astype(np.float32) for n in names})
@@ -259,19 +303,35 @@ def build_bundle(
 
 # ---------------------------------------------------------------------------- reading
 def read_manifest(path: str | Path) -> dict[str, Any]:
-    """character.json, with format and version checked (nothing else loaded)."""
-    return _read_manifest(
+    """character.json, with format, version and every field checked (nothing else loaded)."""
+    path = Path(path)
+    m = _read_manifest(
         path, MANIFEST, fmt=CHARACTER_FORMAT, version=CHARACTER_VERSION, kind="character",
-        rebuild="dynsurf bundle",
-        required=("motions", "fps", "up_axis", "codec", "files", "num_vertices", "latent_dim",
-                  "topology_hash"),
+        rebuild="dynsurf bundle", schema=SCHEMA,
     )
+    check_offsets(m["motions"], "motions", path / MANIFEST)
+    return m
 
 
-def verify_files(path: Path, manifest: dict[str, Any]) -> None:
-    """Every payload file present with the recorded size and SHA-256."""
-    for rel, info in manifest["files"].items():
-        p = path / rel
+def verify_files(path: Path, manifest: dict[str, Any], *, hashes: bool = True) -> None:
+    """The bundle holds exactly the payload its manifest lists, each file inside the bundle
+    (no `..`, absolute path or symbolic link), with the recorded size and (with `hashes`)
+    SHA-256. A file present but not listed, or one the loader needs but the manifest does not
+    list, is refused: nothing is loaded unverified."""
+    files: dict[str, dict[str, Any]] = manifest["files"]
+    present = set(check_tree(path)) - {MANIFEST}
+    unlisted = sorted(present - set(files))
+    if unlisted:
+        raise FormatError(f"{path / unlisted[0]}: not listed in {MANIFEST} (refused: an "
+                          "unlisted file would be loaded unverified)")
+    needed = [r for r in REQUIRED_FILES if r not in files]
+    if not any(r.startswith("codec/") for r in files):
+        needed.append("codec/")
+    if needed:
+        raise FormatError(f"{path / MANIFEST}: does not list {needed[0]!r}, a file every "
+                          "character needs")
+    for rel, info in files.items():
+        p = contained(path, rel)
         if not p.is_file():
             raise FormatError(f"{p}: missing from the character bundle")
         if p.stat().st_size != info["bytes"]:
@@ -279,49 +339,54 @@ def verify_files(path: Path, manifest: dict[str, Any]) -> None:
                 f"{p}: {p.stat().st_size} bytes, the bundle recorded {info['bytes']} "
                 "(truncated or modified)"
             )
-        if _sha256(p) != info["sha256"]:
+        if hashes and _sha256(p) != info["sha256"]:
             raise FormatError(f"{p}: SHA-256 does not match the bundle manifest (file corrupt "
                               "or modified)")
 
 
-def _load_npz(path: Path, names: list[str], shapes: dict[str, tuple[int, ...]]):
+def _load_npz(path: Path, names: list[str], shapes: dict[str, tuple[int, ...]]
+              ) -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as z:
             out = {n: np.asarray(z[n], np.float32) for n in names}
     except KeyError as e:
         raise FormatError(f"{path}: missing motion {e}") from e
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise FormatError(f"{path}: unreadable ({e})") from e
     for n, a in out.items():
         if a.shape != shapes[n]:
             raise FormatError(f"{path}: motion {n!r} has shape {a.shape}, expected {shapes[n]}")
+        if not np.isfinite(a).all():
+            raise FormatError(f"{path}: motion {n!r} holds NaN or infinite values")
     return out
 
 
 def load_character(path: str | Path, *, verify: bool = True) -> Character:
-    """Open a bundle: version check, integrity check (hashes), then codec, arrays and graph."""
-    from dynsurf.codec.registry import get_codec_class
+    """Open a bundle: version and manifest check, containment and integrity check (sizes,
+    and with `verify` the SHA-256 hashes), then codec, arrays and graph."""
+    from dynsurf.codec.store import load_codec_dir
     from dynsurf.graph.motion_graph import MotionGraph
 
     path = Path(path)
     m = read_manifest(path)
-    if verify:
-        verify_files(path, m)
+    verify_files(path, m, hashes=verify)
     names = [x["name"] for x in m["motions"]]
     frames = {x["name"]: int(x["frames"]) for x in m["motions"]}
     d, n_v = int(m["latent_dim"]), int(m["num_vertices"])
-    codec = get_codec_class(m["codec"]["name"]).load(path / "codec")
+    codec = load_codec_dir(m["codec"]["name"], contained(path, "codec"))
     if codec.latent_dim != d or codec.num_vertices != n_v:
         raise FormatError(f"{path / 'codec'}: decoder (latent {codec.latent_dim}, "
                           f"{codec.num_vertices} vertices) disagrees with {MANIFEST}")
     latents = _load_npz(path / "latents.npz", names, {n: (frames[n], d) for n in names})
     roots = _load_npz(path / "roots.npz", names, {n: (frames[n], 3) for n in names})
     try:
-        faces = np.load(path / "faces.npy").astype(np.int32)
-    except (OSError, ValueError) as e:
+        faces = np.load(path / "faces.npy", allow_pickle=False)
+    except (OSError, ValueError, EOFError) as e:
         raise FormatError(f"{path / 'faces.npy'}: unreadable ({e})") from e
-    if faces.ndim != 2 or faces.shape[1] != 3 or faces.size and faces.max() >= n_v:
+    if (faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu"
+            or faces.size and (int(faces.min()) < 0 or int(faces.max()) >= n_v)):
         raise FormatError(f"{path / 'faces.npy'}: not (F, 3) indices below {n_v}")
+    faces = faces.astype(np.int32)
     graph = MotionGraph.load(path / "graph")
     if list(graph.motions) != names or int(graph.num_nodes) != sum(frames.values()):
         raise FormatError(f"{path / 'graph'}: graph motions/nodes disagree with {MANIFEST}")
@@ -329,9 +394,12 @@ def load_character(path: str | Path, *, verify: bool = True) -> Character:
 
 
 def describe(path: str | Path) -> dict[str, Any]:
-    """`dynsurf info CHARACTER`: motions and the size broken down (no codec import)."""
+    """`dynsurf info CHARACTER`: motions and the size broken down (no codec import). The
+    payload is verified too (containment, sizes, SHA-256 of every file; a bundle is a few MB),
+    so `info` on a corrupt or tampered character fails like loading it would."""
     path = Path(path)
     m = read_manifest(path)
+    verify_files(path, m)
     s = m.get("sizes", {})
     return {
         "kind": "character",
@@ -362,4 +430,5 @@ def describe(path: str | Path) -> dict[str, Any]:
             "encoder_bytes_not_shipped": s.get("encoder_bytes_not_shipped"),
         },
         "size_on_disk_bytes": _dir_bytes(path),
+        "verified": "every payload file's size and SHA-256",
     }

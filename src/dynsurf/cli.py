@@ -12,7 +12,7 @@ import sys
 import typer
 
 from dynsurf import __version__
-from dynsurf.errors import DynsurfError
+from dynsurf.errors import DynsurfError, OutputExistsError
 
 # Verbs in the order of the pipeline; modules found in dynsurf.commands but not listed here
 # are appended alphabetically.
@@ -64,8 +64,15 @@ def main() -> None:
     Ctrl-C as "interrupted" (exit 130; typer turns KeyboardInterrupt into that exit)."""
     try:
         app()
+    except OutputExistsError as e:
+        typer.secho(f"error: {e} (--overwrite replaces it)", fg=typer.colors.RED, err=True)
+        sys.exit(2)
     except DynsurfError as e:
         typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        sys.exit(2)
+    except OSError as e:  # last resort: an OS error no library call turned into a DynsurfError
+        where = f"{e.filename}: " if e.filename else ""
+        typer.secho(f"error: {where}{e.strerror or e}", fg=typer.colors.RED, err=True)
         sys.exit(2)
     except SystemExit as e:
         if e.code == 130:

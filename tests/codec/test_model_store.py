@@ -73,7 +73,7 @@ def test_model_round_trip(dataset, model_path):
 
 
 def test_existing_output_needs_overwrite(dataset, model_path):
-    with pytest.raises(InputError, match="overwrite"):
+    with pytest.raises(InputError, match="already exists"):
         train_model(dataset, model_path, codec_name="pca", config=FitConfig(latent_dim=2))
 
 

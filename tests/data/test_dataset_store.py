@@ -103,7 +103,7 @@ def test_export_several_sequences_and_refusals(tmp_path: Path) -> None:
     paths = export_dataset(tmp_path / "ds", tmp_path / "all", "pc2")
     assert sorted(p.name for p in paths) == ["a.obj", "a.pc2", "b.obj", "b.pc2"]
     assert all(p.is_file() for p in paths)
-    with pytest.raises(InputError, match="already exists: use --overwrite"):
+    with pytest.raises(InputError, match="already exists"):
         export_dataset(tmp_path / "ds", tmp_path / "all", "pc2")
     with pytest.raises(InputError, match="has no sequence 'c'"):
         export_dataset(tmp_path / "ds", tmp_path / "x", "npz", sequences=["c"])

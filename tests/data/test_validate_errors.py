@@ -154,7 +154,7 @@ def test_existing_dataset_needs_overwrite_or_append(tmp_path: Path) -> None:
     out = tmp_path / "DATASET"
     import_sequences([a], out)
     before = snapshot(out)
-    with pytest.raises(InputError, match="already exists: use --overwrite"):
+    with pytest.raises(InputError, match="already exists"):
         import_sequences([a], out)
     assert snapshot(out) == before
     with pytest.raises(InputError, match="no dataset at .*nope to append to"):

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir, atomic_file
+from dynsurf.atomic import atomic_dir, atomic_file, folder_kind
 from dynsurf.codec.store import Model
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import InputError
@@ -156,6 +156,11 @@ def sweep_table(sweep_json: Path) -> str:
     return "\n".join(out)
 
 
+#: what a report may replace: a folder holding only a report's files (or an empty one)
+REPORT_KIND = folder_kind("evaluation report folder",
+                          r"report\.md|heatmap\.png|interpolation\.png|results\.json")
+
+
 def write_report(model: Model, dataset: Dataset, results: dict[str, Any], out: str | Path,
                  *, sweep_json: Path | None = None, overwrite: bool = True) -> Path:
     """Write DIR/report.md, DIR/heatmap.png, DIR/interpolation.png (DIR replaced atomically)."""
@@ -166,7 +171,7 @@ def write_report(model: Model, dataset: Dataset, results: dict[str, Any], out: s
 
     scale, unit = error_scale(dataset.meta.units)
     out = Path(out)
-    with atomic_dir(out, overwrite=overwrite) as tmp:
+    with atomic_dir(out, overwrite=overwrite, kind=REPORT_KIND) as tmp:
         picks = heatmap_figure(model, dataset, tmp / "heatmap.png", scale, unit)
         interp = interpolation_figure(model, dataset, tmp / "interpolation.png")
         z = results["sizes"]

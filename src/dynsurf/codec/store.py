@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir, atomic_write_json
+from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json
 from dynsurf.codec.base import Codec
 from dynsurf.errors import DynsurfError, FormatError, InvalidValueError, TopologyMismatchError
 from dynsurf.manifest import (
@@ -41,6 +41,8 @@ from dynsurf.manifest import (
 
 MODEL_FORMAT = "dynsurf.model"
 MODEL_VERSION = 1
+#: what `overwrite` may replace: only another model (or an empty directory)
+KIND = artifact_kind("dynsurf model", "model.json", MODEL_FORMAT)
 
 #: every model.json field the code reads, checked on open (dynsurf.manifest): sequence names
 #: become latents.npz keys and, on export, file names
@@ -171,7 +173,7 @@ def save_model(
         **meta,
         "sizes": sizes,
     }
-    with atomic_dir(path, overwrite=overwrite) as tmp:
+    with atomic_dir(path, overwrite=overwrite, kind=KIND) as tmp:
         (tmp / "codec").mkdir()
         codec.save(tmp / "codec")
         np.savez(tmp / "latents.npz", **lat)

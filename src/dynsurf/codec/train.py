@@ -15,8 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.atomic import prepare_output
 from dynsurf.codec.base import Codec, FitConfig, ProgressFn
 from dynsurf.codec.registry import get_codec_class
+from dynsurf.codec.store import KIND as MODEL_KIND
 from dynsurf.codec.store import save_model
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import InputError
@@ -118,8 +120,7 @@ def train_model(
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
     out = Path(out)
     overwrite = overwrite or config.resume  # resuming continues the run that wrote `out`
-    if out.exists() and not overwrite:
-        raise InputError(f"{out} already exists (use --overwrite)", path=out)
+    prepare_output(out, overwrite=overwrite, kind=MODEL_KIND)  # before any training
     codec_cls = get_codec_class(codec_name)
     split = make_split(ds, val_fraction, holdout, config.seed)
     train, val = gather_frames(ds, split)

@@ -75,6 +75,11 @@ def register(app: typer.Typer) -> None:
         from dynsurf.codec.store import load_model
         from dynsurf.data.dataset import Dataset
 
+        if report is not None:
+            from dynsurf.atomic import prepare_output
+            from dynsurf.codec.report import REPORT_KIND
+
+            prepare_output(report, overwrite=True, kind=REPORT_KIND)  # before evaluating
         m = load_model(model)
         ds = Dataset.open(dataset)
         with Progress(transient=True) as bar:

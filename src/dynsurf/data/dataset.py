@@ -27,12 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import DIR_MODE, atomic_dir, atomic_write_json
+from dynsurf.atomic import DIR_MODE, artifact_kind, atomic_dir, atomic_write_json, prepare_output
 from dynsurf.errors import (
     FormatError,
     InputError,
     InvalidValueError,
-    OutputExistsError,
     TopologyMismatchError,
     UnknownNameError,
 )
@@ -56,6 +55,8 @@ FORMAT_NAME = "dynsurf.dataset"
 FORMAT_VERSION = 1
 UP_AXES = ("x", "y", "z")
 _NAME_RE = NAME_RE
+#: what `overwrite` may replace: only another dataset (or an empty directory)
+KIND = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME)
 
 #: every dataset.json field, checked on open (dynsurf.manifest): names become folder names
 SCHEMA = Obj(
@@ -298,8 +299,7 @@ class Dataset:
     ) -> Iterator[Dataset]:
         """Create a new dataset atomically: it appears at `path` only if the block succeeds."""
         path = Path(path)
-        if path.exists() and not overwrite:
-            raise OutputExistsError("already exists", path=path)
+        prepare_output(path, overwrite=overwrite, kind=KIND)
         if not (isinstance(fps, int | float) and np.isfinite(fps) and 0 < fps <= 10_000):
             raise InvalidValueError(f"fps must be a positive finite number, got {fps}")
         if up_axis not in UP_AXES:
@@ -317,7 +317,7 @@ class Dataset:
             up_axis=up_axis,
             extra=dict(extra or {}),
         )
-        with atomic_dir(path, overwrite=overwrite) as tmp:
+        with atomic_dir(path, overwrite=overwrite, kind=KIND) as tmp:
             np.save(tmp / "faces.npy", faces)
             ds = cls(tmp, meta, faces)
             ds._write_meta()
@@ -335,7 +335,7 @@ class Dataset:
         the block succeeds: on any error the dataset at `path` is left byte-identical."""
         path = Path(path)
         cls.open(path)  # refuse a missing or corrupt dataset before doing anything
-        with atomic_dir(path, overwrite=True) as tmp:
+        with atomic_dir(path, overwrite=True, kind=KIND) as tmp:
             _link_tree(path, tmp)
             ds = cls.open(tmp)
             yield ds

@@ -12,12 +12,20 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir
+from dynsurf.atomic import atomic_dir, file_kind, folder_kind, prepare_output
 from dynsurf.data.dataset import Dataset
 from dynsurf.data.formats import EXPORT_FORMATS, write_sequence
 from dynsurf.data.formats.base import Progress, no_progress
+from dynsurf.data.formats.mesh_folder import MESH_FOLDER_KIND
 from dynsurf.data.formats.usd import USD_SUFFIXES
 from dynsurf.errors import InputError
+
+#: what a several-sequence export may replace: a folder of `<sequence>.<ext>` files and
+#: per-sequence mesh folders (or an empty one)
+EXPORT_FOLDER_KIND = folder_kind(
+    "folder of exported sequences",
+    r"[A-Za-z0-9][A-Za-z0-9_.\-]*\.(npz|pc2|mdd|usd|usda|usdc|obj|ply)",
+    subfolders=r"[A-Za-z0-9][A-Za-z0-9_.\-]*")
 
 
 def sequence_positions(ds: Dataset, name: str, *, centred: bool = False) -> np.ndarray:
@@ -55,8 +63,13 @@ def export_dataset(
         elif out.suffix.lower() not in allowed:
             raise InputError(f"--format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
                              path=out)
-    if out.exists() and not overwrite:
-        raise InputError(f"{out} already exists: use --overwrite to replace it")
+    if len(names) > 1:
+        kind = EXPORT_FOLDER_KIND
+    elif suffix:
+        kind = file_kind(f"{fmt} file")
+    else:
+        kind = MESH_FOLDER_KIND
+    prepare_output(out, overwrite=overwrite, kind=kind)  # before anything is written
     common = dict(fps=ds.fps, up_axis=ds.meta.up_axis, units=ds.meta.units, template=template,
                   progress=progress)
     if len(names) == 1:
@@ -64,7 +77,7 @@ def export_dataset(
         return write_sequence(out, v, ds.faces, fmt, name=names[0], overwrite=overwrite,
                               **common)
     written: list[Path] = []
-    with atomic_dir(out, overwrite=overwrite) as tmp:
+    with atomic_dir(out, overwrite=overwrite, kind=EXPORT_FOLDER_KIND) as tmp:
         for n in names:
             v = sequence_positions(ds, n, centred=centred)
             paths = write_sequence(tmp / f"{n}{suffix}", v, ds.faces, fmt, name=n, **common)

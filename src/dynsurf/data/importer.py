@@ -12,7 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from dynsurf.atomic import prepare_output
 from dynsurf.data.centre import centre_inplace
+from dynsurf.data.dataset import KIND as DATASET_KIND
 from dynsurf.data.dataset import UP_AXES, Dataset, check_sequence_name
 from dynsurf.data.formats import detect_format, probe_frames, read_raw
 from dynsurf.data.formats.base import Progress, RawSequence, no_progress
@@ -117,8 +119,8 @@ def import_sequences(
     if append:
         if not (out / "dataset.json").is_file():
             raise InputError(f"no dataset at {out} to append to (drop --append to create it)")
-    elif out.exists() and not overwrite:
-        raise InputError(f"{out} already exists: use --overwrite to replace it or --append")
+    else:
+        prepare_output(out, overwrite=overwrite, kind=DATASET_KIND)
     if on_total is not None:
         on_total(sum(probe_frames(p) for p in paths))
 

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir, atomic_write_json
-from dynsurf.errors import FormatError, OutputExistsError
+from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
+from dynsurf.errors import FormatError
 from dynsurf.graph.motion_graph import KINDS, EdgeArrays, MotionGraph
 from dynsurf.manifest import (
     FPS,
@@ -41,6 +41,8 @@ from dynsurf.manifest import read_manifest as _read_manifest
 
 GRAPH_FORMAT = "dynsurf.graph"
 GRAPH_VERSION = 1
+#: what `overwrite` may replace: only another graph (or an empty directory)
+KIND = artifact_kind("dynsurf graph", "graph.json", GRAPH_FORMAT)
 
 _MAYBE_NUM = Nullable(Num())
 #: every graph.json field the code reads, checked on open (dynsurf.manifest)
@@ -71,8 +73,7 @@ SCHEMA = Obj(
 
 def save_graph(graph: MotionGraph, path: str | Path, *, overwrite: bool = False) -> Path:
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise OutputExistsError("already exists", path=path)
+    prepare_output(path, overwrite=overwrite, kind=KIND)
     doc = {
         "format": GRAPH_FORMAT,
         "version": GRAPH_VERSION,
@@ -85,7 +86,7 @@ def save_graph(graph: MotionGraph, path: str | Path, *, overwrite: bool = False)
         ],
         **{k: v for k, v in graph.meta.items() if k not in ("fps",)},
     }
-    with atomic_dir(path, overwrite=overwrite) as tmp:
+    with atomic_dir(path, overwrite=overwrite, kind=KIND) as tmp:
         with open(tmp / "graph.npz", "wb") as fh:
             np.savez(
                 fh, **graph.edges.to_npz(), default_next=graph.default_next,

@@ -11,10 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir
+from dynsurf.atomic import atomic_dir, file_kind, folder_kind, output_errors, prepare_output
 from dynsurf.errors import InputError
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+#: what `overwrite` may replace: a video / image file, or a folder of rendered frames
+FILE_KIND = file_kind("video or image file")
+FRAMES_KIND = folder_kind("folder of rendered frames", r"frame_[0-9]{5,}\.png")
 
 
 def output_kind(path: Path) -> str:
@@ -31,8 +34,10 @@ def output_kind(path: Path) -> str:
 
 @contextlib.contextmanager
 def _temp_sibling(path: Path, suffix: str):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{suffix}", dir=path.parent)
+    with output_errors(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{suffix}",
+                                   dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
@@ -51,9 +56,8 @@ def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float,
     import imageio.v3 as iio
 
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise InputError(f"{path} already exists (use --overwrite)", path=path)
     kind = output_kind(path)
+    prepare_output(path, overwrite=overwrite, kind=FRAMES_KIND if kind == "frames" else FILE_KIND)
     n = 0
     if kind == "mp4":
         with _temp_sibling(path, ".mp4") as tmp:
@@ -80,7 +84,7 @@ def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float,
         with _temp_sibling(path, ".png") as tmp:
             iio.imwrite(tmp, first, extension=".png")
     else:
-        with atomic_dir(path, overwrite=overwrite) as tmp:
+        with atomic_dir(path, overwrite=overwrite, kind=FRAMES_KIND) as tmp:
             for f in frames:
                 iio.imwrite(tmp / f"frame_{n:05d}.png", f, extension=".png")
                 n += 1
@@ -93,8 +97,7 @@ def write_image(path: str | Path, image: np.ndarray, *, overwrite: bool = False)
     import imageio.v3 as iio
 
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise InputError(f"{path} already exists (use --overwrite)", path=path)
+    prepare_output(path, overwrite=overwrite, kind=FILE_KIND)
     with _temp_sibling(path, path.suffix or ".png") as tmp:
         iio.imwrite(tmp, image, extension=path.suffix or ".png")
 

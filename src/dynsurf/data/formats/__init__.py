@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynsurf.atomic import file_kind, prepare_output
 from dynsurf.data.formats.base import Progress, RawSequence, no_progress
 from dynsurf.data.formats.mesh_folder import list_frames, read_mesh_folder, write_mesh_folder
 from dynsurf.data.formats.meshes import MESH_SUFFIXES, read_mesh, write_mesh_file
@@ -143,8 +144,7 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
     if fmt in ("pc2", "mdd") and template:
         targets.append(path.with_suffix(".obj"))
     for t in targets:
-        if t.exists() and not overwrite:
-            raise FileExistsError(f"{t} already exists (use --overwrite)")
+        prepare_output(t, overwrite=overwrite, kind=file_kind(f"{fmt} file"))
     if fmt == "npz":
         write_npz(path, v, f, fps=fps, frame_names=frame_names)
     elif fmt == "pc2":

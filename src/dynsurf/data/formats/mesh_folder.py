@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir
+from dynsurf.atomic import atomic_dir, folder_kind
 from dynsurf.data.formats.base import Progress, RawSequence, natural_key, no_progress
 from dynsurf.data.formats.meshes import MESH_SUFFIXES, format_mesh
 from dynsurf.data.formats.obj import format_obj, obj_face_text, read_obj
@@ -158,6 +158,10 @@ def read_mesh_folder(folder: Path, template: Path | None = None,
     )
 
 
+#: what an obj/ply export may replace: a folder holding only per-frame meshes (or an empty one)
+MESH_FOLDER_KIND = folder_kind("folder of per-frame meshes", r"[^/]*_[0-9]+\.(obj|ply)")
+
+
 def write_mesh_folder(folder: Path, vertices: np.ndarray, faces: np.ndarray, suffix: str, *,
                       prefix: str = "frame", frame_names: list[str] | None = None,
                       overwrite: bool = False, progress: Progress = no_progress) -> list[Path]:
@@ -166,7 +170,7 @@ def write_mesh_folder(folder: Path, vertices: np.ndarray, faces: np.ndarray, suf
     width = max(4, len(str(len(vertices) - 1)))
     names = [f"{prefix}_{i:0{width}d}{suffix}" for i in range(len(vertices))]
     face_text = obj_face_text(faces) if suffix == ".obj" else None
-    with atomic_dir(folder, overwrite=overwrite) as tmp:
+    with atomic_dir(folder, overwrite=overwrite, kind=MESH_FOLDER_KIND) as tmp:
         for i, name in enumerate(names):
             if face_text is not None:
                 data = format_obj(vertices[i], faces, face_text)

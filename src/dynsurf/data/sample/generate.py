@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.atomic import prepare_output
+from dynsurf.data.dataset import KIND as DATASET_KIND
 from dynsurf.data.dataset import Dataset
 from dynsurf.data.sample import body as body_mod
 from dynsurf.data.sample.bodies import sample_phenotypes
@@ -105,8 +107,7 @@ def build_sample(
         raise InputError(f"--bodies must be at least 1, got {bodies}")
     if fps <= 0:
         raise InputError(f"--fps must be positive, got {fps}")
-    if out.exists() and not overwrite:
-        raise InputError("already exists (use --overwrite to replace it)", path=out)
+    prepare_output(out, overwrite=overwrite, kind=DATASET_KIND)
     model = body_mod.load_model(resolution)
     skel = load_skeleton()
     phenotypes = sample_phenotypes(model, bodies, seed)
