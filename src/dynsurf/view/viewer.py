@@ -12,6 +12,7 @@ mesh (viser sends the new positions; the client rewrites its GL buffer and recom
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import socket
 import sys
@@ -53,6 +54,97 @@ def serve_message(url: str, host: str, port: int) -> str:
     return "\n".join(lines)
 
 
+class ViewerStartError(DynsurfError):
+    """The viewer's server cannot listen where asked (bad port or host, ports in use)."""
+
+
+#: how many ports after the requested one are tried when it is taken
+PORT_TRIES = 50
+_LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1", "[::1]")
+
+
+def bind_port(host: str, port: int) -> int:
+    """The port the viewer will listen on: `port`, or the next free one when it is taken
+    (at most PORT_TRIES further); 0 lets the system pick. Checked by binding a socket here,
+    so a bad port, an address that is not this machine's, or no free port is one clear
+    ViewerStartError before the server starts (viser would otherwise wait forever)."""
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ViewerStartError(f"port {port} is out of range (0-65535; 0 = any free port)")
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as e:
+        raise ViewerStartError(f"cannot listen on host {host!r}: {e}") from e
+    family, _, _, _, addr = infos[0]
+    last = port if port == 0 else min(port + PORT_TRIES, 65535)
+    for p in range(port, last + 1):
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's server does
+            try:
+                s.bind((addr[0], p, *addr[2:]))
+            except OSError as e:
+                if e.errno == errno.EADDRINUSE:
+                    continue
+                why = ("it is not an address of this machine"
+                       if e.errno == errno.EADDRNOTAVAIL else (e.strerror or str(e)))
+                raise ViewerStartError(f"cannot listen on {host}:{p}: {why}") from e
+            return p
+    raise ViewerStartError(f"cannot listen on {host}: ports {port}-{last} are all in use")
+
+
+def origin_allowed(origin: str | None, host_header: str | None, bind_host: str) -> bool:
+    """Whether a WebSocket handshake may drive the viewer (Cross-Site WebSocket Hijacking
+    and DNS-rebinding defence). A browser always sends `Origin`; it must be this server's
+    own origin (`http://` + the `Host` header), so a page on another site the user visits
+    cannot connect. On a loopback bind the `Host` must also be a loopback name (a rebound
+    `evil.example` resolving to 127.0.0.1 is refused). No `Origin` at all is a non-browser
+    client (a script on this machine), which is allowed."""
+    from urllib.parse import urlsplit
+
+    if origin is None:
+        return True
+    if not host_header:
+        return False
+    try:
+        o = urlsplit(origin)
+        h = urlsplit(f"//{host_header}")
+        o_port, h_port = o.port, h.port
+    except ValueError:
+        return False
+    if o.scheme not in ("http", "https") or o.hostname is None:
+        return False
+    if (o.hostname, o_port or (443 if o.scheme == "https" else 80)) != (
+            h.hostname, h_port or 80):
+        return False
+    if bind_host in _LOOPBACK_NAMES or bind_host.startswith("127."):
+        return h.hostname in ("localhost", "::1") or (h.hostname or "").startswith("127.")
+    return True
+
+
+def _guard_origin(server: Any, bind_host: str) -> None:
+    """Close, before any message is sent or read, every WebSocket whose handshake fails
+    `origin_allowed`. viser (1.1) has no option for this and builds its `websockets` server
+    internally, so the check is the first connect callback of its infra server
+    (`_websock_server`), which runs after the handshake and before the client's message
+    producer and consumer start; tests/test_untrusted_artifacts.py drives it with a real
+    websocket client so a viser upgrade that moves this hook fails loudly."""
+    infra = server._websock_server
+
+    async def check(client: Any) -> None:
+        conn = infra._live_connections.get(client.client_id)
+        if conn is None or conn.request is None:
+            return
+        headers = conn.request.headers
+
+        def one(name: str) -> str | None:  # a repeated header is refused ("")
+            values = headers.get_all(name)
+            return (values[0] if len(values) == 1 else "") if values else None
+
+        if not origin_allowed(one("Origin"), one("Host"), bind_host):
+            await conn.close(1008, "origin not allowed")
+
+    infra._client_connect_cb.insert(0, check)
+
+
 def _quiet() -> contextlib.AbstractContextManager[object]:
     return contextlib.redirect_stdout(io.StringIO())
 
@@ -86,6 +178,7 @@ class Viewer:
         import viser
         from threadpoolctl import threadpool_limits
 
+        port = bind_port(host, port)  # a clear error now, not a server that never starts
         self.source = source
         self.display_fps = float(display_fps or min(max(source.fps, 1.0), 60.0))
         self.speed = 1.0
@@ -121,6 +214,7 @@ class Viewer:
 
         with _quiet():  # viser prints its own banner; `dynsurf play` prints a better one
             self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)
+        _guard_origin(self.server, host)
         self.server.gui.configure_theme(
             control_layout="floating", show_share_button=False, dark_mode=False
         )
