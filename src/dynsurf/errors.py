@@ -57,3 +57,7 @@ class OutputExistsError(OutputError, FileExistsError):
 class UnsafeOverwriteError(OutputError):
     """Replacing the output was asked for, but what is there is not an output of the same kind
     (another artifact, a folder with other files): refused, nothing is deleted."""
+
+
+class OutOfRangeError(InputError, IndexError):
+    """An index (a graph node, a frame) outside what the artifact has (also an `IndexError`)."""

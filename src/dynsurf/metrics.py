@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dynsurf.errors import InvalidValueError
+
 FLOAT32_BYTES = 4
 
 
@@ -17,7 +19,7 @@ def vertex_errors(reference: np.ndarray, reconstructed: np.ndarray) -> np.ndarra
     a = np.asarray(reference, np.float64)
     b = np.asarray(reconstructed, np.float64)
     if a.shape != b.shape:
-        raise ValueError(f"shapes differ: {a.shape} vs {b.shape}")
+        raise InvalidValueError(f"shapes differ: {a.shape} vs {b.shape}")
     return np.linalg.norm(a - b, axis=-1)
 
 
@@ -40,7 +42,8 @@ def kg_error(original: np.ndarray, reconstructed: np.ndarray) -> float:
     a = np.asarray(original, np.float64)
     b = np.asarray(reconstructed, np.float64)
     if a.shape != b.shape or a.ndim != 3:
-        raise ValueError(f"need two (T, N, 3) arrays of one shape, got {a.shape} / {b.shape}")
+        raise InvalidValueError(
+            f"need two (T, N, 3) arrays of one shape, got {a.shape} / {b.shape}")
     den = np.linalg.norm(a - a.mean(axis=1, keepdims=True))
     return float(100.0 * np.linalg.norm(a - b) / den) if den > 0 else float("nan")
 

@@ -107,7 +107,7 @@ def test_export_several_sequences_and_refusals(tmp_path: Path) -> None:
         export_dataset(tmp_path / "ds", tmp_path / "all", "pc2")
     with pytest.raises(InputError, match="has no sequence 'c'"):
         export_dataset(tmp_path / "ds", tmp_path / "x", "npz", sequences=["c"])
-    with pytest.raises(InputError, match="--format npz writes .npz, not .usd"):
+    with pytest.raises(InputError, match="format npz writes .npz, not .usd"):
         export_dataset(tmp_path / "ds", tmp_path / "x.usd", "npz", sequences=["a"])
     assert not (tmp_path / "x").exists() and leftovers(tmp_path) == []
 

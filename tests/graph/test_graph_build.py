@@ -137,11 +137,11 @@ def test_every_node_has_a_default_and_kinds_are_consistent(copy_case):
 @pytest.mark.parametrize(
     "params, message",
     [
-        (GraphParams(blend_min=1.0, blend_max=0.5), "larger than --blend-max"),
-        (GraphParams(alpha=-1.0), "--alpha must be positive"),
-        (GraphParams(blend_min=0.0), "--blend-min must be positive"),
+        (GraphParams(blend_min=1.0, blend_max=0.5), "larger than the maximum"),
+        (GraphParams(alpha=-1.0), "alpha must be positive"),
+        (GraphParams(blend_min=0.0), "minimum blend length must be positive"),
         (GraphParams(blend_min=5.0, blend_max=6.0), "fewer than the shortest blend window"),
-        (GraphParams(vertices=0), "--vertices must be at least 1"),
+        (GraphParams(vertices=0), "vertex count must be at least 1"),
     ],
 )
 def test_bad_parameters_are_clear_errors(low_res_sample, params, message):

@@ -50,11 +50,11 @@ def make_split(
 ) -> Split:
     """Random validation frames (a `val_fraction` of each training sequence), seeded."""
     if not 0.0 <= val_fraction < 1.0:
-        raise InputError(f"--val-fraction must be in [0, 1), got {val_fraction}")
+        raise InputError(f"validation fraction must be in [0, 1), got {val_fraction}")
     for h in holdout:
         if h not in dataset.sequence_names:
             raise InputError(
-                f"--holdout {h!r}: dataset has no such sequence "
+                f"held-out sequence {h!r}: dataset has no such sequence "
                 f"(it has: {', '.join(dataset.sequence_names)})",
                 path=dataset.path,
             )

@@ -7,18 +7,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from dynsurf.errors import InvalidValueError
+
 
 def root_trajectory(vertices: np.ndarray, root_vertices: np.ndarray | None = None) -> np.ndarray:
     """Per-frame root position `(T, 3)`: the centroid of all vertices, or of a chosen set."""
     v = np.asarray(vertices)
     if v.ndim != 3 or v.shape[-1] != 3:
-        raise ValueError(f"vertices must be (T, N, 3), got {v.shape}")
+        raise InvalidValueError(f"vertices must be (T, N, 3), got {v.shape}")
     if root_vertices is not None:
         idx = np.asarray(root_vertices, dtype=np.int64)
         if idx.size == 0:
-            raise ValueError("root vertex set is empty")
+            raise InvalidValueError("root vertex set is empty")
         if idx.min() < 0 or idx.max() >= v.shape[1]:
-            raise ValueError(f"root vertex index out of range 0..{v.shape[1] - 1}")
+            raise InvalidValueError(f"root vertex index out of range 0..{v.shape[1] - 1}")
         v = v[:, idx]
     # float64 accumulation without a float64 copy of the whole sequence
     return np.mean(v, axis=1, dtype=np.float64).astype(np.float32)
@@ -39,7 +41,7 @@ def centre_inplace(
     """Centre a float32 `(T, N, 3)` array in place (no second copy of a long sequence);
     returns the root trajectory."""
     if vertices.dtype != np.float32:
-        raise ValueError(f"centre_inplace needs float32 vertices, got {vertices.dtype}")
+        raise InvalidValueError(f"centre_inplace needs float32 vertices, got {vertices.dtype}")
     root = root_trajectory(vertices, root_vertices)
     vertices -= root[:, None, :]
     return root

@@ -61,7 +61,7 @@ def export_dataset(
         if not out.suffix:
             out = out.with_suffix(suffix)
         elif out.suffix.lower() not in allowed:
-            raise InputError(f"--format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
+            raise InputError(f"format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
                              path=out)
     if len(names) > 1:
         kind = EXPORT_FOLDER_KIND

@@ -46,9 +46,9 @@ def parse_root_vertices(spec: str | Path | None) -> np.ndarray | None:
             idx = np.array([s for s in str(spec).replace(" ", "").split(",") if s],
                            dtype=np.int64)
     except (ValueError, OSError) as e:
-        raise InputError(f"--root-vertices {spec!r}: not a list of vertex indices ({e})") from None
+        raise InputError(f"root vertices {spec!r}: not a list of vertex indices ({e})") from None
     if idx.size == 0:
-        raise InputError(f"--root-vertices {spec!r}: empty vertex set")
+        raise InputError(f"root vertices {spec!r}: empty vertex set")
     return idx.astype(np.int64)
 
 
@@ -68,7 +68,7 @@ def _centre(raw: RawSequence, name: str, centred: bool, root_vertices: np.ndarra
         bad = root_vertices[(root_vertices < 0) | (root_vertices >= n)]
         if len(bad):
             raise InputError(
-                f"--root-vertices index {int(bad[0])} out of range: sequence {name!r} has {n} "
+                f"root vertex index {int(bad[0])} out of range: sequence {name!r} has {n} "
                 f"vertices (valid: 0..{n - 1})", path=raw.source)
     v = np.ascontiguousarray(raw.vertices, dtype=np.float32)
     if not v.flags.writeable:
@@ -101,24 +101,25 @@ def import_sequences(
     if not paths:
         raise InputError("no input given")
     if names and len(names) != len(paths):
-        raise InputError(f"{len(names)} --name given for {len(paths)} inputs: give one per input")
+        raise InputError(f"{len(names)} sequence names given for {len(paths)} inputs: "
+                         "give one per input")
     seq_names = [check_sequence_name(n) for n in (names or [default_name(p) for p in paths])]
     dup = {n for n in seq_names if seq_names.count(n) > 1}
     if dup:
-        raise InputError(f"two inputs would both be sequence {sorted(dup)[0]!r}: use --name")
+        raise InputError(f"two inputs would both be sequence {sorted(dup)[0]!r}: name them")
     if append and overwrite:
-        raise InputError("--append and --overwrite exclude each other")
+        raise InputError("appending to a dataset and replacing it exclude each other")
     if up_axis is not None and up_axis not in UP_AXES:
-        raise InputError(f"--up-axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
+        raise InputError(f"up axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
     if fps is not None and fps <= 0:
-        raise InputError(f"--fps must be positive, got {fps}")
+        raise InputError(f"fps must be positive, got {fps}")
     if template is not None and not Path(template).is_file():
         raise InputError("template mesh not found", path=template)
     for p in paths:
         detect_format(p)  # unknown or missing inputs fail before any reading
     if append:
         if not (out / "dataset.json").is_file():
-            raise InputError(f"no dataset at {out} to append to (drop --append to create it)")
+            raise InputError(f"no dataset at {out} to append to")
     else:
         prepare_output(out, overwrite=overwrite, kind=DATASET_KIND)
     if on_total is not None:
@@ -159,7 +160,7 @@ def import_sequences(
         clash = [n for n in seq_names if n in existing.sequence_names]
         if clash:
             raise InputError(f"dataset {out} already has a sequence named {clash[0]!r}: "
-                             "pick another --name")
+                             "pick another name")
         _check_same(existing, fps, units, up_axis, out)
         with Dataset.extend(out) as ds:
             for i in range(len(paths)):

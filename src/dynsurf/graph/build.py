@@ -44,16 +44,16 @@ class GraphParams:
 
     def check(self) -> None:
         if self.alpha is not None and not self.alpha > 0:
-            raise InputError(f"--alpha must be positive, got {self.alpha}")
+            raise InputError(f"alpha must be positive, got {self.alpha}")
         if not self.blend_min > 0:
-            raise InputError(f"--blend-min must be positive, got {self.blend_min} s")
+            raise InputError(f"minimum blend length must be positive, got {self.blend_min} s")
         if self.blend_min > self.blend_max:
             raise InputError(
-                f"--blend-min ({self.blend_min} s) is larger than --blend-max "
+                f"minimum blend length ({self.blend_min} s) is larger than the maximum "
                 f"({self.blend_max} s)"
             )
         if self.vertices is not None and self.vertices < 1:
-            raise InputError(f"--vertices must be at least 1, got {self.vertices}")
+            raise InputError(f"similarity vertex count must be at least 1, got {self.vertices}")
         if self.cyclic_factor <= 0:
             raise InputError(f"cyclic factor must be positive, got {self.cyclic_factor}")
 
@@ -237,7 +237,7 @@ def build_graph(
         if n_frames < b_min:
             raise InputError(
                 f"motion {m!r} has {n_frames} frames, fewer than the shortest blend window "
-                f"({b_min} frames = --blend-min {params.blend_min} s at {fps:g} fps)",
+                f"({b_min} frames = minimum blend {params.blend_min} s at {fps:g} fps)",
                 path=source.path,
             )
     timings: dict[str, float] = {}
@@ -257,7 +257,7 @@ def build_graph(
     step_s = S[steps, steps + 1]
     alpha = float(params.alpha) if params.alpha is not None else float(np.median(step_s))
     if not alpha > 0:
-        raise InputError("consecutive frames are identical: pass --alpha explicitly")
+        raise InputError("consecutive frames are identical: give alpha explicitly")
 
     # 2. candidate transitions and their DTW (Sec 4.4)
     t = time.perf_counter()

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynsurf.errors import InvalidValueError
+
 # back-pointer codes
 _START, _UP, _LEFT, _DIAG = 0, 1, 2, 3
 _I8 = [np.int8(k) for k in range(4)]
@@ -165,7 +167,7 @@ def best_transitions(
     windows never leave their sequence (pairs where none fits get cost inf). `bu`, `bv` are
     inclusive (min, max) window lengths in frames."""
     if bu[0] < 1 or bv[0] < 2 or bu[0] > bu[1] or bv[0] > bv[1]:
-        raise ValueError(f"window bounds {bu}, {bv}: need 1 <= min <= max and b_v >= 2")
+        raise InvalidValueError(f"window bounds {bu}, {bv}: need 1 <= min <= max and b_v >= 2")
     u = np.asarray(u, np.int64)
     v = np.asarray(v, np.int64)
     n = len(u)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.errors import DynsurfError
+from dynsurf.errors import DynsurfError, OutOfRangeError, UnknownNameError
 
 KINDS = ("step", "loop", "transition")
 STEP, LOOP, TRANSITION = 0, 1, 2
@@ -138,14 +138,14 @@ class MotionGraph:
     def _check_node(self, node: int) -> int:
         node = int(node)
         if not 0 <= node < self.num_nodes:
-            raise IndexError(f"node {node} out of range [0, {self.num_nodes})")
+            raise OutOfRangeError(f"node {node} out of range [0, {self.num_nodes})")
         return node
 
     def motion_index(self, motion: str) -> int:
         try:
             return self._motion_index[motion]
         except KeyError:
-            raise KeyError(
+            raise UnknownNameError(
                 f"no motion {motion!r} in the graph (it has: {', '.join(self.motions)})"
             ) from None
 

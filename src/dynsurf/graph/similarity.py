@@ -43,7 +43,7 @@ def select_vertices(num_vertices: int, k: int | None, seed: int = 0) -> np.ndarr
     if k is None or k >= num_vertices:
         return np.arange(num_vertices)
     if k < 1:
-        raise InputError(f"--vertices must be at least 1, got {k}")
+        raise InputError(f"similarity vertex count must be at least 1, got {k}")
     rng = np.random.default_rng(seed)
     return np.sort(rng.choice(num_vertices, size=k, replace=False))
 

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.errors import InvalidValueError
+
 
 def smoothstep(x: np.ndarray) -> np.ndarray:
     """C1 ease 3x^2 - 2x^3 on [0, 1]: zero slope at both ends, so the blend starts and ends
@@ -48,7 +50,7 @@ def plan_edge(edge: Any) -> BlendPlan:
     wu = np.asarray(edge.warp_u, np.int64)
     wv = np.asarray(edge.warp_v, np.int64)
     if len(wu) != len(wv) or len(wu) == 0:
-        raise ValueError(
+        raise InvalidValueError(
             f"edge {edge.src}->{edge.dst}: warps of length {len(wu)}/{len(wv)} are unusable"
         )
     src = int(edge.src) + wu

@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from dynsurf.errors import InvalidValueError
+
 _AXIS = {"x": 0, "y": 1, "z": 2}
 # horizontal axes (h1, h2) with h1 x h2 = up, so positive yaw turns h1 towards h2
 _HORIZONTAL = {"y": (0, 2, -1.0), "z": (0, 1, 1.0), "x": (1, 2, 1.0)}
@@ -29,7 +31,7 @@ def up_index(up_axis: str) -> int:
     try:
         return _AXIS[up_axis]
     except KeyError:
-        raise ValueError(f"up axis must be x, y or z, got {up_axis!r}") from None
+        raise InvalidValueError(f"up axis must be x, y or z, got {up_axis!r}") from None
 
 
 def ground_basis(up_axis: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

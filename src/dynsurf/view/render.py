@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from dynsurf.errors import InvalidValueError
 from dynsurf.view.raster import rasterize
 
 #: per-motion colours (RGB 0..1): motion i gets PALETTE[i % len]; blends mix two of them
@@ -46,7 +47,7 @@ def to_y_up(up_axis: str) -> np.ndarray:
         return np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float64)
     if up_axis == "x":
         return np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]], np.float64)
-    raise ValueError(f"up axis must be x, y or z, got {up_axis!r}")
+    raise InvalidValueError(f"up axis must be x, y or z, got {up_axis!r}")
 
 
 @dataclass
@@ -114,7 +115,7 @@ class Renderer:
         up_axis: str = "y", style: Style | None = None,
     ):
         if width < 16 or height < 16:
-            raise ValueError(f"image size {width}x{height} is too small (min 16x16)")
+            raise InvalidValueError(f"image size {width}x{height} is too small (min 16x16)")
         self.faces = np.ascontiguousarray(faces, np.int64)
         self.num_vertices = int(num_vertices)
         self.width, self.height = int(width), int(height)

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.errors import DynsurfError
+from dynsurf.errors import DynsurfError, InvalidValueError
 from dynsurf.view.viewer_scene import (
     Ground,
     circle_arc,
@@ -254,7 +254,8 @@ class Viewer:
         """Walk the character along ground points `(K, 2)` in `motion` (default: a travelling
         one), doing each (fraction, motion) action on the way: the Player's path following."""
         if not self.can_follow:
-            raise ValueError("this source cannot follow paths (raw capture has no motion graph)")
+            raise InvalidValueError(
+                "this source cannot follow paths (raw capture has no motion graph)")
         points = np.asarray(points_xy, dtype=np.float64)
         with self._lock:
             self.source.follow(points, actions or [], motion or self.path_motion)  # type: ignore[attr-defined]

@@ -13,7 +13,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dynsurf.errors import FormatError
+from dynsurf.errors import FormatError, InvalidValueError
 
 
 @dataclass
@@ -77,7 +77,7 @@ class CaptureSource:
 
     def request(self, motion: str) -> None:
         if motion not in self._seqs:
-            raise ValueError(f"unknown motion {motion!r}; have {', '.join(self.motions)}")
+            raise InvalidValueError(f"unknown motion {motion!r}; have {', '.join(self.motions)}")
         self._pending = motion
 
     def step(self) -> CaptureFrame:

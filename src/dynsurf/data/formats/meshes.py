@@ -8,7 +8,7 @@ import numpy as np
 
 from dynsurf.data.formats.obj import format_obj, read_obj
 from dynsurf.data.formats.ply import format_ply, read_ply
-from dynsurf.errors import InputError
+from dynsurf.errors import InputError, InvalidValueError
 
 MESH_SUFFIXES = (".obj", ".ply")
 
@@ -33,7 +33,7 @@ def format_mesh(vertices: np.ndarray, faces: np.ndarray, suffix: str) -> bytes:
         return format_obj(vertices, faces)
     if suffix == ".ply":
         return format_ply(vertices, faces)
-    raise ValueError(f"unknown mesh suffix {suffix!r}")
+    raise InvalidValueError(f"unknown mesh suffix {suffix!r}")
 
 
 def write_mesh_file(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:

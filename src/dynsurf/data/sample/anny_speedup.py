@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.errors import InvalidValueError
+
 _SIGNATURE = ["filename", "vertices_count", "world_transformation", "dtype"]
 
 
@@ -38,7 +40,7 @@ def load_blend_shape(filename: str, vertices_count: int, world_transformation: A
         ids = table[:, 0].astype(np.int64)
         if (table.shape[1] != 4 or not np.array_equal(ids, table[:, 0])
                 or ids.min() < 0 or ids.max() >= vertices_count):
-            raise ValueError(f"{filename}: malformed blend-shape target")
+            raise InvalidValueError(f"{filename}: malformed blend-shape target")
         # the last line of a repeated index wins, as in anny's line-by-line assignment
         _, last = np.unique(ids[::-1], return_index=True)
         keep = len(ids) - 1 - last

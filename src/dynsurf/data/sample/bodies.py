@@ -16,7 +16,7 @@ def sample_phenotypes(model: Any, count: int, seed: int) -> list[dict[str, float
     shape distribution (height, weight, muscle and proportions conditioned on age and
     gender, fitted to WHO statistics), deterministically from `seed`."""
     if count < 1:
-        raise InputError(f"--bodies must be at least 1, got {count}")
+        raise InputError(f"body count must be at least 1, got {count}")
     out = [dict(DEFAULT_PHENOTYPE)]
     if count == 1:
         return out

@@ -104,9 +104,9 @@ def build_sample(
     out = Path(out)
     names = resolve_clip_names(clips)
     if bodies < 1:
-        raise InputError(f"--bodies must be at least 1, got {bodies}")
+        raise InputError(f"body count must be at least 1, got {bodies}")
     if fps <= 0:
-        raise InputError(f"--fps must be positive, got {fps}")
+        raise InputError(f"fps must be positive, got {fps}")
     prepare_output(out, overwrite=overwrite, kind=DATASET_KIND)
     model = body_mod.load_model(resolution)
     skel = load_skeleton()
