@@ -304,7 +304,8 @@ def make_thesis(tmp_path: Path) -> Path:
 def verb_args(art: Artifacts, verb: str, out: Path) -> list[object]:
     return {
         "import": ["import", art.capture, "-o", out, "--overwrite"],
-        "train": ["train", art.dataset, "-o", out, "--codec", "pca", "--overwrite"],
+        "train": ["train", art.dataset, "-o", out, "--codec", "pca", "--latent", "4",
+                  "--overwrite"],
         "graph": ["graph", art.model, "-o", out, "--overwrite"],
         "bundle": ["bundle", art.model, art.graph, "-o", out, "--overwrite"],
         "export": ["export", art.dataset, "-o", out, "--format", "npz", "--overwrite"],
@@ -380,7 +381,7 @@ def output_verbs(art: Artifacts, out: Path) -> dict[str, list[object]]:
         "eval-report": ["eval", art.model, art.dataset, "--report", out],
         "render": ["render", art.character, "-o", out.with_suffix(".gif"), "--script",
                    "walk 0.1s", "--size", "32x32"],
-        "train": ["train", art.dataset, "-o", out, "--codec", "pca"],
+        "train": ["train", art.dataset, "-o", out, "--codec", "pca", "--latent", "4"],
         "bundle": ["bundle", art.model, art.graph, "-o", out],
     }
 
