@@ -264,4 +264,4 @@ def problem_line(p: dict[str, Any]) -> str:
     if p.get("stranded"):
         return f"motion {p['motion']!r} is stranded: {p['why']}"
     return (f"motion {p['motion']!r} cannot be reached from "
-            f"{', '.join(map(repr, p['unreachable_from']))}: {p['why']}")
+            f"{', '.join(map(repr, p.get('unreachable_from', [])))}: {p['why']}")
