@@ -454,13 +454,15 @@ def test_library_errors_are_dynsurf_errors_and_keep_their_builtin(art: Artifacts
     assert str(UnknownNameError("no motion 'x'")) == "no motion 'x'"  # not KeyError's quotes
 
 
-def test_cli_turns_a_stray_os_error_into_one_line(tmp_path: Path,
+def test_cli_turns_a_stray_os_error_into_one_line(art: Artifacts, tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
-    ds = tmp_path / "ds"
-    ds.mkdir()
-    (ds / "dataset.json").mkdir()  # reading the manifest is an IsADirectoryError
-    code, out = run_cli(capsys, "info", ds)
-    assert_one_line_error(code, out, str(ds))
+    """An OS error no library call anticipated (a 300-character file name: ENAMETOOLONG from
+    a plain `exists()`) is still one line naming the path (cli.main's last resort)."""
+    long = tmp_path / ("a" * 300)
+    code, out = run_cli(capsys, "info", long)
+    assert_one_line_error(code, out, str(long), "too long")
+    code, out = run_cli(capsys, "export", art.dataset, "-o", long, "--format", "npz")
+    assert_one_line_error(code, out, str(long), "cannot be written: file name too long")
 
 
 # ------------------------------------------------------------------ the viewer
