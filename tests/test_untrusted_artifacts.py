@@ -627,3 +627,25 @@ def test_fuzz_covers_refusals_and_successes(art: Artifacts, tmp_path: Path) -> N
         (p / MANIFESTS[kind]).write_text(json.dumps(doc))
         with pytest.raises(FormatError):
             open_artifact(kind, p)
+
+
+def test_symbolic_links_in_shared_inputs_are_not_followed(art: Artifacts, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]
+                                                          ) -> None:
+    """A link planted in a shared graph or dataset must not pull an outside file in: not into
+    a character built from the graph, not into a dataset appended to."""
+    secret = tmp_path / "secret.txt"
+    secret.write_text("private key")
+    g = copy_artifact(art.graph, tmp_path / "g")
+    (g / "notes.txt").symlink_to(secret)
+    code, out = run_cli(capsys, "bundle", art.model, g, "-o", tmp_path / "c.character")
+    assert code == 0, out
+    shipped = [p for p in (tmp_path / "c.character").rglob("*") if p.is_file()]
+    assert all("private key" not in p.read_text(errors="replace") for p in shipped)
+    assert sorted(p.name for p in (tmp_path / "c.character" / "graph").iterdir()) == [
+        "graph.json", "graph.npz"]
+    ds = copy_artifact(art.dataset, tmp_path / "ds")
+    (ds / "sequences" / "walk" / "notes.txt").symlink_to(secret)
+    code, out = run_cli(capsys, "import", art.capture, "-o", ds, "--append", "--name", "more")
+    assert_one_line_error(code, out, "notes.txt", "symbolic link")
+    assert (ds / "sequences" / "walk" / "notes.txt").is_symlink()  # the dataset is untouched

@@ -241,7 +241,11 @@ def build_bundle(
         # faces are otherwise the largest file of a small character
         index_type = np.uint16 if int(model.faces.max(initial=0)) < 2**16 else np.int32
         np.save(tmp / "faces.npy", np.ascontiguousarray(model.faces, index_type))
-        shutil.copytree(graph_path, tmp / "graph")
+        # exactly the graph's two files (copytree would follow a symbolic link planted in
+        # a shared graph directory and ship whatever it points at)
+        (tmp / "graph").mkdir()
+        for name in ("graph.json", "graph.npz"):
+            shutil.copyfile(contained(graph_path, name), tmp / "graph" / name)
         # the decoder as shipped must decode exactly like the model's codec
         shipped = codec_cls.load(tmp / "codec")
         probe = model.latents[names[0]][:2]

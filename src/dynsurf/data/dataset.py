@@ -46,6 +46,7 @@ from dynsurf.manifest import (
     Name,
     Obj,
     Str,
+    check_tree,
     contained,
     read_manifest,
     valid_name,
@@ -335,6 +336,7 @@ class Dataset:
         the block succeeds: on any error the dataset at `path` is left byte-identical."""
         path = Path(path)
         cls.open(path)  # refuse a missing or corrupt dataset before doing anything
+        check_tree(path)  # no symbolic link: the linked copy below must not reach outside
         with atomic_dir(path, overwrite=True, kind=KIND) as tmp:
             _link_tree(path, tmp)
             ds = cls.open(tmp)
