@@ -13,6 +13,7 @@ import os
 import socket
 import sys
 import threading
+import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -649,3 +650,43 @@ def test_symbolic_links_in_shared_inputs_are_not_followed(art: Artifacts, tmp_pa
     code, out = run_cli(capsys, "import", art.capture, "-o", ds, "--append", "--name", "more")
     assert_one_line_error(code, out, "notes.txt", "symbolic link")
     assert (ds / "sequences" / "walk" / "notes.txt").is_symlink()  # the dataset is untouched
+
+
+def _lying_header(path: Path) -> None:
+    """Rewrite a .npy's header to declare about 10 PiB (the data stays tiny)."""
+    raw = path.read_bytes()
+    head_end = raw.index(b"\n") + 1
+    header = raw[:head_end].decode("latin1")
+    start = header.index("'shape': (") + len("'shape': (")
+    first = header[start:].split(",")[0].split(")")[0]
+    new = header[:start] + str(10**15) + header[start + len(first):]
+    new = new.rstrip("\n").rstrip(" ")
+    pad = head_end - len(new) - 1
+    assert pad >= 0
+    path.write_bytes(new.encode("latin1") + b" " * pad + b"\n" + raw[head_end:])
+
+
+@pytest.mark.parametrize("kind,rel", [
+    ("dataset", "sequences/walk/root.npy"), ("dataset", "faces.npy"),
+    ("model", "faces.npy"), ("model", "latents.npz"), ("graph", "graph.npz"),
+    ("character", "roots.npz"), ("character", "codec/decoder.npz"),
+])
+def test_array_headers_declaring_petabytes_are_refused(art: Artifacts, tmp_path: Path,
+                                                       kind: str, rel: str) -> None:
+    p = copy_artifact(art.of(kind), tmp_path / kind)
+    target = p / rel
+    if target.suffix == ".npy":
+        _lying_header(target)
+    else:
+        work = tmp_path / "members"
+        with zipfile.ZipFile(target) as zf:
+            zf.extractall(work)
+            names = zf.namelist()
+        _lying_header(work / names[0])
+        with zipfile.ZipFile(target, "w") as zf:
+            for n in names:
+                zf.write(work / n, n)
+    if kind == "character":
+        rehash(p)
+    with pytest.raises(FormatError, match="declares a|not a NumPy array"):
+        open_artifact(kind, p)

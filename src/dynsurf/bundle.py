@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import re
 import shutil
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +44,8 @@ from dynsurf.manifest import (
     check_offsets,
     check_tree,
     contained,
+    load_npy,
+    load_npz,
 )
 from dynsurf.manifest import read_manifest as _read_manifest
 
@@ -350,14 +351,12 @@ def verify_files(path: Path, manifest: dict[str, Any], *, hashes: bool = True) -
 
 def _load_npz(path: Path, names: list[str], shapes: dict[str, tuple[int, ...]]
               ) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            out = {n: np.asarray(z[n], np.float32) for n in names}
-    except KeyError as e:
-        raise FormatError(f"{path}: missing motion {e}") from e
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise FormatError(f"{path}: unreadable ({e})") from e
-    for n, a in out.items():
+    raw = load_npz(path, names)
+    out = {}
+    for n, a in raw.items():
+        if a.dtype.kind not in "fiu":
+            raise FormatError(f"{path}: motion {n!r} has dtype {a.dtype}, expected float32")
+        out[n] = a = a.astype(np.float32, copy=False)
         if a.shape != shapes[n]:
             raise FormatError(f"{path}: motion {n!r} has shape {a.shape}, expected {shapes[n]}")
         if not np.isfinite(a).all():
@@ -383,10 +382,7 @@ def load_character(path: str | Path, *, verify: bool = True) -> Character:
                           f"{codec.num_vertices} vertices) disagrees with {MANIFEST}")
     latents = _load_npz(path / "latents.npz", names, {n: (frames[n], d) for n in names})
     roots = _load_npz(path / "roots.npz", names, {n: (frames[n], 3) for n in names})
-    try:
-        faces = np.load(path / "faces.npy", allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:
-        raise FormatError(f"{path / 'faces.npy'}: unreadable ({e})") from e
+    faces = load_npy(path / "faces.npy")
     if (faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu"
             or faces.size and (int(faces.min()) < 0 or int(faces.max()) >= n_v)):
         raise FormatError(f"{path / 'faces.npy'}: not (F, 3) indices below {n_v}")

@@ -14,10 +14,14 @@ from __future__ import annotations
 import json
 import math
 import re
+import zipfile
+import zlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
+
+import numpy as np
 
 from dynsurf import __version__
 from dynsurf.errors import FormatError
@@ -311,3 +315,75 @@ def read_manifest(
     if schema is not None:
         check(d, schema, jpath)
     return d
+
+
+# ------------------------------------------------------------------ arrays inside an artifact
+#: largest array read from an artifact's .npy/.npz (a hostile header may declare petabytes)
+MAX_ARRAY_BYTES = 8 << 30
+
+
+def _header(fh: Any, where: Path, member: str = "") -> tuple[tuple[int, ...], np.dtype[Any]]:
+    name = f"{where}[{member}]" if member else str(where)
+    try:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        else:
+            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as e:
+        raise FormatError(f"{name}: not a NumPy array ({e})") from e
+    if dtype.hasobject:
+        raise FormatError(f"{name}: holds Python objects (refused: loading them runs code)")
+    return tuple(shape), dtype
+
+
+def _check_size(shape: tuple[int, ...], dtype: np.dtype[Any], available: int, name: str,
+                limit: float = MAX_ARRAY_BYTES) -> None:
+    nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if nbytes > limit or nbytes > available:
+        raise FormatError(f"{name}: declares a {shape} {dtype} array ({nbytes} bytes) but "
+                          f"holds {available} bytes (truncated or corrupt)")
+
+
+def load_npy(path: Path, *, mmap: bool = False) -> np.ndarray:
+    """A .npy file of an artifact, its header checked against the file's size first (a lying
+    header is a FormatError, not a petabyte allocation); never unpickles."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            shape, dtype = _header(fh, path)
+            # memory-mapped arrays (a dataset's vertices) may exceed RAM: only the file bounds them
+            _check_size(shape, dtype, size - fh.tell(), str(path),
+                        math.inf if mmap else MAX_ARRAY_BYTES)
+        return np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+    except FormatError:
+        raise
+    except (OSError, ValueError, EOFError, MemoryError) as e:
+        raise FormatError(f"{path}: unreadable ({type(e).__name__}: {e})") from e
+
+
+def load_npz(path: Path, keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+    """Arrays of an artifact's .npz (`keys`, default all), every member's header checked
+    against its stored size first; missing keys, truncation, a bad zip or pickled objects
+    are a FormatError naming the file."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            members = {n[:-4]: n for n in zf.namelist() if n.endswith(".npy")}
+            wanted = list(members) if keys is None else list(keys)
+            out = {}
+            for k in wanted:
+                if k not in members:
+                    raise FormatError(f"{path}: no array {k!r}")
+                info = zf.getinfo(members[k])
+                with zf.open(info) as fh:
+                    shape, dtype = _header(fh, path, k)
+                    _check_size(shape, dtype, info.file_size, f"{path}[{k}]")
+                with zf.open(info) as fh:
+                    out[k] = np.lib.format.read_array(fh, allow_pickle=False)
+            return out
+    except FormatError:
+        raise
+    except (OSError, ValueError, EOFError, MemoryError, zipfile.BadZipFile,
+            zipfile.LargeZipFile, NotImplementedError, KeyError, zlib.error) as e:
+        # NotImplementedError: an unsupported zip compression method
+        raise FormatError(f"{path}: unreadable ({type(e).__name__}: {e})") from e

@@ -7,7 +7,6 @@ container overhead (a zip entry and a .npy header, < 512 bytes per array), which
 from __future__ import annotations
 
 import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -26,11 +25,11 @@ def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def load_arrays(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise FormatError(f"{path}: unreadable codec parameters ({e})") from e
+    from dynsurf.manifest import load_npz
+
+    if not path.is_file():
+        raise FormatError(f"{path}: missing (codec parameters)")
+    return load_npz(path)  # headers checked before reading: a FormatError, never a crash
 
 
 def save_codec_json(directory: Path, name: str, config: dict[str, Any]) -> None:

@@ -36,6 +36,8 @@ from dynsurf.manifest import (
     Str,
     check_tree,
     contained,
+    load_npy,
+    load_npz,
     read_manifest,
 )
 
@@ -231,16 +233,12 @@ def load_codec_dir(name: str, directory: Path) -> Codec:
 
 def _load_npz(path: Path, names: list[str], shape_tail: tuple[int, ...], frames: dict[str, int]
               ) -> dict[str, np.ndarray]:
-    if path.is_symlink():
-        raise FormatError(f"{path}: a symbolic link inside the artifact (refused)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            out = {n: np.asarray(z[n], dtype=np.float32) for n in names}
-    except KeyError as e:
-        raise FormatError(f"{path}: missing sequence {e}") from e
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise FormatError(f"{path}: unreadable ({e})") from e
-    for n, a in out.items():
+    raw = load_npz(path, names)
+    out = {}
+    for n, a in raw.items():
+        if a.dtype.kind not in "fiu":
+            raise FormatError(f"{path}: sequence {n!r} has dtype {a.dtype}, expected float32")
+        out[n] = a = a.astype(np.float32, copy=False)
         if a.shape != (frames[n], *shape_tail):
             raise FormatError(
                 f"{path}: sequence {n!r} has shape {a.shape}, expected {(frames[n], *shape_tail)}"
@@ -266,10 +264,7 @@ def load_model(path: str | Path) -> Model:
     latents = _load_npz(contained(path, "latents.npz"), names, (d,), frames)
     roots = _load_npz(contained(path, "roots.npz"), names, (3,), frames)
     fpath = contained(path, "faces.npy")
-    try:
-        faces = np.load(fpath, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:
-        raise FormatError(f"{fpath}: unreadable ({e})") from e
+    faces = load_npy(fpath)
     n_v = int(meta["num_vertices"])
     if (faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu"
             or faces.size and (int(faces.min()) < 0 or int(faces.max()) >= n_v)):

@@ -48,6 +48,7 @@ from dynsurf.manifest import (
     Str,
     check_tree,
     contained,
+    load_npy,
     read_manifest,
     valid_name,
 )
@@ -201,10 +202,7 @@ class Dataset:
         )
         meta = DatasetMeta.from_json(d, jpath)
         fpath = contained(path, "faces.npy")
-        try:
-            faces = np.load(fpath, allow_pickle=False)
-        except (OSError, ValueError, EOFError) as e:
-            raise FormatError(f"{fpath}: unreadable ({e})") from e
+        faces = load_npy(fpath)
         if faces.shape != (meta.num_faces, 3) or faces.dtype.kind not in "iu":
             raise FormatError(f"{fpath}: shape {faces.shape} != ({meta.num_faces}, 3)")
         if faces.size and (int(faces.min()) < 0 or int(faces.max()) >= meta.num_vertices):
@@ -254,12 +252,10 @@ class Dataset:
     def sequence(self, name: str, *, mmap: bool = True) -> Sequence:
         meta = self.sequence_meta(name)
         d = self._seq_dir(name)
-        try:
-            v = np.load(contained(self.path, f"sequences/{name}/vertices.npy"),
-                        mmap_mode="r" if mmap else None, allow_pickle=False)
-            r = np.load(contained(self.path, f"sequences/{name}/root.npy"), allow_pickle=False)
-        except (OSError, ValueError, EOFError) as e:
-            raise FormatError(f"{d}: sequence {name!r} unreadable ({e})") from e
+        v = load_npy(contained(self.path, f"sequences/{name}/vertices.npy"), mmap=mmap)
+        r = load_npy(contained(self.path, f"sequences/{name}/root.npy"))
+        if v.dtype != np.float32 or r.dtype.kind != "f":
+            raise FormatError(f"{d}: sequence {name!r} is not float32 ({v.dtype}/{r.dtype})")
         if v.shape != (meta.frames, self.num_vertices, 3) or r.shape != (meta.frames, 3):
             raise FormatError(
                 f"{d}: sequence {name!r} has shape {v.shape}/{r.shape}, dataset.json says "

@@ -13,7 +13,6 @@ Written atomically (the directory appears only when complete); loading needs not
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,7 @@ import numpy as np
 
 from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
 from dynsurf.errors import FormatError
-from dynsurf.graph.motion_graph import KINDS, EdgeArrays, MotionGraph
+from dynsurf.graph.motion_graph import EDGE_FIELDS, KINDS, EdgeArrays, MotionGraph
 from dynsurf.manifest import (
     FPS,
     Anything,
@@ -36,6 +35,7 @@ from dynsurf.manifest import (
     Str,
     check_offsets,
     contained,
+    load_npz,
 )
 from dynsurf.manifest import read_manifest as _read_manifest
 
@@ -133,14 +133,10 @@ def load_graph(path: str | Path) -> MotionGraph:
         raise FormatError(f"{jpath}: malformed graph.json: num_nodes {doc['num_nodes']} is not "
                           f"the sum of the motions' frames ({N})")
     npz = contained(path, "graph.npz")
-    try:
-        with np.load(npz, allow_pickle=False) as z:
-            edges = EdgeArrays.from_npz(z)
-            default_next = np.asarray(z["default_next"])
-            nxt = np.asarray(z["next_edge"])
-            dist = np.asarray(z["dist_to_motion"])
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise FormatError(f"{npz}: unreadable or incomplete ({type(e).__name__}: {e})") from e
+    z = load_npz(npz, [f"edge_{k}" for k in EDGE_FIELDS]
+                 + ["default_next", "next_edge", "dist_to_motion"])
+    edges = EdgeArrays.from_npz(z)
+    default_next, nxt, dist = z["default_next"], z["next_edge"], z["dist_to_motion"]
     _check_arrays(npz, edges, default_next, nxt, dist, N, M, doc.get("num_edges"))
     meta = {k: v for k, v in doc.items()
             if k not in ("format", "version", "fps", "motions", "num_nodes", "num_edges")}
