@@ -690,3 +690,13 @@ def test_array_headers_declaring_petabytes_are_refused(art: Artifacts, tmp_path:
         rehash(p)
     with pytest.raises(FormatError, match="declares a|not a NumPy array"):
         open_artifact(kind, p)
+
+
+def test_info_on_a_model_with_truncated_latents_fails(art: Artifacts, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    m = copy_artifact(art.model, tmp_path / "m")
+    data = (m / "latents.npz").read_bytes()
+    (m / "latents.npz").write_bytes(data[:100])
+    code, out = run_cli(capsys, "info", m)
+    assert_one_line_error(code, out, "latents.npz")

@@ -253,15 +253,23 @@ def load_model(path: str | Path) -> Model:
     path = Path(path)
     meta = read_model_json(path)
     codec = load_codec_dir(meta["codec"]["name"], contained(path, "codec"))
-    names = [s["name"] for s in meta["sequences"]]
-    frames = {s["name"]: int(s["frames"]) for s in meta["sequences"]}
     d = int(meta["latent_dim"])
     if codec.latent_dim != d or codec.num_vertices != int(meta["num_vertices"]):
         raise FormatError(
             f"{path}: codec files (latent {codec.latent_dim}, {codec.num_vertices} vertices) "
             f"disagree with model.json (latent {d}, {meta['num_vertices']} vertices)"
         )
-    latents = _load_npz(contained(path, "latents.npz"), names, (d,), frames)
+    latents, roots, faces = _load_payload(path, meta)
+    return Model(path, meta, codec, latents, roots, faces)
+
+
+def _load_payload(path: Path, meta: dict[str, Any]
+                  ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+    """latents, roots and faces of a model, each checked against model.json."""
+    names = [s["name"] for s in meta["sequences"]]
+    frames = {s["name"]: int(s["frames"]) for s in meta["sequences"]}
+    latents = _load_npz(contained(path, "latents.npz"), names, (int(meta["latent_dim"]),),
+                        frames)
     roots = _load_npz(contained(path, "roots.npz"), names, (3,), frames)
     fpath = contained(path, "faces.npy")
     faces = load_npy(fpath)
@@ -269,8 +277,7 @@ def load_model(path: str | Path) -> Model:
     if (faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu"
             or faces.size and (int(faces.min()) < 0 or int(faces.max()) >= n_v)):
         raise FormatError(f"{fpath}: not (F, 3) vertex indices below {n_v}")
-    faces = faces.astype(np.int32)
-    return Model(path, meta, codec, latents, roots, faces)
+    return latents, roots, faces.astype(np.int32)
 
 
 def _dir_bytes(path: Path) -> int:
@@ -278,9 +285,12 @@ def _dir_bytes(path: Path) -> int:
 
 
 def describe(path: str | Path) -> dict[str, Any]:
-    """`dynsurf info MODEL`: codec, latent dim, sizes, training summary (no codec import)."""
+    """`dynsurf info MODEL`: codec, latent dim, sizes, training summary (no codec import).
+    The latents, roots and faces are read and checked too, so `info` on a corrupt model fails;
+    the codec's own files are checked when the model is loaded (`load_model`)."""
     path = Path(path)
     m = read_model_json(path)
+    _load_payload(path, m)
     hist = m.get("training", {})
     val = m.get("split", {}).get("validation", {})
     return {
@@ -310,4 +320,5 @@ def describe(path: str | Path) -> dict[str, Any]:
         },
         "sizes": m.get("sizes", {}),
         "size_on_disk_bytes": _dir_bytes(path),
+        "verified": "model.json, latents, roots and faces (codec files: when loaded)",
     }
