@@ -700,3 +700,10 @@ def test_info_on_a_model_with_truncated_latents_fails(art: Artifacts, tmp_path: 
     (m / "latents.npz").write_bytes(data[:100])
     code, out = run_cli(capsys, "info", m)
     assert_one_line_error(code, out, "latents.npz")
+
+
+@pytest.mark.parametrize("fps", ["0", "nan", "-5", "1e12"])
+def test_play_with_a_bad_fps_exits(art: Artifacts, capsys: pytest.CaptureFixture[str],
+                                   fps: str) -> None:
+    code, out = _run_with_deadline(capsys, ["play", art.character, "--fps", fps, "--port", "0"])
+    assert_one_line_error(code, out, "player fps must be in (0, 1000]")

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.errors import DynsurfError, InputError
+from dynsurf.errors import DynsurfError, InputError, InvalidValueError
 from dynsurf.synth.blend import plan_edge
 from dynsurf.synth.path_follow import PathAction, PathFollower, Polyline
 from dynsurf.synth.root_motion import (
@@ -40,6 +40,8 @@ _STEER_GAIN = 0.15
 _MAX_TURN_RAD_PER_S = math.radians(120.0)
 #: a transition's rigid yaw fit is applied only if the rotated mismatch is below this fraction
 HEADING_EXPLAINED = 0.5
+#: highest output frame rate a Player accepts (60 upsamples 30 fps data; more is no use)
+MAX_FPS = 1000.0
 #: a motion "travels" (can follow a path) above this speed, in character sizes per second
 _MIN_TRAVEL = 0.05
 
@@ -97,9 +99,10 @@ class Player:
                  heading_correction: bool = True):
         self.character = character
         self.graph = character.graph
-        self.fps = float(fps or character.fps)
-        if self.fps <= 0:
-            raise InputError(f"player fps must be positive, got {fps}")
+        self.fps = float(character.fps if fps is None else fps)
+        if not (math.isfinite(self.fps) and 0 < self.fps <= MAX_FPS):
+            # 0 is not "the default", NaN would make the clock never advance
+            raise InvalidValueError(f"player fps must be in (0, {MAX_FPS:g}], got {fps}")
         self.source_fps = float(character.fps)
         self.up_axis = character.up_axis
         self._up = up_index(self.up_axis)

@@ -130,7 +130,7 @@ class PlayerSource:
         self.player = player
         self.motions = list(player.motions)
         self.faces = np.asarray(character.faces, dtype=np.int32)
-        self.fps = float(fps or character.fps)
+        self.fps = float(player.fps if fps is None else fps)
         self.up_axis = str(character.up_axis)
 
     @property
