@@ -240,13 +240,42 @@ def _force_remove(path: Path) -> None:
         path.unlink()
 
 
+def _exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two paths (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EXDEV):
+        return False  # file system or kernel without it: the two-rename fallback
+    raise OSError(err, os.strerror(err), str(b))
+
+
 def swap_into_place(tmp: Path, path: Path) -> None:
-    """Rename the finished `tmp` to `path`. An existing `path` is first moved aside and removed
-    only once `tmp` is in place; if that rename fails it is put back. No `.NAME.old-PID` stays
-    behind: if the old one cannot be removed the error names it."""
+    """Rename the finished `tmp` to `path`. An existing `path` is swapped with `tmp` in one
+    atomic step where the system can (so `path` is never missing, even if the process is
+    killed), else moved aside first and put back if the second rename fails; the previous
+    version is then removed. No `.NAME.old-PID` stays behind: if the old one cannot be removed
+    the error names it."""
     if not os.path.lexists(path):
         with output_errors(path):
             os.replace(tmp, path)
+        return
+    with output_errors(path):
+        swapped = _exchange(tmp, path)
+    if swapped:  # tmp now holds the previous version
+        try:
+            _force_remove(tmp)
+        except OSError as e:
+            raise OutputError(f"written, but the version it replaced could not be removed "
+                              f"from {tmp} ({e.strerror or e})", path=path) from e
         return
     old = path.with_name(f".{path.name}.old-{os.getpid()}")
     with output_errors(path):
