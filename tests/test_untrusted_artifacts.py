@@ -707,3 +707,25 @@ def test_play_with_a_bad_fps_exits(art: Artifacts, capsys: pytest.CaptureFixture
                                    fps: str) -> None:
     code, out = _run_with_deadline(capsys, ["play", art.character, "--fps", fps, "--port", "0"])
     assert_one_line_error(code, out, "player fps must be in (0, 1000]")
+
+
+def test_mismatch_messages_name_each_path_once(art: Artifacts, tmp_path: Path) -> None:
+    from dynsurf.bundle import build_bundle
+    from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.store import load_model
+    from dynsurf.codec.train import train_model
+    from dynsurf.data.dataset import Dataset
+    from dynsurf.errors import InputError, TopologyMismatchError
+    from tests._artifacts import grid_mesh, wave
+
+    other = train_model(art.dataset, tmp_path / "other", codec_name="pca",
+                        config=FitConfig(latent_dim=3, seed=1))
+    with pytest.raises(InputError) as e:
+        build_bundle(other, art.graph, tmp_path / "c.character")
+    assert str(e.value).count(str(art.graph)) == 1, str(e.value)
+    base, faces = grid_mesh(5)
+    with Dataset.build(tmp_path / "small", faces, len(base)) as ds:
+        ds.append_sequence("a", wave(base, 4, 1.0))
+    with pytest.raises(TopologyMismatchError) as e2:
+        load_model(art.model).check_dataset(Dataset.open(tmp_path / "small"))
+    assert str(e2.value).count(str(tmp_path / "small")) == 1, str(e2.value)

@@ -177,7 +177,7 @@ def check_graph_matches(model: Any, graph: Any, graph_path: Path) -> None:
     topo = src.get("topology_hash") or gj.get("topology_hash")
     if topo and topo != model.topology_hash:
         raise TopologyMismatchError(
-            f"graph {graph_path} was built for topology {topo}, model {model.path} has "
+            f"this graph was built for topology {topo}, model {model.path} has "
             f"{model.topology_hash}: rebuild the graph from this model (`dynsurf graph`)",
             path=graph_path,
         )
@@ -186,14 +186,14 @@ def check_graph_matches(model: Any, graph: Any, graph_path: Path) -> None:
 
         if open_input(model.path).content_hash != src["content_hash"]:
             raise InputError(
-                f"graph {graph_path} was built from another model ({src.get('path')}, content "
+                f"this graph was built from another model ({src.get('path')}, content "
                 f"{src['content_hash']}), not {model.path}: rebuild the graph from this model",
                 path=graph_path,
             )
     names = list(graph.motions)
     if names != list(model.sequence_names):
         raise InputError(
-            f"graph motions {names} differ from model {model.path} sequences "
+            f"the graph's motions {names} differ from model {model.path} sequences "
             f"{model.sequence_names}: rebuild the graph from this model",
             path=graph_path,
         )

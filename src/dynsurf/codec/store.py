@@ -134,7 +134,7 @@ class Model:
             raise TopologyMismatchError(
                 f"model {self.path} (topology {self.topology_hash}, {self.num_vertices} "
                 f"vertices, trained on {self.meta.get('dataset', {}).get('name')!r}) does not "
-                f"fit dataset {dataset.path} (topology {dataset.topology_hash}, "
+                f"fit this dataset (topology {dataset.topology_hash}, "
                 f"{dataset.num_vertices} vertices)",
                 path=dataset.path,
             )
