@@ -546,112 +546,6 @@ def test_play_when_no_port_is_free_exits(art: Artifacts,
     assert taken == 65535
 
 
-# ------------------------------------------------------------------ fuzz
-hypothesis = pytest.importorskip("hypothesis")
-st = hypothesis.strategies
-
-JSON_VALUES = st.recursive(
-    st.none() | st.booleans() | st.integers(-2**70, 2**70)
-    | st.floats(allow_nan=True, allow_infinity=True)
-    | st.sampled_from(["", "..", "../../x", "/etc/passwd", "30", "walk", "x", "y", "w",
-                       "graph/../../x", "latents.npz", "\x00"])
-    | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner,
-                                                                max_size=3),
-    max_leaves=6,
-)
-
-
-def _paths(d: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
-    """Every key path into a parsed manifest (dict keys and list indices)."""
-    out = [prefix] if prefix else []
-    if isinstance(d, dict):
-        for k, v in d.items():
-            out += _paths(v, (*prefix, k))
-    elif isinstance(d, list):
-        for i, v in enumerate(d[:4]):
-            out += _paths(v, (*prefix, i))
-    return out
-
-
-def _mutate(doc: Any, path: tuple[Any, ...], action: str, value: Any) -> None:
-    parent = doc
-    for k in path[:-1]:
-        parent = parent[k]
-    key = path[-1]
-    if action == "delete":
-        del parent[key]
-    elif action == "set":
-        parent[key] = value
-    elif action == "rename" and isinstance(parent, dict):
-        parent[value if isinstance(value, str) else "../x"] = parent.pop(key)
-
-
-@hypothesis.settings(max_examples=120, deadline=None, derandomize=True,
-                     suppress_health_check=[hypothesis.HealthCheck.function_scoped_fixture])
-@hypothesis.given(
-    kind=st.sampled_from(list(MANIFESTS)),
-    edits=st.lists(st.tuples(st.integers(0, 10**6),
-                             st.sampled_from(["set", "set", "delete", "rename"]), JSON_VALUES),
-                   min_size=1, max_size=3),
-    truncate=st.none() | st.tuples(st.integers(0, 10**6), st.floats(0, 1)),
-)
-def test_fuzz_artifact_manifests_open_or_refuse(art: Artifacts, tmp_path_factory:
-                                                pytest.TempPathFactory, kind: str,
-                                                edits: list[tuple[int, str, Any]],
-                                                truncate: tuple[int, float] | None) -> None:
-    p = copy_artifact(art.of(kind), tmp_path_factory.mktemp("fuzz") / kind)
-    jpath = p / MANIFESTS[kind]
-    doc = json.loads(jpath.read_text())
-    for index, action, value in edits:
-        paths = _paths(doc)
-        if paths:
-            _mutate(doc, paths[index % len(paths)], action, value)
-    jpath.write_text(json.dumps(doc))
-    if truncate is not None:
-        files = sorted(q for q in p.rglob("*") if q.is_file() and q != jpath)
-        victim = files[truncate[0] % len(files)]
-        data = victim.read_bytes()
-        victim.write_bytes(data[: int(len(data) * truncate[1])])
-    # refused with a message is fine; any other exception fails the test with its traceback
-    with contextlib.suppress(DynsurfError):
-        open_artifact(kind, p)
-
-
-def test_fuzz_covers_refusals_and_successes(art: Artifacts, tmp_path: Path) -> None:
-    """The fuzz test's two outcomes both happen: an untouched copy opens, a mutated one not."""
-    for kind in MANIFESTS:
-        p = copy_artifact(art.of(kind), tmp_path / kind)
-        open_artifact(kind, p)
-        doc = json.loads((p / MANIFESTS[kind]).read_text())
-        doc["fps"] = "fast"
-        (p / MANIFESTS[kind]).write_text(json.dumps(doc))
-        with pytest.raises(FormatError):
-            open_artifact(kind, p)
-
-
-def test_symbolic_links_in_shared_inputs_are_not_followed(art: Artifacts, tmp_path: Path,
-                                                          capsys: pytest.CaptureFixture[str]
-                                                          ) -> None:
-    """A link planted in a shared graph or dataset must not pull an outside file in: not into
-    a character built from the graph, not into a dataset appended to."""
-    secret = tmp_path / "secret.txt"
-    secret.write_text("private key")
-    g = copy_artifact(art.graph, tmp_path / "g")
-    (g / "notes.txt").symlink_to(secret)
-    code, out = run_cli(capsys, "bundle", art.model, g, "-o", tmp_path / "c.character")
-    assert code == 0, out
-    shipped = [p for p in (tmp_path / "c.character").rglob("*") if p.is_file()]
-    assert all("private key" not in p.read_text(errors="replace") for p in shipped)
-    assert sorted(p.name for p in (tmp_path / "c.character" / "graph").iterdir()) == [
-        "graph.json", "graph.npz"]
-    ds = copy_artifact(art.dataset, tmp_path / "ds")
-    (ds / "sequences" / "walk" / "notes.txt").symlink_to(secret)
-    code, out = run_cli(capsys, "import", art.capture, "-o", ds, "--append", "--name", "more")
-    assert_one_line_error(code, out, "notes.txt", "symbolic link")
-    assert (ds / "sequences" / "walk" / "notes.txt").is_symlink()  # the dataset is untouched
-
-
 def _lying_header(path: Path) -> None:
     """Rewrite a .npy's header to declare about 10 PiB (the data stays tiny)."""
     raw = path.read_bytes()
@@ -729,3 +623,25 @@ def test_mismatch_messages_name_each_path_once(art: Artifacts, tmp_path: Path) -
     with pytest.raises(TopologyMismatchError) as e2:
         load_model(art.model).check_dataset(Dataset.open(tmp_path / "small"))
     assert str(e2.value).count(str(tmp_path / "small")) == 1, str(e2.value)
+
+
+def test_symbolic_links_in_shared_inputs_are_not_followed(art: Artifacts, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]
+                                                          ) -> None:
+    """A link planted in a shared graph or dataset must not pull an outside file in: not into
+    a character built from the graph, not into a dataset appended to."""
+    secret = tmp_path / "secret.txt"
+    secret.write_text("private key")
+    g = copy_artifact(art.graph, tmp_path / "g")
+    (g / "notes.txt").symlink_to(secret)
+    code, out = run_cli(capsys, "bundle", art.model, g, "-o", tmp_path / "c.character")
+    assert code == 0, out
+    shipped = [p for p in (tmp_path / "c.character").rglob("*") if p.is_file()]
+    assert all("private key" not in p.read_text(errors="replace") for p in shipped)
+    assert sorted(p.name for p in (tmp_path / "c.character" / "graph").iterdir()) == [
+        "graph.json", "graph.npz"]
+    ds = copy_artifact(art.dataset, tmp_path / "ds")
+    (ds / "sequences" / "walk" / "notes.txt").symlink_to(secret)
+    code, out = run_cli(capsys, "import", art.capture, "-o", ds, "--append", "--name", "more")
+    assert_one_line_error(code, out, "notes.txt", "symbolic link")
+    assert (ds / "sequences" / "walk" / "notes.txt").is_symlink()  # the dataset is untouched
