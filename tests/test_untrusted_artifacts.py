@@ -645,3 +645,13 @@ def test_symbolic_links_in_shared_inputs_are_not_followed(art: Artifacts, tmp_pa
     code, out = run_cli(capsys, "import", art.capture, "-o", ds, "--append", "--name", "more")
     assert_one_line_error(code, out, "notes.txt", "symbolic link")
     assert (ds / "sequences" / "walk" / "notes.txt").is_symlink()  # the dataset is untouched
+
+
+def test_a_folder_with_a_manifest_among_other_files_is_not_replaced(
+        art: Artifacts, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A copy of model.json does not make a thesis folder a model."""
+    thesis = make_thesis(tmp_path)
+    (thesis / "model.json").write_bytes((art.model / "model.json").read_bytes())
+    code, out = run_cli(capsys, *verb_args(art, "train", thesis))
+    assert_one_line_error(code, out, "model.json but also other files")
+    assert (thesis / "chapter1.tex").read_text() == "months of work"

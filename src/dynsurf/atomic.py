@@ -108,10 +108,19 @@ class Replaceable:
     what: str
     owns: Callable[[Path], bool]
     directory: bool = True
+    manifest: str | None = None  # the manifest file an artifact directory of this kind has
 
 
-def artifact_kind(what: str, manifest: str, fmt: str) -> Replaceable:
-    """A dynsurf artifact directory: replaceable when `manifest` in it has `"format": fmt`."""
+#: hidden leftovers of our own interrupted writes, which an artifact directory may hold
+_OUR_TEMPORARIES = re.compile(r"\..+\.(tmp|old-[0-9]+)")
+
+
+def artifact_kind(what: str, manifest: str, fmt: str,
+                  entries: tuple[str, ...] = ()) -> Replaceable:
+    """A dynsurf artifact directory: replaceable when `manifest` in it has `"format": fmt`
+    and (given `entries`) it holds nothing but those names and our own temporaries, so a
+    folder that merely has a copy of a manifest among other files is not taken for one."""
+    allowed = {manifest, *entries}
 
     def owns(path: Path) -> bool:
         m = path / manifest
@@ -119,11 +128,15 @@ def artifact_kind(what: str, manifest: str, fmt: str) -> Replaceable:
             if m.is_symlink() or not m.is_file() or m.stat().st_size > (64 << 20):
                 return False
             d = json.loads(m.read_bytes().decode("utf-8"))
+            names = [e.name for e in os.scandir(path)]
         except (OSError, ValueError, RecursionError):
+            return False
+        if entries and any(n not in allowed and not _OUR_TEMPORARIES.fullmatch(n)
+                           for n in names):
             return False
         return isinstance(d, dict) and d.get("format") == fmt
 
-    return Replaceable(what, owns)
+    return Replaceable(what, owns, manifest=manifest)
 
 
 def folder_kind(what: str, files: str, subfolders: str | None = None) -> Replaceable:
@@ -160,12 +173,14 @@ def file_kind(what: str = "file") -> Replaceable:
     return Replaceable(what, lambda p: p.is_file() and not p.is_symlink(), directory=False)
 
 
-def _describe_existing(path: Path) -> str:
+def _describe_existing(path: Path, kind: Replaceable | None) -> str:
     if path.is_symlink():
         return "a symbolic link"
     if path.is_dir():
         for manifest in ("dataset.json", "model.json", "graph.json", "character.json"):
             if (path / manifest).is_file():
+                if kind is not None and manifest == kind.manifest:
+                    return f"a directory with {manifest} but also other files"
                 return f"a directory with {manifest} of another kind"
         return "a directory holding other files"
     if path.is_file():
@@ -190,7 +205,7 @@ def check_replaceable(path: str | Path, kind: Replaceable | None) -> None:
     what = kind.what if kind is not None else "empty directory"
     article = "an" if what[:1] in "aeiou" else "a"
     raise UnsafeOverwriteError(
-        f"refusing to replace it: it is {_describe_existing(path)}, not {article} {what}"
+        f"refusing to replace it: it is {_describe_existing(path, kind)}, not {article} {what}"
         + (" or an empty directory" if kind is None or kind.directory else "")
         + "; nothing was deleted (remove it yourself or choose another output)", path=path)
 

@@ -53,7 +53,8 @@ CHARACTER_FORMAT = "dynsurf.character"
 CHARACTER_VERSION = 1
 MANIFEST = "character.json"
 #: what `overwrite` may replace: only another character (or an empty directory)
-KIND = artifact_kind("dynsurf character", MANIFEST, CHARACTER_FORMAT)
+KIND = artifact_kind("dynsurf character", MANIFEST, CHARACTER_FORMAT,
+                     ("codec", "latents.npz", "roots.npz", "faces.npy", "graph"))
 
 #: payload files every bundle has (besides the codec's files under codec/)
 REQUIRED_FILES = ("latents.npz", "roots.npz", "faces.npy", "graph/graph.json", "graph/graph.npz")

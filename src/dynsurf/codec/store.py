@@ -44,7 +44,8 @@ from dynsurf.manifest import (
 MODEL_FORMAT = "dynsurf.model"
 MODEL_VERSION = 1
 #: what `overwrite` may replace: only another model (or an empty directory)
-KIND = artifact_kind("dynsurf model", "model.json", MODEL_FORMAT)
+KIND = artifact_kind("dynsurf model", "model.json", MODEL_FORMAT,
+                     ("codec", "latents.npz", "roots.npz", "faces.npy"))
 
 #: every model.json field the code reads, checked on open (dynsurf.manifest): sequence names
 #: become latents.npz keys and, on export, file names

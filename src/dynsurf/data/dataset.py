@@ -58,7 +58,8 @@ FORMAT_VERSION = 1
 UP_AXES = ("x", "y", "z")
 _NAME_RE = NAME_RE
 #: what `overwrite` may replace: only another dataset (or an empty directory)
-KIND = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME)
+KIND = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME,
+                     ("faces.npy", "sequences"))
 
 #: every dataset.json field, checked on open (dynsurf.manifest): names become folder names
 SCHEMA = Obj(

@@ -42,7 +42,7 @@ from dynsurf.manifest import read_manifest as _read_manifest
 GRAPH_FORMAT = "dynsurf.graph"
 GRAPH_VERSION = 1
 #: what `overwrite` may replace: only another graph (or an empty directory)
-KIND = artifact_kind("dynsurf graph", "graph.json", GRAPH_FORMAT)
+KIND = artifact_kind("dynsurf graph", "graph.json", GRAPH_FORMAT, ("graph.npz",))
 
 _MAYBE_NUM = Nullable(Num())
 #: every graph.json field the code reads, checked on open (dynsurf.manifest)
