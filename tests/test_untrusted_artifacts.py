@@ -655,3 +655,14 @@ def test_a_folder_with_a_manifest_among_other_files_is_not_replaced(
     code, out = run_cli(capsys, *verb_args(art, "train", thesis))
     assert_one_line_error(code, out, "model.json but also other files")
     assert (thesis / "chapter1.tex").read_text() == "months of work"
+
+
+def test_graph_report_under_a_file_fails_before_the_build(art: Artifacts, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]
+                                                          ) -> None:
+    f = tmp_path / "plain.txt"
+    f.write_text("x")
+    code, out = run_cli(capsys, "graph", art.model, "-o", tmp_path / "g", "--report",
+                        f / "rep")
+    assert_one_line_error(code, out, "regular file")
+    assert not (tmp_path / "g").exists()  # refused before building anything

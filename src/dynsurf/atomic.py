@@ -339,6 +339,6 @@ def output_errors(path: str | Path, *, inside: Path | None = None) -> Iterator[N
             if not (fn.startswith(str(inside)) or e.errno in _OUTPUT_ERRNOS):
                 raise
         why = _WHY.get(e.errno or 0, e.strerror or str(e))
-        if e.errno == errno.EEXIST and Path(path).exists() and not Path(path).parent.is_file():
-            why = "already exists"
+        if e.errno == errno.EEXIST and Path(path).exists():
+            why = "already exists" if Path(path).is_dir() else "exists and is not a directory"
         raise OutputError(f"cannot be written: {why}", path=path) from e

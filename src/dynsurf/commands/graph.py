@@ -39,11 +39,13 @@ def register(app: typer.Typer) -> None:
         """Build the motion graph: similarity, loops, DTW transitions, Dijkstra pruning."""
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from dynsurf.atomic import prepare_output
+        from dynsurf.atomic import check_parent, prepare_output
         from dynsurf.graph.build import GraphParams, build_graph, open_input
         from dynsurf.graph.store import KIND, save_graph
 
         prepare_output(output, overwrite=overwrite, kind=KIND)  # before the build
+        if report is not None:
+            check_parent(report)
         params = GraphParams(alpha=alpha, blend_min=blend_min, blend_max=blend_max,
                              vertices=vertices, seed=seed, max_cost=max_cost,
                              cyclic_factor=cyclic_factor)

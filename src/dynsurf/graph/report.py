@@ -3,12 +3,13 @@ transitions, and the motion-by-motion cost table (Markdown + PNG)."""
 
 from __future__ import annotations
 
+import errno
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dynsurf.atomic import atomic_file, atomic_write_bytes
+from dynsurf.atomic import atomic_file, atomic_write_bytes, check_parent, output_errors
 from dynsurf.graph.motion_graph import LOOP, TRANSITION
 
 if TYPE_CHECKING:
@@ -104,7 +105,11 @@ def cost_table_png(result: BuildResult, path: Path) -> Path:
 
 def write_report(result: BuildResult, directory: str | Path) -> list[Path]:
     d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
+    check_parent(d)
+    with output_errors(d):
+        if d.exists() and not d.is_dir():
+            raise FileExistsError(errno.EEXIST, "exists and is not a directory", str(d))
+        d.mkdir(parents=True, exist_ok=True)
     return [
         similarity_png(result, d / "similarity.png"),
         cost_table_md(result, d / "transition_costs.md"),
