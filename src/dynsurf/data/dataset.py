@@ -298,7 +298,11 @@ class Dataset:
         """Create a new dataset atomically: it appears at `path` only if the block succeeds."""
         path = Path(path)
         prepare_output(path, overwrite=overwrite, kind=KIND)
-        if not (isinstance(fps, int | float) and np.isfinite(fps) and 0 < fps <= 10_000):
+        try:
+            ok = not isinstance(fps, bool | str) and 0 < float(fps) <= 10_000
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:  # NaN fails the comparison too
             raise InvalidValueError(f"fps must be a positive finite number, got {fps}")
         if up_axis not in UP_AXES:
             raise InputError(f"up axis must be one of {UP_AXES}, got {up_axis!r}")
