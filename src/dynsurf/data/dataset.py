@@ -60,6 +60,8 @@ _NAME_RE = NAME_RE
 #: what `overwrite` may replace: only another dataset (or an empty directory)
 KIND = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME,
                      ("faces.npy", "sequences"))
+#: what `extend` replaces: the dataset itself (its linked copy carries any other files along)
+_SELF = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME)
 
 #: every dataset.json field, checked on open (dynsurf.manifest): names become folder names
 SCHEMA = Obj(
@@ -338,7 +340,7 @@ class Dataset:
         path = Path(path)
         cls.open(path)  # refuse a missing or corrupt dataset before doing anything
         check_tree(path)  # no symbolic link: the linked copy below must not reach outside
-        with atomic_dir(path, overwrite=True, kind=KIND) as tmp:
+        with atomic_dir(path, overwrite=True, kind=_SELF) as tmp:
             _link_tree(path, tmp)
             ds = cls.open(tmp)
             yield ds
