@@ -666,3 +666,17 @@ def test_graph_report_under_a_file_fails_before_the_build(art: Artifacts, tmp_pa
                         f / "rep")
     assert_one_line_error(code, out, "regular file")
     assert not (tmp_path / "g").exists()  # refused before building anything
+
+
+def test_append_keeps_a_dataset_with_other_files(art: Artifacts, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """The stricter --overwrite rule does not stop `import --append` on a dataset that holds
+    a user's own file: it is carried along."""
+    ds = copy_artifact(art.dataset, tmp_path / "ds")
+    (ds / "README.txt").write_text("notes")
+    code, out = run_cli(capsys, "import", art.capture, "-o", ds, "--append", "--name", "more")
+    assert code == 0, out
+    assert (ds / "README.txt").read_text() == "notes"
+    from dynsurf.data.dataset import Dataset
+
+    assert Dataset.open(ds).sequence_names == ["walk", "run", "more"]
