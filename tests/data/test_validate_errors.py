@@ -139,7 +139,7 @@ def test_append_refused_leaves_dataset_byte_identical(tmp_path: Path) -> None:
     # the first input is fine and gets appended in the working copy; the second is refused
     with pytest.raises(InputError, match=r"bad\.npz, frame 3: vertex 5 has a NaN"):
         import_sequences([good, bad], out, append=True)
-    with pytest.raises(InputError, match="--fps 60.0 conflicts"):
+    with pytest.raises(InputError, match="fps 60.0 conflicts"):
         import_sequences([good], out, append=True, fps=60.0)
     with pytest.raises(InputError, match="already has a sequence named 'a'"):
         import_sequences([a], out, append=True)

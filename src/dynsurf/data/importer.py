@@ -195,8 +195,8 @@ def import_sequences(
 def _check_same(ds: Dataset, fps: float | None, units: str | None, up_axis: str | None,
                 out: Path) -> None:
     """On append, the dataset's own fps/units/up axis rule; a conflicting flag is an error."""
-    for flag, given, have in (("--fps", fps, ds.fps), ("--units", units, ds.meta.units),
-                              ("--up-axis", up_axis, ds.meta.up_axis)):
+    for flag, given, have in (("fps", fps, ds.fps), ("units", units, ds.meta.units),
+                              ("up axis", up_axis, ds.meta.up_axis)):
         if given is not None and given != have:
             raise InputError(f"{flag} {given} conflicts with dataset {out} ({have}); "
                              "a dataset has one value for all its sequences")
