@@ -62,7 +62,7 @@ def _mutate(doc: Any, path: tuple[Any, ...], action: str, value: Any) -> None:
         parent[value if isinstance(value, str) else "../x"] = parent.pop(key)
 
 
-@hypothesis.settings(max_examples=120, deadline=None, derandomize=True,
+@hypothesis.settings(max_examples=400, deadline=None, derandomize=True,
                      suppress_health_check=[hypothesis.HealthCheck.function_scoped_fixture])
 @hypothesis.given(
     kind=st.sampled_from(list(MANIFESTS)),
