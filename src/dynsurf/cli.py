@@ -10,12 +10,13 @@ import os
 import pkgutil
 import signal
 import sys
+import threading
 from types import FrameType
 
 import typer
 
 from dynsurf import __version__
-from dynsurf.errors import DynsurfError
+from dynsurf.errors import DynsurfError, OutputExistsError
 from dynsurf.progress import error_line
 
 # Verbs in the order of the pipeline; modules found in dynsurf.commands but not listed here
@@ -75,7 +76,8 @@ def _terminate_like_ctrl_c(main_pid: int) -> None:
             return
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, handler)
+    if threading.current_thread() is threading.main_thread():  # signals are main-thread only
+        signal.signal(signal.SIGTERM, handler)
 
 
 def main() -> None:
@@ -85,8 +87,15 @@ def main() -> None:
     _terminate_like_ctrl_c(os.getpid())
     try:
         app()
+    except OutputExistsError as e:
+        typer.echo(error_line(f"{e} (--overwrite replaces it)"), err=True)
+        sys.exit(2)
     except DynsurfError as e:
         typer.echo(error_line(str(e)), err=True)  # red only on a terminal without NO_COLOR
+        sys.exit(2)
+    except OSError as e:  # last resort: an OS error no library call turned into a DynsurfError
+        where = f"{e.filename}: " if e.filename else ""
+        typer.echo(error_line(f"{where}{e.strerror or e}"), err=True)
         sys.exit(2)
     except SystemExit as e:
         if e.code == 130:

@@ -15,8 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.atomic import prepare_output
 from dynsurf.codec.base import Codec, FitConfig, ProgressFn, resume_checkpoint
 from dynsurf.codec.registry import get_codec_class
+from dynsurf.codec.store import KIND as MODEL_KIND
 from dynsurf.codec.store import save_model
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import InputError
@@ -48,11 +50,11 @@ def make_split(
 ) -> Split:
     """Random validation frames (a `val_fraction` of each training sequence), seeded."""
     if not 0.0 <= val_fraction < 1.0:
-        raise InputError(f"--val-fraction must be in [0, 1), got {val_fraction}")
+        raise InputError(f"validation fraction must be in [0, 1), got {val_fraction}")
     for h in holdout:
         if h not in dataset.sequence_names:
             raise InputError(
-                f"--holdout {h!r}: dataset has no such sequence "
+                f"held-out sequence {h!r}: dataset has no such sequence "
                 f"(it has: {', '.join(dataset.sequence_names)})",
                 path=dataset.path,
             )
@@ -125,8 +127,7 @@ def train_model(
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
     out = Path(out)
     overwrite = overwrite or config.resume  # resuming continues the run that wrote `out`
-    if out.exists() and not overwrite:
-        raise InputError(f"{out} already exists (use --overwrite)", path=out)
+    prepare_output(out, overwrite=overwrite, kind=MODEL_KIND)  # before any training
     codec_cls = get_codec_class(codec_name)
     split = make_split(ds, val_fraction, holdout, config.seed)
     train, val = gather_frames(ds, split)

@@ -89,6 +89,11 @@ def register(app: typer.Typer) -> None:
 
         check_number("--hausdorff-frames", hausdorff_frames, low=0)
         to_stdout = json_path is not None and str(json_path) == "-"
+        if report is not None:
+            from dynsurf.atomic import prepare_output
+            from dynsurf.codec.report import REPORT_KIND
+
+            prepare_output(report, overwrite=True, kind=REPORT_KIND)  # before evaluating
         m = load_model(model)
         ds = Dataset.open(dataset)
         with bar("evaluating", total=len(ds)) as task:

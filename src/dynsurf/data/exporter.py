@@ -12,17 +12,20 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir
+from dynsurf.atomic import atomic_dir, file_kind, folder_kind, prepare_output
 from dynsurf.data.dataset import Dataset
-from dynsurf.data.formats import (
-    EXPORT_FORMATS,
-    check_output_location,
-    check_replaceable_folder,
-    write_sequence,
-)
+from dynsurf.data.formats import EXPORT_FORMATS, check_output_location, write_sequence
 from dynsurf.data.formats.base import Progress, no_progress, os_errors_as_input_errors
+from dynsurf.data.formats.mesh_folder import MESH_FOLDER_KIND
 from dynsurf.data.formats.usd import USD_SUFFIXES
 from dynsurf.errors import InputError
+
+#: what a several-sequence export may replace: a folder of `<sequence>.<ext>` files and
+#: per-sequence mesh folders (or an empty one)
+EXPORT_FOLDER_KIND = folder_kind(
+    "folder of exported sequences",
+    r"[A-Za-z0-9][A-Za-z0-9_.\-]*\.(npz|pc2|mdd|usd|usda|usdc|obj|ply)",
+    subfolders=r"[A-Za-z0-9][A-Za-z0-9_.\-]*")
 
 
 def sequence_positions(ds: Dataset, name: str, *, centred: bool = False) -> np.ndarray:
@@ -69,15 +72,16 @@ def export_dataset(
         if not out.suffix:
             out = out.with_suffix(suffix)
         elif out.suffix.lower() not in allowed:
-            raise InputError(f"--format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
+            raise InputError(f"format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
                              path=out)
     check_output_location(out)
-    if out.exists() and not overwrite:
-        raise InputError("already exists (overwrite to replace it)", path=out)
-    if out.exists() and (len(names) > 1 or not suffix):
-        if not out.is_dir():
-            raise InputError("exists and is not a folder: not replaced", path=out)
-        check_replaceable_folder(out)
+    if len(names) > 1:
+        kind = EXPORT_FOLDER_KIND
+    elif suffix:
+        kind = file_kind(f"{fmt} file")
+    else:
+        kind = MESH_FOLDER_KIND
+    prepare_output(out, overwrite=overwrite, kind=kind)  # before anything is written
     common = dict(fps=ds.fps, up_axis=ds.meta.up_axis, units=ds.meta.units, template=template,
                   progress=progress)
     if len(names) == 1:
@@ -85,7 +89,7 @@ def export_dataset(
         return write_sequence(out, v, ds.faces, fmt, name=names[0], overwrite=overwrite,
                               frame_names=original_frame_names(ds, names[0]), **common)
     written: list[Path] = []
-    with atomic_dir(out, overwrite=overwrite) as tmp:
+    with atomic_dir(out, overwrite=overwrite, kind=EXPORT_FOLDER_KIND) as tmp:
         for n in names:
             v = sequence_positions(ds, n, centred=centred)
             paths = write_sequence(tmp / f"{n}{suffix}", v, ds.faces, fmt, name=n,

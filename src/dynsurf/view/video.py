@@ -14,12 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir, atomic_path
+from dynsurf.atomic import atomic_dir, atomic_path, file_kind, folder_kind, prepare_output
 from dynsurf.errors import InputError
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 MAX_GIF_FPS = 50.0
 MAX_GIF_PIXELS = 600_000_000  # frames x width x height (600 MB of palette images in memory)
+#: what `overwrite` may replace: a video / image file, or a folder of rendered frames
+FILE_KIND = file_kind("video or image file")
+FRAMES_KIND = folder_kind("folder of rendered frames", r"frame_[0-9]{5,}\.png")
 
 
 def output_kind(path: Path) -> str:
@@ -55,19 +58,14 @@ def check_gif(fps: float, count: int | None = None, size: tuple[int, int] | None
             "frames, or write .mp4", path=path)
 
 
-def _refuse_existing(path: Path, overwrite: bool) -> None:
-    if path.exists() and not overwrite:
-        raise InputError("already exists", path=path)
-
-
 def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float,
                  *, overwrite: bool = False, count: int | None = None) -> int:
     """Write an animation; returns the number of frames written. Frames are (H, W, 3) uint8,
     consumed one at a time. `count` (the number of frames, when known) lets a GIF be checked
     against its size limit before any work."""
     path = Path(path)
-    _refuse_existing(path, overwrite)
     kind = output_kind(path)
+    prepare_output(path, overwrite=overwrite, kind=FRAMES_KIND if kind == "frames" else FILE_KIND)
     if not (np.isfinite(fps) and fps > 0):
         raise InputError(f"frame rate must be a positive number, got {fps}", path=path)
     if kind == "mp4":
@@ -89,7 +87,7 @@ def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float,
         import imageio.v3 as iio
 
         n = 0
-        with atomic_dir(path, overwrite=overwrite) as tmp:
+        with atomic_dir(path, overwrite=overwrite, kind=FRAMES_KIND) as tmp:
             for f in frames:
                 iio.imwrite(tmp / f"frame_{n:05d}.png", f, extension=".png")
                 n += 1
@@ -185,7 +183,7 @@ def write_image(path: str | Path, image: np.ndarray, *, overwrite: bool = False)
     import imageio.v3 as iio
 
     path = Path(path)
-    _refuse_existing(path, overwrite)
+    prepare_output(path, overwrite=overwrite, kind=FILE_KIND)
     with atomic_path(path, path.suffix or ".png") as tmp:
         iio.imwrite(tmp, image, extension=path.suffix or ".png")
 

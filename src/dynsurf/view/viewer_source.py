@@ -13,7 +13,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dynsurf.errors import FormatError
+from dynsurf.errors import FormatError, InvalidValueError
 
 
 @dataclass
@@ -77,7 +77,7 @@ class CaptureSource:
 
     def request(self, motion: str) -> None:
         if motion not in self._seqs:
-            raise ValueError(f"unknown motion {motion!r}; have {', '.join(self.motions)}")
+            raise InvalidValueError(f"unknown motion {motion!r}; have {', '.join(self.motions)}")
         self._pending = motion
 
     def step(self) -> CaptureFrame:
@@ -130,7 +130,7 @@ class PlayerSource:
         self.player = player
         self.motions = list(player.motions)
         self.faces = np.asarray(character.faces, dtype=np.int32)
-        self.fps = float(fps or character.fps)
+        self.fps = float(player.fps if fps is None else fps)
         self.up_axis = str(character.up_axis)
 
     @property

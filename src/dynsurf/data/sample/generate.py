@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.atomic import prepare_output
+from dynsurf.data.dataset import KIND as DATASET_KIND
 from dynsurf.data.dataset import Dataset
 from dynsurf.data.sample import body as body_mod
 from dynsurf.data.sample.bodies import sample_phenotypes
@@ -102,11 +104,10 @@ def build_sample(
     out = Path(out)
     names = resolve_clip_names(clips)
     if bodies < 1:
-        raise InputError(f"--bodies must be at least 1, got {bodies}")
+        raise InputError(f"body count must be at least 1, got {bodies}")
     if fps <= 0:
-        raise InputError(f"--fps must be positive, got {fps}")
-    if out.exists() and not overwrite:
-        raise InputError("already exists (use --overwrite to replace it)", path=out)
+        raise InputError(f"fps must be positive, got {fps}")
+    prepare_output(out, overwrite=overwrite, kind=DATASET_KIND)
     model = body_mod.load_model(resolution)
     skel = load_skeleton()
     phenotypes = sample_phenotypes(model, bodies, seed)
