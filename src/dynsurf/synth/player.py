@@ -60,6 +60,7 @@ class PlayerFrame:
     yaw: float = 0.0  # world heading offset about the up axis (radians)
     edge_kind: str = "step"  # edge that produced this frame: step | loop | transition
     source_node: int = -1  # while blending, the source frame s_t mixed in; else = node
+    latent: np.ndarray | None = None  # (d,) float32 latent code that `vertices` decodes
 
 
 @dataclass
@@ -284,7 +285,15 @@ class Player:
             yaw=float(yaw),
             edge_kind=label.edge_kind,
             source_node=int(label.source_node),
+            latent=np.array(z, np.float32),
         )
+
+    def heading_offset(self, edge: Any) -> float:
+        """Yaw (radians) the world heading turns by over loop/transition `edge`'s blend (0 for
+        a step, or without heading correction); what playing the edge applies."""
+        if edge.kind == "step":
+            return 0.0
+        return self._heading_offset(edge, plan_edge(edge))
 
     # ------------------------------------------------------------------ internals
     def _travels(self, motion: str) -> bool:

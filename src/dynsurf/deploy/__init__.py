@@ -1,0 +1,1 @@
+"""Deploying a character outside dynsurf: glTF/GLB export and the static web player."""

@@ -1,0 +1,141 @@
+"""The web player's character assets (dynsurf.deploy.web_assets + web/js/character.js): exact
+arrays, compact, decoded in Chromium like the Python codec, tampering refused."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from dynsurf.bundle import load_character
+from dynsurf.codec.structure import LinearStructure, decoder_structure
+from dynsurf.deploy.web_assets import write_web_character
+from tests.deploy.conftest import serve_directory, write_module_site
+
+
+def _arrays(directory: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """character.json and every array of character.bin, read independently with numpy."""
+    manifest = json.loads((directory / "character.json").read_text())
+    payload = (directory / manifest["payload"]["file"]).read_bytes()
+    out = {}
+    for name, info in manifest["arrays"].items():
+        dt = np.dtype(info["dtype"]).newbyteorder("<")
+        a = np.frombuffer(payload, dt, count=int(np.prod(info["shape"])), offset=info["offset"])
+        out[name] = a.reshape(info["shape"])
+    return manifest, out
+
+
+@pytest.fixture(scope="module")
+def written(deploy_character: Path, tmp_path_factory: pytest.TempPathFactory
+            ) -> tuple[Path, Path]:
+    out = tmp_path_factory.mktemp("web-assets") / "character"
+    write_web_character(load_character(deploy_character), out)
+    return deploy_character, out
+
+
+def test_arrays_are_the_bundle_exactly(written: tuple[Path, Path]) -> None:
+    bundle, out = written
+    ch = load_character(bundle)
+    manifest, a = _arrays(out)
+    assert manifest["motions"][0]["color"] == "#3373d9"  # PALETTE[0] of `dynsurf play`
+    assert [m["name"] for m in manifest["motions"]] == ch.motions
+    assert np.array_equal(a["latents"], ch.all_latents())  # bit for bit
+    assert np.array_equal(a["roots"], ch.all_roots())
+    assert np.array_equal(a["faces"].astype(np.int64), ch.faces)
+    s = decoder_structure(ch.codec)
+    if isinstance(s, LinearStructure):
+        assert np.array_equal(a["mean"], s.mean)
+        assert np.array_equal(a["basis"].astype(np.float32), s.basis)
+    else:
+        assert np.array_equal(a["rest"], s.rest)
+        assert np.array_equal(a["index"], s.index)
+        assert np.array_equal((a["weight"] / 255.0).astype(np.float32), s.weight)
+        assert np.array_equal(a["x0"], s.x0)
+        assert a["basis"].dtype == np.float16
+        assert np.array_equal(a["basis"].astype(np.float32), s.basis)
+    g = ch.graph
+    for name, want in (("edge_src", g.edges.src), ("edge_dst", g.edges.dst),
+                       ("warp_u", g.edges.warp_u), ("warp_v", g.edges.warp_v)):
+        assert np.array_equal(a[name], want), name
+    none = manifest["graph"]["no_edge"]
+    table = np.where(a["next_edge"] == none, -1, a["next_edge"].astype(np.int64))
+    assert np.array_equal(table, g.next_edge_table)
+    assert np.array_equal(a["default_next"], g.default_next)
+
+
+def test_assets_are_compact(written: tuple[Path, Path]) -> None:
+    bundle, out = written
+    total = sum(p.stat().st_size for p in out.iterdir())
+    bundle_bytes = sum(p.stat().st_size for p in bundle.rglob("*") if p.is_file())
+    assert total <= 1.5 * bundle_bytes, (total, bundle_bytes)
+
+
+@pytest.fixture(scope="module")
+def module_page(browser: Any, deploy_character: Path, tmp_path_factory: pytest.TempPathFactory
+                ) -> Iterator[tuple[Any, Path]]:
+    site = write_module_site(deploy_character, tmp_path_factory.mktemp("web-site"))
+    with serve_directory(site) as url:
+        page = browser.new_page()
+        page.goto(url + "modules.html")
+        page.wait_for_function("window.dynsurfModulesReady === true", timeout=30_000)
+        yield page, site
+        page.close()
+
+
+def test_javascript_decode_matches_python(module_page: tuple[Any, Path],
+                                          deploy_character: Path) -> None:
+    page, _ = module_page
+    ch = load_character(deploy_character)
+    z = ch.all_latents()
+    picks = [0, len(z) // 3, len(z) - 1]
+    got = page.evaluate(
+        """async (picks) => {
+            const c = window.dynsurfModules.character;
+            const ch = await c.loadCharacter("character/");
+            const d = ch.latentDim, out = [];
+            for (const i of picks) {
+                const z = ch.latents.subarray(i * d, (i + 1) * d);
+                const skin = ch.decoder.kind === "skin";
+                out.push({v: Array.from(c.decodeCentred(ch, z)),
+                          bones: skin ? Array.from(ch.decoder.bones(z)) : null});
+            }
+            return {out, diagonal: ch.diagonal, n: ch.numVertices, motions: ch.motions};
+        }""", picks)
+    assert got["motions"] == ch.motions and got["n"] == ch.num_vertices
+    s = decoder_structure(ch.codec)
+    for i, res in zip(picks, got["out"], strict=True):
+        want = ch.codec.decode(z[i])
+        err = np.abs(np.array(res["v"]).reshape(-1, 3) - want).max()
+        assert err <= 1e-5 * got["diagonal"], (i, err)
+        if res["bones"] is not None:
+            assert np.allclose(np.array(res["bones"]).reshape(-1, 3, 4), s.bones(z[i]),
+                               atol=1e-6, rtol=1e-6)
+
+
+def test_javascript_refuses_tampered_payload(module_page: tuple[Any, Path]) -> None:
+    page, site = module_page
+    bad = site / "bad"
+    bad.mkdir(exist_ok=True)
+    payload = (site / "character" / "character.bin").read_bytes()
+    (bad / "character.bin").write_bytes(payload[:-8])
+    manifest = json.loads((site / "character" / "character.json").read_text())
+    (bad / "character.json").write_text(json.dumps(manifest))
+    msg = page.evaluate("""async () => {
+        try { await window.dynsurfModules.character.loadCharacter("bad/"); return null; }
+        catch (e) { return `${e.name}: ${e.message}`; }
+    }""")
+    assert msg is not None and msg.startswith("CharacterError") and "truncated" in msg
+    assert "bad/character.bin" in msg
+    escape = site / "escape"
+    escape.mkdir(exist_ok=True)
+    manifest["payload"]["file"] = "../character/character.bin"
+    (escape / "character.json").write_text(json.dumps(manifest))
+    msg = page.evaluate("""async () => {
+        try { await window.dynsurfModules.character.loadCharacter("escape/"); return null; }
+        catch (e) { return `${e.name}: ${e.message}`; }
+    }""")
+    assert msg is not None and "plain file name" in msg
