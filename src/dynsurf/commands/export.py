@@ -1,4 +1,5 @@
-"""`dynsurf export DATASET -o OUT --format ...`: dataset sequences to animated-mesh files."""
+"""`dynsurf export DATASET -o OUT --format ...`: dataset sequences to animated-mesh files;
+`dynsurf export CHARACTER -o character.glb`: a character bundle as one glTF 2.0 file."""
 
 from __future__ import annotations
 
@@ -7,19 +8,39 @@ from pathlib import Path
 import typer
 from tqdm import tqdm
 
-from dynsurf.data.dataset import Dataset
-from dynsurf.data.exporter import export_dataset
-from dynsurf.data.formats import EXPORT_FORMATS
+from dynsurf.errors import InputError
+
+
+def _export_character(character: Path, output: Path, fmt: str | None, representation: str,
+                      targets: str, overwrite: bool) -> None:
+    from dynsurf.bundle import load_character
+    from dynsurf.deploy.glb import export_gltf, gltf_format
+
+    gltf_format(output, fmt)  # refuse a wrong suffix before loading anything
+    if representation not in ("auto", "skin", "morph"):
+        raise InputError(f"--representation must be auto, skin or morph, got {representation!r}")
+    if targets not in ("float32", "int16", "int8"):
+        raise InputError(f"--targets must be float32, int16 or int8, got {targets!r}")
+    char = load_character(character)
+    res = export_gltf(char, output, fmt=fmt, representation=representation,  # type: ignore[arg-type]
+                      targets=targets, overwrite=overwrite)  # type: ignore[arg-type]
+    kind = res.representation + (f", {res.targets} targets" if res.representation == "morph"
+                                 else "")
+    typer.echo(f"wrote {', '.join(str(p) for p in res.paths)} ({res.bytes:,} bytes; {kind}; "
+               f"{len(res.animations)} animation(s): {', '.join(res.animations)})")
 
 
 def register(app: typer.Typer) -> None:
     @app.command("export")
     def export(
-        dataset: Path = typer.Argument(..., help="Dataset directory."),
+        source: Path = typer.Argument(..., help="Dataset directory, or character bundle "
+                                      "(exported as glTF)."),
         output: Path = typer.Option(..., "-o", "--output", help="File, or folder for obj/ply "
-                                    "and for several sequences."),
-        fmt: str = typer.Option(..., "--format", "-f",
-                                help=f"One of: {', '.join(EXPORT_FORMATS)}."),
+                                    "and for several sequences; for a character a .glb or "
+                                    ".gltf file."),
+        fmt: str = typer.Option(None, "--format", "-f",
+                                help="Dataset: obj, ply, npz, pc2, mdd or usd (required). "
+                                "Character: glb or gltf (default: from the suffix of OUT)."),
         sequence: list[str] = typer.Option(None, "--sequence", help="Sequence to export "
                                            "(repeatable; default: all)."),
         centred: bool = typer.Option(False, "--centred", help="Write centred positions (root "
@@ -27,9 +48,26 @@ def register(app: typer.Typer) -> None:
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
         no_template: bool = typer.Option(False, "--no-template", help="pc2/mdd: do not write "
                                          "the template .obj beside the cache."),
+        representation: str = typer.Option("auto", "--representation", help="Character: skin "
+                                            "(default codec), morph (PCA; the default codec "
+                                            "expanded) or auto."),
+        targets: str = typer.Option("float32", "--targets", help="Character as morph targets: "
+                                    "float32 (exact), int16 or int8 (KHR_mesh_quantization, "
+                                    "smaller, not exact)."),
     ) -> None:
-        """Export sequences as obj/ply frame folders, npz, pc2, mdd or usd (atomic)."""
-        ds = Dataset.open(dataset)
+        """Export a dataset as obj/ply frame folders, npz, pc2, mdd or usd, or a character as
+        glTF (.glb / .gltf), atomically."""
+        if (source / "character.json").is_file():
+            _export_character(source, output, fmt, representation, targets, overwrite)
+            return
+        from dynsurf.data.dataset import Dataset
+        from dynsurf.data.exporter import export_dataset
+        from dynsurf.data.formats import EXPORT_FORMATS
+
+        if fmt is None:
+            raise InputError("--format is required to export a dataset (one of: "
+                             f"{', '.join(EXPORT_FORMATS)})", path=source)
+        ds = Dataset.open(source)
         names = sequence or ds.sequence_names
         total = sum(ds.sequence_meta(n).frames for n in names if n in ds.sequence_names)
         with tqdm(total=total, unit="frame", desc="export", dynamic_ncols=True,

@@ -1,0 +1,147 @@
+"""A minimal glTF 2.0 writer: binary buffer, buffer views, accessors, and the GLB / .gltf+.bin
+containers (spec sections 3.6 and 4). The scene graph itself (nodes, meshes, skins,
+animations) is plain JSON built by `dynsurf.deploy.glb`; this module only lays out bytes with
+the alignment rules the Khronos validator checks."""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynsurf.atomic import atomic_write_bytes
+
+#: glTF componentType codes
+BYTE, UNSIGNED_BYTE, SHORT, UNSIGNED_SHORT, UNSIGNED_INT, FLOAT = 5120, 5121, 5122, 5123, 5125, 5126
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+
+_COMPONENT = {
+    np.dtype(np.int8): BYTE, np.dtype(np.uint8): UNSIGNED_BYTE, np.dtype(np.int16): SHORT,
+    np.dtype(np.uint16): UNSIGNED_SHORT, np.dtype(np.uint32): UNSIGNED_INT,
+    np.dtype(np.float32): FLOAT,
+}
+_TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
+
+
+def _pad(n: int, align: int = 4) -> int:
+    return (-n) % align
+
+
+class GltfBuilder:
+    """Accumulates one binary buffer and the JSON document that indexes it."""
+
+    def __init__(self) -> None:
+        self._chunks: list[bytes] = []
+        self._size = 0
+        self.doc: dict[str, Any] = {
+            "asset": {"version": "2.0"},
+            "buffers": [],
+            "bufferViews": [],
+            "accessors": [],
+        }
+
+    # ------------------------------------------------------------------ bytes
+    def buffer_view(self, data: bytes, *, target: int | None = None,
+                    stride: int | None = None) -> int:
+        """Append `data` (4-byte aligned) as a new buffer view; returns its index."""
+        pad = _pad(self._size)
+        if pad:
+            self._chunks.append(b"\0" * pad)
+            self._size += pad
+        view: dict[str, Any] = {"buffer": 0, "byteOffset": self._size, "byteLength": len(data)}
+        if stride is not None:
+            view["byteStride"] = stride
+        if target is not None:
+            view["target"] = target
+        self._chunks.append(data)
+        self._size += len(data)
+        self.doc["bufferViews"].append(view)
+        return len(self.doc["bufferViews"]) - 1
+
+    def accessor(self, array: np.ndarray, *, target: int | None = None, normalized: bool = False,
+                 minmax: bool = False, view: int | None = None, byte_offset: int = 0) -> int:
+        """A new accessor over `array` (`(count,)` or `(count, n)`); a new buffer view unless
+        `view` is given. Vertex attributes whose elements are not a multiple of 4 bytes are
+        padded to a 4-byte stride, as the spec requires."""
+        a = np.ascontiguousarray(array)
+        if a.dtype not in _COMPONENT:
+            raise TypeError(f"glTF has no component type for {a.dtype}")
+        count = a.shape[0]
+        ncomp = 1 if a.ndim == 1 else int(np.prod(a.shape[1:]))
+        flat = a.reshape(count, ncomp)
+        acc: dict[str, Any] = {
+            "componentType": _COMPONENT[a.dtype], "count": int(count), "type": _TYPE[ncomp],
+        }
+        if normalized:
+            acc["normalized"] = True
+        if view is None:
+            elem = ncomp * a.dtype.itemsize
+            stride = None
+            data = flat.tobytes()
+            if target == ARRAY_BUFFER and elem % 4:
+                stride = elem + _pad(elem)
+                padded = np.zeros((count, stride), np.uint8)
+                padded[:, :elem] = flat.view(np.uint8).reshape(count, elem)
+                data = padded.tobytes()
+            view = self.buffer_view(data, target=target, stride=stride)
+        acc["bufferView"] = view
+        if byte_offset:
+            acc["byteOffset"] = int(byte_offset)
+        if minmax:
+            lo, hi = flat.min(axis=0), flat.max(axis=0)
+            cast = float if a.dtype == np.float32 else int
+            acc["min"] = [cast(x) for x in lo]
+            acc["max"] = [cast(x) for x in hi]
+        self.doc["accessors"].append(acc)
+        return len(self.doc["accessors"]) - 1
+
+    def packed_accessors(self, arrays: list[np.ndarray], *, minmax: bool = False) -> list[int]:
+        """Several float32 accessors sharing one buffer view (animation outputs of a clip)."""
+        blobs, offsets, off = [], [], 0
+        for a in arrays:
+            b = np.ascontiguousarray(a, np.float32).tobytes()
+            offsets.append(off)
+            blobs.append(b)
+            off += len(b)
+        view = self.buffer_view(b"".join(blobs))
+        return [self.accessor(np.asarray(a, np.float32), view=view, byte_offset=o, minmax=minmax)
+                for a, o in zip(arrays, offsets, strict=True)]
+
+    @property
+    def binary(self) -> bytes:
+        return b"".join(self._chunks)
+
+    # ------------------------------------------------------------------ containers
+    def _json(self, uri: str | None) -> dict[str, Any]:
+        doc = dict(self.doc)
+        buf: dict[str, Any] = {"byteLength": self._size}
+        if uri is not None:
+            buf["uri"] = uri
+        doc["buffers"] = [buf]
+        return {k: v for k, v in doc.items() if v not in ([], {})}
+
+    def glb_bytes(self) -> bytes:
+        body = json.dumps(self._json(None), separators=(",", ":")).encode()
+        body += b" " * _pad(len(body))
+        binary = self.binary + b"\0" * _pad(self._size)
+        total = 12 + 8 + len(body) + 8 + len(binary)
+        return b"".join([
+            struct.pack("<4sII", b"glTF", 2, total),
+            struct.pack("<I4s", len(body), b"JSON"), body,
+            struct.pack("<I4s", len(binary), b"BIN\0"), binary,
+        ])
+
+    def write_glb(self, path: Path) -> list[Path]:
+        atomic_write_bytes(path, self.glb_bytes())
+        return [path]
+
+    def write_gltf(self, path: Path) -> list[Path]:
+        """`path` (.gltf JSON) plus `path.with_suffix('.bin')` beside it (a relative URI)."""
+        bin_path = path.with_suffix(".bin")
+        atomic_write_bytes(bin_path, self.binary)
+        text = json.dumps(self._json(bin_path.name), indent=1).encode()
+        atomic_write_bytes(path, text + b"\n")
+        return [path, bin_path]
