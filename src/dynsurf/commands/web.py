@@ -1,0 +1,35 @@
+"""`dynsurf web CHARACTER -o SITE/`: a static web page that plays the character offline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def open_hint(site: Path) -> str:
+    """How to look at a written site locally."""
+    return (f"open it: python -m http.server -d {site} 8000, then http://127.0.0.1:8000/ "
+            "(any static host works, e.g. GitHub Pages; ?count=10 draws a crowd)")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("web")
+    def web(
+        character: Path = typer.Argument(..., help="Character bundle (from `dynsurf bundle`)."),
+        output: Path = typer.Option(..., "-o", "--output", help="Site folder to write."),
+        overwrite: bool = typer.Option(False, "--overwrite", help="Replace a site that "
+                                       "`dynsurf web` wrote before."),
+    ) -> None:
+        """Write a static web player (index.html, JavaScript, three.js, the character's
+        assets) that plays the character with its motion graph in a browser, offline."""
+        from dynsurf.deploy.site import write_site
+
+        s = write_site(character, output, overwrite=overwrite)
+        mb = 1e6
+        typer.echo(
+            f"wrote {output}: character assets {s.character_bytes / mb:.2f} MB "
+            f"({s.character_ratio:.2f}x the bundle's {s.bundle_bytes / mb:.2f} MB), page "
+            f"{s.page_bytes / 1e3:.0f} kB, three.js {s.vendor_bytes / 1e3:.0f} kB"
+        )
+        typer.echo(open_hint(output))

@@ -1,0 +1,289 @@
+// The dynsurf web player: loads SITE/character/, runs one Player per drawn character (the
+// JavaScript port of dynsurf.synth.player.Player), decodes on the GPU (render.js) and wires
+// the control panel (ui.js). URL options: ?count=N draws a crowd of N characters with
+// independent players; ?fps=F sets the players' output rate (default 60: latent upsampling).
+//
+// Test API (docs/web.md), used by the tests and benchmarks:
+//   window.dynsurf.ready          Promise, resolves once the first frame is drawn
+//   window.dynsurf.script(t, fps) frames of the `dynsurf render --script` language t, run
+//                                 from a fresh reset: [{motion, node, latent, position, yaw}]
+//   window.dynsurf.vertices(i)    world vertices (flat [x, y, z, ...], data coordinates) of
+//                                 frame i of the last script, on the CPU
+//   window.dynsurf.stats()        {fps, updateMicros, stepMicros, showMicros, count, gl, frames,
+//                                  drawCalls, meshes}
+//   window.dynsurf.measureUpdate(n) microseconds per character per frame of n frames' updates
+//   window.dynsurf.state()        {motion, state, playing, following, count, motions}
+
+import * as THREE from "three";
+import { loadCharacter } from "./character.js";
+import { Player } from "./player.js";
+import { runScript, worldVertices } from "./script.js";
+import { CharacterMesh, characterGeometry, frameColour, groundBasis, Stage } from "./render.js";
+import { Panel, showError } from "./ui.js";
+
+const MAX_COUNT = 1000;
+const CAMERA_LAG_S = 0.5; // as the Python viewer's camera follow
+const READOUT_PERIOD_S = 0.5;
+const CROWD_CHANGE_S = [3, 8]; // crowd members pick a new motion this often (seconds)
+
+function intParam(params, name, fallback, lo, hi) {
+  const raw = params.get(name);
+  if (raw === null || raw === "") return fallback;
+  const v = Number(raw);
+  if (!Number.isFinite(v)) throw new Error(`?${name}=${raw}: expected a number`);
+  return Math.min(hi, Math.max(lo, Math.round(v)));
+}
+
+// a small seeded generator: a crowd looks the same on every load (mulberry32)
+function rng(seed) {
+  let a = seed >>> 0;
+  return () => {
+    a = (a + 0x6d2b79f5) >>> 0;
+    let t = a;
+    t = Math.imul(t ^ (t >>> 15), t | 1);
+    t ^= t + Math.imul(t ^ (t >>> 7), t | 61);
+    return ((t ^ (t >>> 14)) >>> 0) / 4294967296;
+  };
+}
+
+let resolveReady, rejectReady;
+const ready = new Promise((res, rej) => { resolveReady = res; rejectReady = rej; });
+const api = {
+  ready,
+  script: () => { throw new Error("dynsurf: not ready yet (await window.dynsurf.ready)"); },
+  vertices: () => { throw new Error("dynsurf: run window.dynsurf.script(...) first"); },
+  stats: () => ({ fps: 0, updateMicros: 0, stepMicros: 0, showMicros: 0, count: 0, gl: "", frames: 0 }),
+  state: () => ({}),
+};
+window.dynsurf = api;
+
+/** Crowd offsets in data coordinates: a square grid on the ground, centred on the lead
+ *  (index 0, the cell nearest the middle), the others in order of distance from it. */
+function crowdOffsets(count, upAxis, spacing) {
+  const [h1, h2] = groundBasis(upAxis);
+  const side = Math.ceil(Math.sqrt(count));
+  const cells = [];
+  for (let i = 0; i < side * side; i++) {
+    cells.push([(i % side) - (side - 1) / 2, Math.floor(i / side) - (side - 1) / 2]);
+  }
+  cells.sort((p, q) => (p[0] ** 2 + p[1] ** 2) - (q[0] ** 2 + q[1] ** 2) || p[1] - q[1] || p[0] - q[0]);
+  const lead = cells[0];
+  return cells.slice(0, count).map(([a, b]) => [0, 1, 2].map(
+    (k) => ((a - lead[0]) * h1[k] + (b - lead[1]) * h2[k]) * spacing));
+}
+
+async function main() {
+  const params = new URLSearchParams(window.location.search);
+  const count = intParam(params, "count", 1, 1, MAX_COUNT);
+  const character = await loadCharacter("character/");
+  const outFps = intParam(params, "fps", 60, 1, 240);
+  const motions = character.motions;
+
+  // the lead (index 0) is the one the panel drives and the camera follows
+  const random = rng(12345);
+  const players = [];
+  const frames = [];
+  for (let i = 0; i < count; i++) {
+    const p = new Player(character, { fps: outFps });
+    p.reset(motions[i % motions.length]);
+    let f = p.step();
+    // crowd members start at different moments of their motion
+    const skip = i === 0 ? 0 : Math.floor(random() * character.frames[motions[i % motions.length]]);
+    for (let s = 0; s < skip; s++) f = p.step();
+    players.push(p);
+    frames.push(f);
+  }
+  const first = worldVertices(character, frames[0]);
+  const up = "xyz".indexOf(character.upAxis);
+  let lo = Infinity, hi = -Infinity;
+  for (let i = up; i < first.length; i += 3) {
+    lo = Math.min(lo, first[i]);
+    hi = Math.max(hi, first[i]);
+  }
+  const size = Math.max(hi - lo, 1e-6);
+
+  const view = document.getElementById("view");
+  const stage = new Stage(view, { upAxis: character.upAxis, groundHeight: lo, size });
+  const geometry = characterGeometry(character);
+  const offsets = crowdOffsets(count, character.upAxis, 1.0 * size);
+  const meshes = offsets.map((o) => new CharacterMesh(stage, character, geometry, o));
+  if (count > 1) stage.zoom(Math.min(Math.sqrt(count) * 0.6, 8)); // frame the crowd
+  meshes.forEach((m, i) => m.show(frames[i]));
+  const nextChange = players.map(() => CROWD_CHANGE_S[0] + random() * (CROWD_CHANGE_S[1] - CROWD_CHANGE_S[0]));
+
+  let playing = true;
+  let speed = 1.0;
+  let follow = true;
+  let drawing = false;
+  let pathPoints = [];
+  let following = false;
+  const lead = players[0];
+
+  const leadGround = () => {
+    const [h1, h2] = groundBasis(character.upAxis);
+    const p = frames[0].position;
+    return [p[0] * h1[0] + p[1] * h1[1] + p[2] * h1[2], p[0] * h2[0] + p[1] * h2[1] + p[2] * h2[2]];
+  };
+
+  const panel = new Panel(character, {
+    motion: (m) => { following = false; lead.request(m); },
+    togglePlay: () => { playing = !playing; return playing; },
+    reset: () => {
+      players.forEach((p, i) => p.reset(motions[i % motions.length]));
+      pathPoints = [];
+      following = false;
+      stage.drawPath([]);
+    },
+    speed: (v) => { speed = v; },
+    follow: (on) => { follow = on; },
+    drawing: (on) => { drawing = on; },
+    followPath: () => {
+      if (!pathPoints.length) throw new Error("click the ground to add points first");
+      const pts = [leadGround(), ...pathPoints];
+      lead.follow(pts, []);
+      following = true;
+      stage.drawPath(pts);
+      pathPoints = [];
+    },
+    clearPath: () => { pathPoints = []; stage.drawPath([]); },
+    count: (n) => {
+      const q = new URLSearchParams(window.location.search);
+      q.set("count", String(n));
+      window.location.search = q.toString();
+    },
+  }, { count });
+
+  // path drawing: a click (not a drag that orbits) on the ground adds a waypoint
+  const canvas = stage.renderer.domElement;
+  let down = null;
+  canvas.addEventListener("pointerdown", (e) => { down = [e.clientX, e.clientY]; });
+  canvas.addEventListener("pointerup", (e) => {
+    if (!drawing || !down || Math.hypot(e.clientX - down[0], e.clientY - down[1]) > 5) return;
+    const hit = stage.groundHit(e.clientX, e.clientY);
+    if (hit) {
+      pathPoints.push(hit);
+      stage.drawPath(pathPoints);
+    }
+  });
+
+  // timing: per character and output frame, step (Player.step) and show (bones + upload)
+  const shown = [];
+  let stepMs = 0, showMs = 0, steps = 0, shows = 0;
+  let readout = { fps: 0, updateMicros: 0, stepMicros: 0, showMicros: 0 };
+  let lastReadout = performance.now();
+  let drawn = 0;
+  const gl = stage.glName();
+  const colour = new THREE.Color();
+
+  const focus = new THREE.Vector3();
+  const target = new THREE.Vector3();
+  const delta = new THREE.Vector3();
+  const leadWorld = () => stage.toWorld(
+    [0, 1, 2].map((k) => frames[0].position[k] + offsets[0][k]), target);
+  leadWorld();
+  stage.pan(delta.set(target.x - stage.controls.target.x, 0, target.z - stage.controls.target.z));
+  stage.setFocus(target);
+
+  let owed = 0;
+  let last = performance.now();
+  const tick = (now) => {
+    requestAnimationFrame(tick);
+    const dt = Math.min(Math.max((now - last) / 1000, 0), 0.25);
+    last = now;
+    if (playing) {
+      owed += speed * outFps * dt;
+      const n = Math.floor(owed);
+      owed -= n;
+      if (n > 0) {
+        const t0 = performance.now();
+        for (let c = 0; c < count; c++) {
+          const p = players[c];
+          if (c > 0) {
+            nextChange[c] -= n / outFps;
+            if (nextChange[c] <= 0) {
+              nextChange[c] = CROWD_CHANGE_S[0] + random() * (CROWD_CHANGE_S[1] - CROWD_CHANGE_S[0]);
+              p.request(motions[Math.floor(random() * motions.length)]);
+            }
+          }
+          let f = frames[c];
+          for (let s = 0; s < n; s++) f = p.step();
+          frames[c] = f;
+        }
+        const t1 = performance.now();
+        for (let c = 0; c < count; c++) meshes[c].show(frames[c]);
+        const t2 = performance.now();
+        stepMs += t1 - t0;
+        steps += n * count;
+        showMs += t2 - t1;
+        shows += count;
+      }
+    }
+    if (following && lead.following === false) following = false;
+    if (follow) {
+      leadWorld();
+      const a = 1 - Math.exp(-dt / CAMERA_LAG_S);
+      delta.set((target.x - stage.controls.target.x) * a, 0, (target.z - stage.controls.target.z) * a);
+      stage.pan(delta);
+    }
+    focus.set(stage.controls.target.x, 0, stage.controls.target.z);
+    stage.setFocus(focus);
+    stage.controls.update();
+    stage.render();
+    drawn += 1;
+    shown.push(now);
+    while (shown.length && shown[0] < now - 1000) shown.shift();
+    if (now - lastReadout > READOUT_PERIOD_S * 1000) {
+      lastReadout = now;
+      const fps = shown.length >= 2 ? (shown.length - 1) / ((shown[shown.length - 1] - shown[0]) / 1000) : 0;
+      const stepMicros = steps ? (1000 * stepMs) / steps : 0;
+      const showMicros = shows ? (1000 * showMs) / shows : 0;
+      readout = { fps, updateMicros: stepMicros + showMicros, stepMicros, showMicros };
+      stepMs = showMs = 0;
+      steps = shows = 0;
+      panel.fps(`page: ${fps.toFixed(1)} fps · update ${readout.updateMicros.toFixed(1)} µs`
+        + `/character · ${count} character${count === 1 ? "" : "s"}`);
+    }
+    panel.status(frames[0], `#${frameColour(frames[0], character.colors, colour).getHexString()}`,
+      following);
+  };
+
+  let lastScript = null;
+  api.script = (text, fps) => {
+    lastScript = runScript(character, text, fps);
+    return lastScript.map((f) => ({ motion: f.motion, node: f.node, latent: Array.from(f.latent),
+      position: Array.from(f.position), yaw: f.yaw }));
+  };
+  api.vertices = (i) => {
+    if (!lastScript) throw new Error("dynsurf: run window.dynsurf.script(...) first");
+    if (!(i >= 0 && i < lastScript.length)) {
+      throw new Error(`dynsurf: frame ${i} out of range (the last script has ${lastScript.length})`);
+    }
+    return Array.from(worldVertices(character, lastScript[i]));
+  };
+  api.stats = () => ({ ...readout, count, gl, frames: drawn,
+    drawCalls: stage.renderer.info.render.calls, meshes: meshes.length });
+  // the per-frame JavaScript work (every player steps once, then bones + upload for each
+  // mesh) repeated `frames` times back to back: microseconds per character per frame,
+  // measured over many frames (the page's clock is too coarse for one)
+  api.measureUpdate = (n = 200) => {
+    const t0 = performance.now();
+    for (let r = 0; r < n; r++) {
+      for (let c = 0; c < count; c++) frames[c] = players[c].step();
+      for (let c = 0; c < count; c++) meshes[c].show(frames[c]);
+    }
+    const t1 = performance.now();
+    return (1000 * (t1 - t0)) / (n * count);
+  };
+  api.state = () => ({ motion: frames[0].motion, state: frames[0].state, playing, following,
+    count, motions: [...motions] });
+
+  stage.render();
+  requestAnimationFrame(tick);
+  resolveReady({ motions: [...motions], count, gl, decoder: character.decoder.kind });
+}
+
+main().catch((e) => {
+  showError(e);
+  console.error(e);
+  rejectReady(e);
+});

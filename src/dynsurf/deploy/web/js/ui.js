@@ -1,0 +1,101 @@
+// The control panel (index.html #panel): the same controls as `dynsurf play`'s viewer —
+// motion buttons in the motions' colours, play/pause, speed, reset, camera follow, the fps
+// readout, path drawing (click waypoints on the ground) — plus the crowd size (?count=N).
+
+const $ = (id) => document.getElementById(id);
+
+/** Readable text colour on a "#rrggbb" background. */
+function textOn(hex) {
+  const v = parseInt(hex.slice(1), 16);
+  const lum = 0.299 * ((v >> 16) & 255) + 0.587 * ((v >> 8) & 255) + 0.114 * (v & 255);
+  return lum > 170 ? "#111" : "#fff";
+}
+
+export class Panel {
+  /** `actions`: { motion(name), togglePlay(), reset(), speed(x), follow(on), drawing(on),
+   *  followPath(), clearPath(), count(n) }; each may throw, which shows in the panel. */
+  constructor(character, actions, { count = 1 } = {}) {
+    this.actions = actions;
+    this.buttons = {};
+    const box = $("motions");
+    for (const m of character.motions) {
+      const b = document.createElement("button");
+      b.className = "motion";
+      b.textContent = m;
+      b.dataset.motion = m;
+      const c = character.colors[m] || "#a0a0a0";
+      b.style.background = c;
+      b.style.color = textOn(c);
+      b.addEventListener("click", this.guard(() => actions.motion(m)));
+      box.appendChild(b);
+      this.buttons[m] = b;
+    }
+    $("play").addEventListener("click", this.guard(() => {
+      const playing = actions.togglePlay();
+      $("play").textContent = playing ? "Pause" : "Play";
+    }));
+    $("reset").addEventListener("click", this.guard(() => actions.reset()));
+    $("speed").addEventListener("input", () => {
+      const v = parseFloat($("speed").value);
+      $("speed-value").textContent = v.toFixed(2);
+      actions.speed(v);
+    });
+    $("follow").addEventListener("change", () => actions.follow($("follow").checked));
+    $("draw").addEventListener("change", () => actions.drawing($("draw").checked));
+    $("go").addEventListener("click", this.guard(() => actions.followPath()));
+    $("clear").addEventListener("click", this.guard(() => actions.clearPath()));
+    $("count").value = String(count);
+    $("apply-count").addEventListener("click", this.guard(() => {
+      actions.count(Math.max(1, Math.round(parseFloat($("count").value) || 1)));
+    }));
+    this.lastStatus = "";
+  }
+
+  /** Wrap a UI action: a refused one (e.g. a dance cannot follow a path) shows in the panel. */
+  guard(fn) {
+    return () => {
+      try {
+        fn();
+        this.message("");
+      } catch (e) {
+        this.message(e && e.message ? e.message : String(e));
+      }
+    };
+  }
+
+  message(text) {
+    $("message").textContent = text;
+  }
+
+  /** Status line: "Motion: walk", or "Motion: walk → run (blend 40%)", with its colour. */
+  status(frame, colour, following) {
+    let text;
+    if (!frame) text = "Motion: –";
+    else if (frame.state === "blend") {
+      text = `Motion: ${frame.sourceMotion} → ${frame.targetMotion} `
+        + `(blend ${Math.round(100 * frame.blendWeight)}%)`;
+    } else text = `Motion: ${frame.motion}${following ? " · following the path" : ""}`;
+    if (text !== this.lastStatus) {
+      $("status-text").textContent = text;
+      this.lastStatus = text;
+    }
+    $("swatch").style.background = colour;
+    const current = frame ? (frame.state === "blend" ? frame.targetMotion : frame.motion) : "";
+    for (const [m, b] of Object.entries(this.buttons)) b.classList.toggle("current", m === current);
+  }
+
+  fps(text) {
+    $("fps").textContent = text;
+  }
+
+  setDrawing(on) {
+    $("draw").checked = on;
+  }
+}
+
+/** Show a fatal error over the page (and in the console). */
+export function showError(error) {
+  const box = $("error");
+  box.textContent = `dynsurf: ${error && error.stack ? error.stack : error}`;
+  box.style.display = "block";
+}
