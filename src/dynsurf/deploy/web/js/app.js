@@ -12,7 +12,10 @@
 //   window.dynsurf.stats()        {fps, updateMicros, stepMicros, showMicros, count, gl, frames,
 //                                  drawCalls, meshes}
 //   window.dynsurf.measureUpdate(n) microseconds per character per frame of n frames' updates
-//   window.dynsurf.state()        {motion, state, playing, following, count, motions}
+//   window.dynsurf.state()        {motion, state, targetMotion, playing, following, count,
+//                                  motions, position} of the lead character
+//   window.dynsurf.show(i)        a still of script frame i (GPU decode) + the CPU vertices
+//                                  projected by the same camera: {xy, depth, width, height}
 
 import * as THREE from "three";
 import { loadCharacter } from "./character.js";
@@ -186,8 +189,13 @@ async function main() {
 
   let owed = 0;
   let last = performance.now();
+  let frozen = false; // api.show(i): a still of one script frame, nothing moves
   const tick = (now) => {
     requestAnimationFrame(tick);
+    if (frozen) {
+      stage.render();
+      return;
+    }
     const dt = Math.min(Math.max((now - last) / 1000, 0), 0.25);
     last = now;
     if (playing) {
@@ -260,6 +268,39 @@ async function main() {
     }
     return Array.from(worldVertices(character, lastScript[i]));
   };
+  // a still of frame i of the last script on the lead (the others hidden), drawn by the GPU
+  // decoder, with the CPU's world vertices of that frame projected by the same camera:
+  // {xy: [x0, y0, ...] CSS pixels, depth: [...] view depth, width, height}
+  api.show = (i) => {
+    if (!lastScript) throw new Error("dynsurf: run window.dynsurf.script(...) first");
+    if (!(i >= 0 && i < lastScript.length)) {
+      throw new Error(`dynsurf: frame ${i} out of range (the last script has ${lastScript.length})`);
+    }
+    frozen = true;
+    const f = lastScript[i];
+    meshes.forEach((m, c) => { m.mesh.visible = c === 0; });
+    meshes[0].show(f);
+    frames[0] = f;
+    stage.toWorld(f.position, target);
+    stage.pan(delta.set(target.x - stage.controls.target.x, 0, target.z - stage.controls.target.z));
+    stage.setFocus(target);
+    stage.controls.update();
+    stage.camera.updateMatrixWorld();
+    stage.render();
+    const v = worldVertices(character, f);
+    const n = v.length / 3;
+    const w = canvas.clientWidth, h = canvas.clientHeight;
+    const xy = new Array(2 * n), depth = new Array(n);
+    const p = new THREE.Vector3();
+    for (let k = 0; k < n; k++) {
+      p.set(v[3 * k], v[3 * k + 1], v[3 * k + 2]).applyMatrix4(stage.toYUp);
+      depth[k] = -p.clone().applyMatrix4(stage.camera.matrixWorldInverse).z;
+      p.project(stage.camera);
+      xy[2 * k] = (p.x + 1) * 0.5 * w;
+      xy[2 * k + 1] = (1 - p.y) * 0.5 * h;
+    }
+    return { xy, depth, width: w, height: h };
+  };
   api.stats = () => ({ ...readout, count, gl, frames: drawn,
     drawCalls: stage.renderer.info.render.calls, meshes: meshes.length });
   // the per-frame JavaScript work (every player steps once, then bones + upload for each
@@ -274,8 +315,9 @@ async function main() {
     const t1 = performance.now();
     return (1000 * (t1 - t0)) / (n * count);
   };
-  api.state = () => ({ motion: frames[0].motion, state: frames[0].state, playing, following,
-    count, motions: [...motions] });
+  api.state = () => ({ motion: frames[0].motion, state: frames[0].state,
+    targetMotion: frames[0].targetMotion, playing, following, count, motions: [...motions],
+    position: Array.from(frames[0].position) });
 
   stage.render();
   requestAnimationFrame(tick);
