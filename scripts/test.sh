@@ -14,6 +14,18 @@ if ! command -v chromium >/dev/null 2>&1; then
   fi
 fi
 
+# The glTF export tests: Blender imports the GLB (Debian's blender), the Khronos validator
+# checks it (npm gltf-validator, pinned, into the ignored .tools/node).
+missing=""
+command -v blender >/dev/null 2>&1 || missing="blender"
+command -v npm >/dev/null 2>&1 || missing="$missing nodejs npm"
+if [ -n "$missing" ] && [ "$(id -u)" = 0 ]; then
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
+fi
+if [ ! -d .tools/node/node_modules/gltf-validator ] && command -v npm >/dev/null 2>&1; then
+  npm install --silent --prefix .tools/node gltf-validator@2.0.0-dev.3.10 >/dev/null
+fi
+
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[sample,dev]'

@@ -70,6 +70,13 @@ def gltf_format(output: Path, fmt: str | None) -> str:
     return fmt
 
 
+def gltf_buffer_path(output: Path) -> Path:
+    """Where a .gltf's binary buffer goes: beside it, `<stem>.bin` (`<name>.bin` if that is
+    the JSON's own name)."""
+    bin_path = output.with_suffix(".bin")
+    return bin_path if bin_path != output else output.with_name(output.name + ".bin")
+
+
 def gltf_axes(character: Character) -> tuple[np.ndarray, float]:
     """(3, 3) rotation data -> glTF (+Y up) and the metres per data unit (1 when unknown)."""
     return to_y_up(character.up_axis), float(UNITS_PER_METRE.get(character.units, 1.0))
@@ -190,7 +197,7 @@ def export_gltf(
     fmt = gltf_format(output, fmt)
     if output.is_dir():
         raise InputError(f"is a directory; give a file name ending .{fmt}", path=output)
-    written = [output] if fmt == "glb" else [output, output.with_suffix(".bin")]
+    written = [output] if fmt == "glb" else [output, gltf_buffer_path(output)]
     for p in written:
         if p.exists() and not overwrite:
             raise InputError("already exists (use --overwrite)", path=p)
@@ -328,6 +335,6 @@ def export_gltf(
     doc["extensionsUsed"] = [EXTENSION, *extensions_required]
     if extensions_required:
         doc["extensionsRequired"] = extensions_required
-    paths = b.write_glb(output) if fmt == "glb" else b.write_gltf(output)
+    paths = b.write_glb(output) if fmt == "glb" else b.write_gltf(output, written[1])
     return GltfExport(paths, representation, targets if representation == "morph" else "-",
                       sum(p.stat().st_size for p in paths), motions, extensions_required)

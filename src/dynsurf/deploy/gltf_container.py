@@ -138,9 +138,10 @@ class GltfBuilder:
         atomic_write_bytes(path, self.glb_bytes())
         return [path]
 
-    def write_gltf(self, path: Path) -> list[Path]:
-        """`path` (.gltf JSON) plus `path.with_suffix('.bin')` beside it (a relative URI)."""
-        bin_path = path.with_suffix(".bin")
+    def write_gltf(self, path: Path, bin_path: Path) -> list[Path]:
+        """`path` (.gltf JSON) plus the buffer `bin_path` in the same folder (relative URI)."""
+        if bin_path.parent != path.parent or bin_path == path:
+            raise ValueError(f"{bin_path}: the buffer must be another file beside {path}")
         atomic_write_bytes(bin_path, self.binary)
         text = json.dumps(self._json(bin_path.name), indent=1).encode()
         atomic_write_bytes(path, text + b"\n")
