@@ -1,0 +1,417 @@
+// The Player (a faithful port of dynsurf.synth.player.Player): a state machine that turns a
+// character into a stream of frames. Internally it runs at the capture rate, one key per
+// captured frame step (a latent, the root placement that goes with it, labels); output frames
+// at any rate interpolate latents and placement between consecutive keys. With no request the
+// current motion plays on through its loop forever; a request routes through the graph's
+// next-hop table and plays the transition's blend frames. Latents are float32 (Float32Array /
+// Math.fround, like NumPy's float32 arithmetic), roots and angles float64, in the Python
+// operation order, so frames equal the Python Player's.
+
+import { lerpLatent, planEdge } from "./blend.js";
+import { MotionGraph } from "./graph.js";
+import { PathFollower, Polyline } from "./path_follow.js";
+import { RootState, upIndex, wrapAngle } from "./root_motion.js";
+
+// steering: fraction of the heading error corrected per captured frame, and max turn rate
+const STEER_GAIN = 0.15;
+const MAX_TURN_RAD_PER_S = 120.0 * (Math.PI / 180.0);
+// a motion "travels" (can follow a path) above this speed, in character sizes per second
+const MIN_TRAVEL = 0.05;
+
+/** A bad request (unknown motion, node out of range, a motion that cannot follow a path). */
+export class PlayerError extends Error {
+  constructor(message) {
+    super(message);
+    this.name = "PlayerError";
+  }
+}
+
+export class Player {
+  constructor(character, { fps = null, motion = null, headingCorrection = true } = {}) {
+    this.character = character;
+    this.graph = new MotionGraph(character);
+    this.fps = +(fps || character.fps);
+    if (!(this.fps > 0)) throw new PlayerError(`player fps must be positive, got ${fps}`);
+    this.sourceFps = +character.fps;
+    this.upAxis = character.upAxis;
+    this._up = upIndex(this.upAxis);
+    this.headingCorrection = headingCorrection;
+    this._motions = [...character.motions];
+    this._offsets = { ...character.offsets };
+    this._d = character.latentDim;
+    this._z = character.latents;
+    const total = character.totalFrames;
+    const roots = character.roots;
+    // per-node velocity inside its own motion (frame 0 copies frame 1's)
+    this._vel = new Float64Array(total * 3);
+    this._height = new Float64Array(total);
+    for (const m of this._motions) {
+      const a = this._offsets[m], n = character.frames[m];
+      for (let i = 1; i < n; i++) {
+        for (let c = 0; c < 3; c++) {
+          this._vel[3 * (a + i) + c] = roots[3 * (a + i) + c] - roots[3 * (a + i - 1) + c];
+        }
+      }
+      if (n > 1) for (let c = 0; c < 3; c++) this._vel[3 * a + c] = this._vel[3 * (a + 1) + c];
+    }
+    for (let i = 0; i < total; i++) this._height[i] = roots[3 * i + this._up];
+    this._heading = {};
+    this._travel = {};
+    for (const m of this._motions) {
+      this._heading[m] = character.motionInfo[m].heading;
+      this._travel[m] = character.motionInfo[m].travel;
+    }
+    this._size = character.size;
+    this._stay = this._stayEdges();
+    this._blendMotions = null;
+    this._initialMotion = motion || this._motions[0];
+    this._checkMotion(this._initialMotion);
+    this.reset();
+  }
+
+  // ------------------------------------------------------------------ public API
+  get motions() {
+    return [...this._motions];
+  }
+
+  get node() {
+    return this._node;
+  }
+
+  get currentMotion() {
+    return this._motionOf(this._node);
+  }
+
+  get blending() {
+    return this._queue.length > 0;
+  }
+
+  get requestedMotion() {
+    return this._target;
+  }
+
+  get position() {
+    return Array.from(this._root.position);
+  }
+
+  get framesInMotion() {
+    return this._inMotion;
+  }
+
+  get pathDone() {
+    return this._follower !== null && this._follower.done;
+  }
+
+  get following() {
+    return this._follower !== null && !this._follower.done;
+  }
+
+  /** Mean horizontal root speed of a motion, units per second. */
+  speed(motion) {
+    return this._travel[motion] / Math.max(1, this.character.frames[motion] - 1) * this.sourceFps;
+  }
+
+  /** Expected time to cover the path being followed at its motion's speed. */
+  pathSeconds() {
+    if (this._follower === null) return null;
+    const m = this._followMotion || this.currentMotion;
+    return this._follower.path.length / Math.max(this.speed(m), 1e-9);
+  }
+
+  /** Back to the first frame of `motion` (default: the initial one) at the origin. */
+  reset(motion = null) {
+    motion = motion || this._initialMotion;
+    this._checkMotion(motion);
+    this._node = this._offsets[motion];
+    this._root = new RootState(this.upAxis);
+    this._root.position[this._up] = this._height[this._node];
+    this._queue = [];
+    this._target = null;
+    this._targetNode = null;
+    this._inMotion = 0;
+    this._follower = null;
+    this._followMotion = null;
+    this._actionMotion = null;
+    this._frameIndex = 0;
+    this._prev = this._makeKey(this._latent(this._node), this._node, "play", 0.0, motion, motion,
+      "step");
+    this._next = null;
+    this._keyTime = 0;
+    this._snapshot = null;
+    this.transitionsTaken = 0;
+  }
+
+  /** Go to `motion` through the cheapest transition; it then loops there. */
+  request(motion) {
+    this._checkMotion(motion);
+    this._rewindLookahead();
+    this._targetNode = null;
+    this._target = motion === this.currentMotion && this._queue.length === 0 ? null : motion;
+  }
+
+  /** Go to a graph node: route into its motion, then play on until reaching it. */
+  requestFrame(node) {
+    if (!(Number.isInteger(node) && node >= 0 && node < this.graph.numNodes)) {
+      throw new PlayerError(`node ${node} is not in the graph (0 .. ${this.graph.numNodes - 1})`);
+    }
+    this._rewindLookahead();
+    this._targetNode = node;
+    this._target = this._motionOf(node);
+  }
+
+  /** Travel along a ground polyline [[x, y], ...] in `motion` (default: the current one),
+   *  steering towards it; each [fraction, motion] action is requested once that fraction of
+   *  the path is covered, then `motion` resumes. */
+  follow(pointsXY, actions = [], { motion = null, lookahead = null } = {}) {
+    motion = motion || this.currentMotion;
+    this._checkMotion(motion);
+    if (!this._travels(motion)) {
+      const loco = this._motions.filter((m) => this._travels(m));
+      throw new PlayerError(`motion ${JSON.stringify(motion)} does not travel, so it cannot `
+        + `follow a path (travelling motions: ${loco.join(", ") || "none"})`);
+    }
+    const acts = [];
+    for (const [frac, act] of actions) {
+      this._checkMotion(act);
+      if (!(frac >= 0.0 && frac <= 1.0)) {
+        throw new PlayerError(`path action fraction must be in [0, 1], got ${frac}`);
+      }
+      acts.push({ fraction: +frac, motion: act });
+    }
+    acts.sort((a, b) => a.fraction - b.fraction);
+    const speed = this.speed(motion);
+    const path = new Polyline(pointsXY);
+    const la = lookahead !== null ? lookahead : Math.max(0.6 * speed, 0.3 * this._size);
+    this._follower = new PathFollower(path, la, Math.max(speed / 3, 0.5 * la), acts);
+    this._followMotion = motion;
+    if (this.currentMotion !== motion) this.request(motion);
+  }
+
+  /** Advance one output frame. */
+  step() {
+    const t = this._frameIndex / this.fps;
+    const tau = this._frameIndex * this.sourceFps / this.fps; // captured-clock position
+    this._frameIndex += 1;
+    while (tau >= this._keyTime + 1 - 1e-9) this._advanceKey();
+    const frac = tau - this._keyTime;
+    const a = this._prev;
+    let z, pos, yaw, label, weight;
+    if (frac <= 1e-9) {
+      z = a.z;
+      pos = a.position;
+      yaw = a.yaw;
+      label = a;
+      weight = a.weight;
+    } else {
+      if (this._next === null) this._next = this._generateKey();
+      const b = this._next;
+      z = lerpLatent(a.z, b.z, frac);
+      pos = [0, 1, 2].map((i) => (1.0 - frac) * a.position[i] + frac * b.position[i]);
+      yaw = a.yaw + frac * wrapAngle(b.yaw - a.yaw);
+      label = frac < 0.5 ? a : b;
+      const wa = a.state === "blend" && b.state === "blend" ? a.weight : 0.0;
+      weight = b.state === "blend" ? (1.0 - frac) * wa + frac * b.weight : label.weight;
+      if (label.state !== "blend") weight = 0.0; // a play frame has no blend weight
+    }
+    return {
+      motion: label.state === "blend" ? label.targetMotion : label.sourceMotion,
+      state: label.state,
+      blendWeight: weight,
+      sourceMotion: label.sourceMotion,
+      targetMotion: label.targetMotion,
+      node: label.node,
+      time: t,
+      latent: Float32Array.from(z),
+      position: Array.from(pos),
+      yaw,
+      edgeKind: label.edgeKind,
+      sourceNode: label.sourceNode,
+    };
+  }
+
+  // ------------------------------------------------------------------ internals
+  _latent(node) {
+    return this._z.subarray(node * this._d, (node + 1) * this._d);
+  }
+
+  _travels(motion) {
+    return this._heading[motion] !== null && this.speed(motion) >= MIN_TRAVEL * this._size;
+  }
+
+  _checkMotion(motion) {
+    if (!this._motions.includes(motion)) {
+      throw new PlayerError(`unknown motion ${JSON.stringify(motion)} (valid: `
+        + `${this._motions.join(", ")})`);
+    }
+  }
+
+  _motionOf(node) {
+    return this.graph.motionOf(node);
+  }
+
+  _makeKey(z, node, state, weight, src, tgt, kind, sourceNode = null) {
+    return {
+      z: Float32Array.from(z), node, state, weight, sourceMotion: src, targetMotion: tgt,
+      position: Float64Array.from(this._root.position), yaw: this._root.yaw, edgeKind: kind,
+      sourceNode: sourceNode === null ? node : sourceNode,
+    };
+  }
+
+  _advanceKey() {
+    if (this._next === null) this._next = this._generateKey();
+    this._prev = this._next;
+    this._next = null;
+    this._keyTime += 1;
+  }
+
+  _headingOffset(edge) {
+    return this.headingCorrection ? edge.yaw : 0.0;
+  }
+
+  /** For motions whose default continuation leaves them, the in-motion blend edge that keeps
+   *  them playing (the latest reachable by steps before the exit). */
+  _stayEdges() {
+    const out = new Map();
+    const g = this.character.graph;
+    for (const m of this._motions) {
+      const first = this._offsets[m];
+      const last = first + this.character.frames[m] - 1;
+      let n = first, exit = null;
+      while (n <= last) {
+        const e = this.graph.nextFrame(n);
+        if (e.kind !== "step") {
+          exit = e;
+          break;
+        }
+        n = e.dst;
+      }
+      if (exit === null || this._motionOf(exit.dst) === m) continue;
+      const exitNode = exit.src;
+      let best = -1;
+      for (let e = 0; e < g.edges; e++) {
+        const s = g.src[e], d = g.dst[e];
+        if (g.kind[e] !== 0 && s >= first && s <= exitNode && d >= first && d <= last
+            && d < s + 1) {
+          // max by (src, -cost): the first of equal keys wins, as Python's max
+          if (best < 0 || s > g.src[best] || (s === g.src[best] && -g.cost[e] > -g.cost[best])) {
+            best = e;
+          }
+        }
+      }
+      if (best >= 0) out.set(g.src[best], this.graph.edge(best));
+    }
+    return out;
+  }
+
+  _chooseEdge() {
+    const n = this._node;
+    const here = this._motionOf(n);
+    if (this._target !== null && here === this._target && this._queue.length === 0
+        && (this._targetNode === null || this._targetNode === n)) {
+      this._target = null;
+      this._targetNode = null;
+    }
+    if (this._target !== null && here !== this._target) {
+      try {
+        return this.graph.nextEdge(n, this._target);
+      } catch (e) {
+        if (e.name !== "UnreachableError") throw e; // not reachable: play on, still pending
+      }
+    }
+    if (this._target === null && this._stay.has(n)) return this._stay.get(n);
+    return this.graph.nextFrame(n);
+  }
+
+  _queueBlend(edge) {
+    const plan = planEdge(this.graph, edge);
+    const delta = this._headingOffset(edge);
+    let wPrev = 0.0;
+    const srcM = this._motionOf(edge.src);
+    const L = plan.weight.length;
+    // blend frame 0 (a = 0) is the source frame already shown, except for a one-frame edge
+    for (let t = L > 1 ? 1 : 0; t < L; t++) {
+      const a = plan.weight[t];
+      const s = plan.source[t], g = plan.target[t];
+      const vel = [0, 1, 2].map((c) => (1.0 - a) * this._vel[3 * s + c] + a * this._vel[3 * g + c]);
+      this._queue.push({
+        z: lerpLatent(this._latent(s), this._latent(g), a),
+        velocity: vel,
+        height: (1.0 - a) * this._height[s] + a * this._height[g],
+        dyaw: (a - wPrev) * delta,
+        source: s, target: g, weight: a, kind: edge.kind,
+      });
+      wPrev = a;
+    }
+    this._blendMotions = [srcM, this._motionOf(edge.dst)];
+    this.transitionsTaken += 1;
+  }
+
+  /** Follow mode: turn towards the path and fire its actions (outside blends). */
+  _steer() {
+    const f = this._follower;
+    if (f === null || f.done) return;
+    const [desired, fired] = f.update(this._root.groundXY());
+    for (const act of fired) {
+      this._actionMotion = act;
+      this.request(act);
+    }
+    if (this._queue.length) return;
+    const theta = this._heading[this.currentMotion];
+    if (theta === null) return;
+    const err = wrapAngle(desired - (this._root.yaw + theta));
+    const limit = MAX_TURN_RAD_PER_S / this.sourceFps;
+    this._root.turn(Math.min(Math.max(STEER_GAIN * err, -limit), limit));
+  }
+
+  _actionFinished() {
+    const m = this._actionMotion;
+    if (m === null || this.currentMotion !== m || this._queue.length) return false;
+    const last = this._offsets[m] + this.character.frames[m] - 1;
+    return this._node >= last || this._inMotion >= this.character.frames[m] - 1;
+  }
+
+  /** Forget a key generated ahead only as the interpolation partner of the frames shown so
+   *  far, so a request shapes the very next output frame (not while following a path). */
+  _rewindLookahead() {
+    if (this._next === null || this._snapshot === null || this._follower !== null) return;
+    const [node, root, queue, inMotion, blendMotions, taken] = this._snapshot;
+    this._node = node;
+    this._root = root;
+    this._queue = queue;
+    this._inMotion = inMotion;
+    this._blendMotions = blendMotions;
+    this.transitionsTaken = taken;
+    this._next = null;
+  }
+
+  _generateKey() {
+    this._snapshot = [this._node, this._root.copy(), [...this._queue], this._inMotion,
+      this._blendMotions, this.transitionsTaken];
+    if (this._follower !== null) {
+      this._steer();
+      if (this._actionFinished()) {
+        this._actionMotion = null;
+        this.request(this._followMotion || this.currentMotion);
+      }
+    }
+    if (this._queue.length === 0) {
+      const edge = this._chooseEdge();
+      if (edge.kind === "step") {
+        const n = edge.dst;
+        this._inMotion += 1;
+        this._node = n;
+        this._root.advance(this._vel.subarray(3 * n, 3 * n + 3), this._height[n]);
+        const m = this._motionOf(n);
+        return this._makeKey(this._latent(n), n, "play", 0.0, m, m, "step");
+      }
+      this._queueBlend(edge);
+    }
+    const b = this._queue.shift();
+    this._root.turn(b.dyaw);
+    this._root.advance(b.velocity, b.height);
+    this._node = b.target;
+    const [srcM, tgtM] = this._blendMotions;
+    if (this._queue.length === 0) this._inMotion = 0;
+    return this._makeKey(b.z, b.target, "blend", b.weight, srcM, tgtM, b.kind, b.source);
+  }
+}
