@@ -151,18 +151,20 @@ function makeDecoder(info, get, bin, N, d) {
     const weight = new Float32Array(N * J);
     for (let i = 0; i < weight.length; i++) weight[i] = weightU8[i] / 255;
     const K12 = K * 12;
-    const acc = new Float64Array(K12);
+    // (K*12, d) copy of the basis: each bone parameter is one contiguous dot product with z
+    const basisT = new Float64Array(K12 * d);
+    for (let j = 0; j < d; j++) {
+      for (let k = 0; k < K12; k++) basisT[k * d + j] = basis[j * K12 + k];
+    }
     return {
       kind: "skin", numBones: K, influences: J, rest, index, weight, weightU8, x0, basis,
       /** Affine bones of latent z: K row-major 3x4 matrices, x0 + sum_j z_j basis_j. */
       bones(z, out = new Float32Array(K12)) {
-        for (let k = 0; k < K12; k++) acc[k] = x0[k];
-        for (let j = 0; j < d; j++) {
-          const zj = z[j];
-          const o = j * K12;
-          for (let k = 0; k < K12; k++) acc[k] += zj * basis[o + k];
+        for (let k = 0, o = 0; k < K12; k++, o += d) {
+          let acc = x0[k];
+          for (let j = 0; j < d; j++) acc += z[j] * basisT[o + j];
+          out[k] = acc;
         }
-        out.set(acc);
         return out;
       },
     };

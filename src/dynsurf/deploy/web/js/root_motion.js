@@ -77,7 +77,13 @@ export class RootState {
   }
 
   copy() {
-    return new RootState(this.upAxis, this.position, this.yaw);
+    const c = Object.create(RootState.prototype);
+    c.upAxis = this.upAxis;
+    c.up = this.up;
+    c.position = Float64Array.from(this.position);
+    c.yaw = this.yaw;
+    c.rot = this.rot.slice(); // = yawMatrix(yaw): the same numbers, not recomputed
+    return c;
   }
 
   turn(delta) {
