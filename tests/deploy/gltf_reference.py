@@ -26,6 +26,12 @@ class Gltf:
             self.blob = (path.parent / self.g.buffers[0].uri).read_bytes()
 
     def accessor(self, index: int) -> np.ndarray:
+        cache = self.__dict__.setdefault("_cache", {})
+        if index not in cache:
+            cache[index] = self._read_accessor(index)
+        return cache[index]
+
+    def _read_accessor(self, index: int) -> np.ndarray:
         a = self.g.accessors[index]
         view = self.g.bufferViews[a.bufferView]
         dtype = np.dtype(_DTYPES[a.componentType])
