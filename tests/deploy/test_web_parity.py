@@ -213,3 +213,38 @@ def test_python_frames_carry_their_latent(character: Character) -> None:
     assert all(-np.pi <= p.heading_offset(e) <= np.pi for e in jumps)
     flat = Player(character, heading_correction=False)
     assert all(flat.heading_offset(e) == 0.0 for e in jumps)
+
+
+def test_real_page_script_matches_python(browser: Any, deploy_character: Path,
+                                         character: Character,
+                                         tmp_path_factory: pytest.TempPathFactory) -> None:
+    """The same parity through the page `dynsurf web` writes: `window.dynsurf.script` and
+    `window.dynsurf.vertices` (docs/web.md's test API)."""
+    from dynsurf.deploy.site import write_site
+
+    out = tmp_path_factory.mktemp("web-parity-site") / "site"
+    write_site(deploy_character, out)
+    py = _python_script(character, LONG_SCRIPT, 60.0)
+    with serve_directory(out) as url:
+        page = browser.new_page()
+        page.set_viewport_size({"width": 320, "height": 240})  # software GL: few pixels
+        try:
+            page.goto(url + "?shadows=0")
+            page.evaluate("window.dynsurf.ready")
+            got = json.loads(page.evaluate(
+                "([t, fps]) => JSON.stringify(window.dynsurf.script(t, fps))", [LONG_SCRIPT, 60]))
+            picks = list(range(0, len(py), 97)) + [len(py) - 1]
+            verts = json.loads(page.evaluate(
+                "(picks) => JSON.stringify(picks.map(i => window.dynsurf.vertices(i)))", picks))
+        finally:
+            page.close()
+    diagonal = float(json.loads((out / "character" / "character.json").read_text())["diagonal"])
+    assert len(got) == len(py)
+    for i, (a, b) in enumerate(zip(py, got, strict=True)):
+        assert (b["motion"], b["node"]) == (a.motion, a.node), i
+        assert a.latent is not None and np.abs(np.array(b["latent"]) - a.latent).max() <= 1e-5
+        assert np.abs(np.array(b["position"]) - a.position).max() <= 1e-6 * diagonal, i
+        assert abs(b["yaw"] - a.yaw) <= 1e-9, i
+    for i, v in zip(picks, verts, strict=True):
+        err = np.abs(np.array(v).reshape(-1, 3) - py[i].vertices).max()
+        assert err <= 1e-4 * diagonal, (i, err)
