@@ -1,7 +1,8 @@
 // The dynsurf web player: loads SITE/character/, runs one Player per drawn character (the
 // JavaScript port of dynsurf.synth.player.Player), decodes on the GPU (render.js) and wires
 // the control panel (ui.js). URL options: ?count=N draws a crowd of N characters with
-// independent players; ?fps=F sets the players' output rate (default 60: latent upsampling).
+// independent players; ?fps=F sets the players' output rate (default 60: latent upsampling);
+// ?shadows=0 turns the shadow off (cheaper on slow or software GL).
 //
 // Test API (docs/web.md), used by the tests and benchmarks:
 //   window.dynsurf.ready          Promise, resolves once the first frame is drawn
@@ -80,6 +81,7 @@ async function main() {
   const count = intParam(params, "count", 1, 1, MAX_COUNT);
   const character = await loadCharacter("character/");
   const outFps = intParam(params, "fps", 60, 1, 240);
+  const shadows = intParam(params, "shadows", 1, 0, 1) === 1;
   const motions = character.motions;
 
   // the lead (index 0) is the one the panel drives and the camera follows
@@ -106,7 +108,7 @@ async function main() {
   const size = Math.max(hi - lo, 1e-6);
 
   const view = document.getElementById("view");
-  const stage = new Stage(view, { upAxis: character.upAxis, groundHeight: lo, size });
+  const stage = new Stage(view, { upAxis: character.upAxis, groundHeight: lo, size, shadows });
   const geometry = characterGeometry(character);
   const offsets = crowdOffsets(count, character.upAxis, 1.0 * size);
   const meshes = offsets.map((o) => new CharacterMesh(stage, character, geometry, o));

@@ -77,14 +77,14 @@ export function frameColour(frame, colours, out) {
 export class Stage {
   /** The renderer, camera, lights and ground for a character `size` tall standing at
    *  `groundHeight` on the data's up axis. */
-  constructor(container, { upAxis, groundHeight, size }) {
+  constructor(container, { upAxis, groundHeight, size, shadows = true }) {
     this.upAxis = upAxis;
     this.size = size;
     this.groundY = groundHeight; // to_y_up maps the up axis onto +Y exactly
     const renderer = new THREE.WebGLRenderer({ antialias: true });
     renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
     renderer.setSize(container.clientWidth, container.clientHeight);
-    renderer.shadowMap.enabled = true;
+    renderer.shadowMap.enabled = shadows;
     renderer.shadowMap.type = THREE.PCFShadowMap;
     container.appendChild(renderer.domElement);
     this.renderer = renderer;
