@@ -20,6 +20,7 @@ import argparse
 import functools
 import http.server
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -79,8 +80,10 @@ window.bench = async (fps, seconds, count, batch) => {
   const d0 = performance.now();
   for (let k = 0; k < reps; k++) sink += decodeCentred(ch, z)[0];
   const decodeUs = (performance.now() - d0) * 1000 / reps;
+  const sorted = [...batches].sort((a, b) => a - b);
   return { usPerCharacterFrame: total / (batches.length * batch * count),
-           worstBatchUs: Math.max(...batches), decodeCentredUs: decodeUs,
+           medianBatchUs: sorted[sorted.length >> 1], bestBatchUs: sorted[0],
+           worstBatchUs: sorted[sorted.length - 1], decodeCentredUs: decodeUs,
            vertices: ch.numVertices, latentDim: ch.latentDim, decoder: ch.decoder.kind,
            bones: skin ? ch.decoder.numBones : null, sink: Number.isFinite(sink) };
 };
@@ -134,21 +137,26 @@ def main() -> None:
         finally:
             server.shutdown()
             server.server_close()
-    result = {"character": str(char), "chromium": version, "goal_us": GOAL_US, "runs": runs}
+    load = os.getloadavg()[0]
+    result = {"character": str(char), "chromium": version, "goal_us": GOAL_US,
+              "cpu_cores": os.cpu_count(), "load_average_1min": load, "runs": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     r0 = runs[0]
     print(f"web player JS update per character per frame: {char.name} ({r0['vertices']} "
           f"vertices, d = {r0['latentDim']}, {r0['decoder']}"
           + (f", {r0['bones']} bones" if r0["bones"] else "") + f"), Chromium {version}")
-    print(f"{'output fps':>10} {'characters':>10} {'mean us':>9} {'worst batch us':>15} "
-          f"{'goal':>6}")
+    print("microseconds per character per frame; batches of 60 frames (6 for 100 characters)")
+    print(f"{'output fps':>10} {'characters':>10} {'mean':>7} {'median':>7} {'best':>7} "
+          f"{'worst':>7} {'goal':>5}")
     for r in runs:
         ok = "ok" if r["usPerCharacterFrame"] <= GOAL_US else "MISS"
-        print(f"{r['fps']:10.0f} {r['characters']:10d} {r['usPerCharacterFrame']:9.1f} "
-              f"{r['worstBatchUs']:15.1f} {ok:>6}")
+        print(f"{r['fps']:10.0f} {r['characters']:10d} {r['usPerCharacterFrame']:7.1f} "
+              f"{r['medianBatchUs']:7.1f} {r['bestBatchUs']:7.1f} {r['worstBatchUs']:7.1f} "
+              f"{ok:>5}")
     print(f"(reference: CPU decodeCentred of one whole frame {r0['decodeCentredUs']:.0f} us, "
-          f"which the page leaves to the GPU) -> {args.out}")
+          f"which the page leaves to the GPU); load average {load:.1f} on {os.cpu_count()} "
+          f"cores -> {args.out}")
 
 
 if __name__ == "__main__":

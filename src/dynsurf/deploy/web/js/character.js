@@ -156,14 +156,23 @@ function makeDecoder(info, get, bin, N, d) {
     for (let j = 0; j < d; j++) {
       for (let k = 0; k < K12; k++) basisT[k * d + j] = basis[j * K12 + k];
     }
+    const zd = new Float64Array(d), d4 = d - (d & 3);
     return {
       kind: "skin", numBones: K, influences: J, rest, index, weight, weightU8, x0, basis,
       /** Affine bones of latent z: K row-major 3x4 matrices, x0 + sum_j z_j basis_j. */
       bones(z, out = new Float32Array(K12)) {
+        // four independent partial sums (no SIMD in JS: this doubles the throughput)
+        for (let j = 0; j < d; j++) zd[j] = z[j];
         for (let k = 0, o = 0; k < K12; k++, o += d) {
-          let acc = x0[k];
-          for (let j = 0; j < d; j++) acc += z[j] * basisT[o + j];
-          out[k] = acc;
+          let s0 = 0, s1 = 0, s2 = 0, s3 = 0, j = 0;
+          for (; j < d4; j += 4) {
+            s0 += zd[j] * basisT[o + j];
+            s1 += zd[j + 1] * basisT[o + j + 1];
+            s2 += zd[j + 2] * basisT[o + j + 2];
+            s3 += zd[j + 3] * basisT[o + j + 3];
+          }
+          for (; j < d; j++) s0 += zd[j] * basisT[o + j];
+          out[k] = x0[k] + ((s0 + s1) + (s2 + s3));
         }
         return out;
       },
