@@ -209,7 +209,8 @@ def test_blender_imports_it_and_matches_the_decode(exports: dict, tmp_path: Path
 
 # ---------------------------------------------------------------------------- the command
 def test_cli_exports_a_character_and_still_exports_datasets(
-        dynsurf_character: Path, low_res_sample: Path, tmp_path: Path) -> None:
+        dynsurf_character: Path, pca_character: Path, low_res_sample: Path,
+        tmp_path: Path) -> None:
     runner = CliRunner()
     out = tmp_path / "c.glb"
     r = runner.invoke(app, ["export", str(dynsurf_character), "-o", str(out)])
@@ -235,8 +236,10 @@ def test_cli_exports_a_character_and_still_exports_datasets(
     refused([str(dynsurf_character), "-o", str(tmp_path / "c.fbx")], "glTF only")
     refused([str(dynsurf_character), "-o", str(tmp_path / "q.glb"), "--targets", "int8"],
             "morph targets only")
+    refused([str(pca_character), "-o", str(tmp_path / "p.glb"), "--representation", "skin"],
+            "is not a skin")
     refused([str(low_res_sample), "-o", str(tmp_path / "t.npz")], "--format is required")
-    assert not (tmp_path / "c.fbx").exists() and not (tmp_path / "q.glb").exists()
+    assert not any((tmp_path / n).exists() for n in ("c.fbx", "q.glb", "p.glb"))
     # datasets export as before
     r = runner.invoke(app, ["export", str(low_res_sample), "-o", str(tmp_path / "s.npz"),
                             "--format", "npz", "--sequence", "walk"])
