@@ -76,6 +76,7 @@ def test_the_cli_reuses_the_cache(demo_dir) -> None:
     assert r.returncode == 0, r.stderr
     assert r.stdout.count("cached") == 5, r.stdout
     assert "demo.mp4" in r.stdout
+    assert f"python -m http.server -d {out / 'site'}" in r.stdout.replace("\n", "")
 
 
 def test_the_cli_opens_the_viewer_on_the_cached_character(demo_dir) -> None:
@@ -152,3 +153,24 @@ def test_refuses_a_directory_that_is_not_a_demo(tmp_path: Path) -> None:
     assert (tmp_path / "thesis.tex").read_text() == "precious"
     with pytest.raises(InputError, match="--rebuild"):
         run_demo(DemoConfig(out=tmp_path / "new", rebuild=("everything",)))
+
+
+def test_the_demo_writes_the_web_page_and_keeps_it_up_to_date(demo_dir) -> None:
+    from dynsurf.deploy.site import read_site_marker
+
+    out, _ = demo_dir
+    site = out / "site"
+    assert (site / "index.html").is_file() and (site / "character" / "character.json").is_file()
+    marker = read_site_marker(site)
+    assert marker["codec"] == json.loads((out / "character" / "character.json").read_text())[
+        "codec"]["name"]
+    # the same character: the site is left alone; the CLI says where it is and how to open it
+    stamp = (site / "dynsurf-site.json").stat().st_mtime_ns
+    result = run_demo(quick_config(out))
+    assert result.site == site and result.site_status == "up to date"
+    assert (site / "dynsurf-site.json").stat().st_mtime_ns == stamp
+    # a rebuilt character gets a new site
+    (out / "character" / "character.json").touch()
+    result = run_demo(quick_config(out))
+    assert result.stages["character"].status == "built" and result.site_status == "written"
+    assert read_site_marker(site)["note"]["demo_character"] != marker["note"]["demo_character"]

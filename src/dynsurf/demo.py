@@ -8,10 +8,14 @@ Layout of the demo directory (default ``./dynsurf-demo``)::
     DIR/graph/        the motion graph                      (dynsurf graph)
     DIR/character/    the character bundle                  (dynsurf bundle)
     DIR/demo.mp4      with --headless: a scripted animation (dynsurf render)
+    DIR/site/         the static web player of the character    (dynsurf web)
 
 A stage is reused when its output is still the one recorded (same files, sizes and
 modification times), its manifest opens, its parameters are unchanged and each of its inputs is
 still the output it was built from; otherwise it is rebuilt, and so is everything after it.
+The web site is written after the stages whenever it is missing or was made from another
+character or dynsurf version (`write_demo_site`; skipped, with the reason, for a codec that
+cannot be exported).
 Each stage's library writes atomically and `demo.json` is rewritten after every stage, so an
 interrupted demo resumes at the stage it was in."""
 
@@ -25,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from dynsurf.atomic import atomic_write_json
+from dynsurf.codec.structure import NotExportableError
 from dynsurf.errors import FormatError, InputError
 
 FORMAT_NAME = "dynsurf.demo"
@@ -95,6 +100,8 @@ class StageResult:
 class DemoResult:
     out: Path
     stages: dict[str, StageResult] = field(default_factory=dict)
+    site: Path | None = None  # DIR/site, the static web player (None: not exportable)
+    site_status: str = ""  # "written" | "up to date" | why it was skipped
 
     @property
     def character(self) -> Path:
@@ -159,7 +166,8 @@ def _check_out_dir(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise InputError("the demo output must be a directory", path=out)
     if out.is_dir() and not (out / "demo.json").exists():
-        stray = [p.name for p in out.iterdir() if p.name not in STAGE_PATHS.values()]
+        ours = {*STAGE_PATHS.values(), SITE_PATH}
+        stray = [p.name for p in out.iterdir() if p.name not in ours]
         if stray:
             raise InputError(
                 f"not a dynsurf demo directory and not empty (has {', '.join(sorted(stray)[:3])}"
@@ -175,6 +183,8 @@ STAGE_PATHS = {
     "character": "character",
     "video": "demo.mp4",
 }
+#: the web player's folder (written after the stages, see write_demo_site)
+SITE_PATH = "site"
 STAGE_INPUTS = {
     "dataset": (),
     "model": ("dataset",),
@@ -373,7 +383,25 @@ def run_demo(config: DemoConfig, report: Reporter | None = None) -> DemoResult:
         res = StageResult(name, path, status, time.perf_counter() - t0, reason)
         result.stages[name] = res
         report.stage_end(res)
+    result.site, result.site_status = write_demo_site(out)
     return result
+
+
+def write_demo_site(out: Path) -> tuple[Path | None, str]:
+    """Write DIR/site/ (`dynsurf web`) from DIR/character unless it is already the site of
+    that very character; returns (site or None, "written" / "up to date" / why not)."""
+    from dynsurf import __version__
+    from dynsurf.deploy.site import read_site_marker, write_site
+
+    site = out / SITE_PATH
+    note = {"demo_character": fingerprint(out / "character"), "dynsurf": __version__}
+    if read_site_marker(site).get("note") == note:
+        return site, "up to date"
+    try:
+        write_site(out / "character", site, overwrite=True, note=note)
+    except (NotExportableError, InputError) as e:  # a dense codec; a DIR/site that is not ours
+        return None, f"no web page: {e}"
+    return site, "written"
 
 
 def _stale(

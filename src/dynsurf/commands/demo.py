@@ -116,6 +116,13 @@ def register(app: typer.Typer) -> None:
         result = run_demo(cfg, reporter)
         total = sum(r.seconds for r in result.stages.values())
         reporter.console.print(f"[bold]ready[/bold] in {total:.1f} s: {result.character}")
+        if result.site is not None:
+            from dynsurf.commands.web import open_hint
+
+            reporter.console.print(f"web page ({result.site_status}): {result.site}; "
+                                   f"{open_hint(result.site)}", soft_wrap=True)
+        else:
+            reporter.console.print(result.site_status, soft_wrap=True)
         if headless:
             reporter.console.print(f"video: {result.video}")
             return

@@ -77,19 +77,26 @@ def page_files() -> list[str]:
 
 def is_site(path: Path) -> bool:
     """Whether `path` is a folder that `write_site` wrote (it carries our marker)."""
+    return bool(read_site_marker(path))
+
+
+def read_site_marker(path: Path) -> dict[str, object]:
+    """The `dynsurf-site.json` of a site `write_site` wrote ({} if there is none)."""
     try:
         meta = json.loads((path / SITE_MARKER).read_text())
     except (OSError, ValueError):
-        return False
-    return isinstance(meta, dict) and meta.get("format") == SITE_FORMAT
+        return {}
+    return meta if isinstance(meta, dict) and meta.get("format") == SITE_FORMAT else {}
 
 
-def write_site(character: str | Path, out: str | Path, *, overwrite: bool = False) -> SiteSizes:
+def write_site(character: str | Path, out: str | Path, *, overwrite: bool = False,
+               note: dict[str, object] | None = None) -> SiteSizes:
     """Write the static web player for `character` (a bundle directory) into `out`.
 
     Refuses a codec that cannot be exported (`NotExportableError`, naming the codecs that
     can), an existing `out` without `overwrite`, and with `overwrite` anything at `out` that
-    is not a site this function wrote."""
+    is not a site this function wrote. `note` is recorded in the site's marker (the demo
+    records which character the site was made from)."""
     from dynsurf import __version__
     from dynsurf.bundle import load_character
     from dynsurf.codec.structure import decoder_structure
@@ -127,5 +134,6 @@ def write_site(character: str | Path, out: str | Path, *, overwrite: bool = Fals
             "three": (WEB_DIR / "vendor/three/VERSION").read_text().strip(),
             "bytes": {"character": sizes.character_bytes, "page": sizes.page_bytes,
                       "vendor": sizes.vendor_bytes, "bundle": sizes.bundle_bytes},
+            **({"note": note} if note else {}),
         })
     return sizes
