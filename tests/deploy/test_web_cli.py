@@ -135,3 +135,18 @@ def test_web_names_a_missing_character(tmp_path: Path) -> None:
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "nope" in r.stderr
     assert not (tmp_path / "site").exists()
+
+
+def test_package_data_ships_every_web_file() -> None:
+    """`pip install` (not only a checkout) must provide the page, our JS and three.js."""
+    import tomllib
+
+    cfg = tomllib.loads((REPO / "pyproject.toml").read_text())
+    globs = cfg["tool"]["setuptools"]["package-data"]["dynsurf"]
+    pkg = REPO / "src" / "dynsurf"
+    shipped = {p for g in globs for p in pkg.glob(g) if p.is_file()}
+    web = {p for p in (pkg / "deploy" / "web").rglob("*") if p.is_file()}
+    assert web - shipped == set()
+    from dynsurf.deploy.site import WEB_DIR, page_files
+
+    assert all((WEB_DIR / f) in shipped for f in page_files())
