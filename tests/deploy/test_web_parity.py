@@ -248,3 +248,28 @@ def test_real_page_script_matches_python(browser: Any, deploy_character: Path,
     for i, v in zip(picks, verts, strict=True):
         err = np.abs(np.array(v).reshape(-1, 3) - py[i].vertices).max()
         assert err <= 1e-4 * diagonal, (i, err)
+
+
+def test_player_errors_match_python(js_page: Any, character: Character) -> None:
+    """Bad requests are refused with the Python Player's messages."""
+    cases: list[tuple[str, Any]] = [("request", "fly"), ("frame", 10**6), ("frame", -1),
+                                    ("follow", "fly")]
+    for op, arg in cases:
+        q = Player(character)
+        with pytest.raises(InputError) as err:
+            if op == "request":
+                q.request(arg)
+            elif op == "frame":
+                q.request_frame(arg)
+            else:
+                q.follow(np.array(PATH), motion=arg)
+        msg = js_page.evaluate("""([op, arg, path]) => {
+            const p = new window.dynsurfModules.player.Player(window.ch);
+            try {
+                if (op === "request") p.request(arg);
+                else if (op === "frame") p.requestFrame(arg);
+                else p.follow(path, [], {motion: arg});
+                return null;
+            } catch (e) { return `${e.name}: ${e.message}`; }
+        }""", [op, arg, PATH])
+        assert msg == f"PlayerError: {err.value}", (op, arg)

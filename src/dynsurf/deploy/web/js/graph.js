@@ -27,7 +27,7 @@ export class MotionGraph {
   motionIndex(motion) {
     const i = this._index[motion];
     if (i === undefined) {
-      throw new Error(`no motion ${JSON.stringify(motion)} in the graph (it has: `
+      throw new Error(`no motion '${motion}' in the graph (it has: `
         + `${this.motions.join(", ")})`);
     }
     return i;
@@ -70,8 +70,8 @@ export class MotionGraph {
     if (this.g.motionOfNode[node] === m) return this.edge(this.g.defaultNext[node]);
     const e = this.g.nextEdge[node * this.g.numMotions + m];
     if (e === this.g.noEdge) {
-      throw new UnreachableError(`motion ${JSON.stringify(motion)} cannot be reached from node `
-        + `${node} (${JSON.stringify(this.motionOf(node))})`);
+      throw new UnreachableError(`motion '${motion}' cannot be reached from node `
+        + `${node} ('${this.motionOf(node)}')`);
     }
     return this.edge(e);
   }

@@ -167,7 +167,7 @@ export class Player {
     this._checkMotion(motion);
     if (!this._travels(motion)) {
       const loco = this._motions.filter((m) => this._travels(m));
-      throw new PlayerError(`motion ${JSON.stringify(motion)} does not travel, so it cannot `
+      throw new PlayerError(`motion '${motion}' does not travel, so it cannot `
         + `follow a path (travelling motions: ${loco.join(", ") || "none"})`);
     }
     const acts = [];
@@ -240,7 +240,7 @@ export class Player {
 
   _checkMotion(motion) {
     if (!this._motions.includes(motion)) {
-      throw new PlayerError(`unknown motion ${JSON.stringify(motion)} (valid: `
+      throw new PlayerError(`unknown motion '${motion}' (valid: `
         + `${this._motions.join(", ")})`);
     }
   }
