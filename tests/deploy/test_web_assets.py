@@ -139,3 +139,34 @@ def test_javascript_refuses_tampered_payload(module_page: tuple[Any, Path]) -> N
         catch (e) { return `${e.name}: ${e.message}`; }
     }""")
     assert msg is not None and "plain file name" in msg
+
+
+def test_narrow_dtypes_are_checked_not_assumed() -> None:
+    from dynsurf.deploy.web_assets import _Packer, _uint_dtype
+    from dynsurf.errors import FormatError
+
+    assert _uint_dtype(255) == np.uint8 and _uint_dtype(256) == np.uint16
+    assert _uint_dtype(70_000) == np.uint32
+    pack = _Packer([], {})
+    pack.add("ok", np.arange(3), np.uint8)
+    pack.add("after", np.ones(1), np.float64)
+    assert pack.table["after"]["offset"] % 8 == 0  # aligned for a Float64Array view
+    with pytest.raises(FormatError, match="does not fit uint8"):
+        pack.add("big", np.array([300]), np.uint8)
+    with pytest.raises(FormatError, match="does not fit uint16"):
+        pack.add("negative", np.array([-1]), np.uint16)
+
+
+def test_javascript_refuses_hostile_names(module_page: tuple[Any, Path]) -> None:
+    page, site = module_page
+    manifest = json.loads((site / "character" / "character.json").read_text())
+    bad = site / "dup"
+    bad.mkdir(exist_ok=True)
+    (bad / "character.bin").write_bytes((site / "character" / "character.bin").read_bytes())
+    manifest["motions"][1]["name"] = manifest["motions"][0]["name"]
+    (bad / "character.json").write_text(json.dumps(manifest))
+    msg = page.evaluate("""async () => {
+        try { await window.dynsurfModules.character.loadCharacter("dup/"); return null; }
+        catch (e) { return `${e.name}: ${e.message}`; }
+    }""")
+    assert msg is not None and "distinct" in msg

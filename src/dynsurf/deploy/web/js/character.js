@@ -83,8 +83,17 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
   }
   const get = (name) => readArray(manifest, buffer, name, bin);
   const motionsInfo = manifest.motions;
-  const motions = motionsInfo.map((m) => m.name);
-  const offsets = {}, frames = {}, colors = {};
+  if (!Array.isArray(motionsInfo) || !motionsInfo.length) {
+    throw new CharacterError(`${file}: no motions`);
+  }
+  const motions = motionsInfo.map((m) => m?.name);
+  if (!motions.every((m) => typeof m === "string" && m)
+      || new Set(motions).size !== motions.length) {
+    throw new CharacterError(`${file}: motion names must be distinct non-empty strings`);
+  }
+  // keyed by motion name: no prototype, so no name can shadow anything
+  const offsets = Object.create(null), frames = Object.create(null);
+  const colors = Object.create(null);
   let total = 0;
   for (const m of motionsInfo) {
     if (m.offset !== total || !(m.frames > 0)) {
@@ -128,8 +137,8 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
     diagonal: manifest.diagonal,
     size: manifest.size,
     colors,
-    motionInfo: Object.fromEntries(motionsInfo.map((m) => [m.name,
-      { heading: m.heading, travel: m.travel }])),
+    motionInfo: Object.assign(Object.create(null), Object.fromEntries(motionsInfo.map((m) => [
+      m.name, { heading: m.heading ?? null, travel: +m.travel }]))),
     decoder,
     graph,
   };

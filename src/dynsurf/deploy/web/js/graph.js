@@ -20,12 +20,12 @@ export class MotionGraph {
     this.numNodes = g.nodes;
     this.warpU = g.warpU;
     this.warpV = g.warpV;
-    this._index = Object.fromEntries(this.motions.map((m, i) => [m, i]));
+    this._index = new Map(this.motions.map((m, i) => [m, i]));
     this._cache = new Array(g.edges);
   }
 
   motionIndex(motion) {
-    const i = this._index[motion];
+    const i = this._index.get(motion);
     if (i === undefined) {
       throw new Error(`no motion '${motion}' in the graph (it has: `
         + `${this.motions.join(", ")})`);

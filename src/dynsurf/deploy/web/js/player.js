@@ -37,7 +37,7 @@ export class Player {
     this._up = upIndex(this.upAxis);
     this.headingCorrection = headingCorrection;
     this._motions = [...character.motions];
-    this._offsets = { ...character.offsets };
+    this._offsets = Object.assign(Object.create(null), character.offsets);
     this._d = character.latentDim;
     this._z = character.latents;
     const total = character.totalFrames;
@@ -55,8 +55,8 @@ export class Player {
       if (n > 1) for (let c = 0; c < 3; c++) this._vel[3 * a + c] = this._vel[3 * (a + 1) + c];
     }
     for (let i = 0; i < total; i++) this._height[i] = roots[3 * i + this._up];
-    this._heading = {};
-    this._travel = {};
+    this._heading = Object.create(null);
+    this._travel = Object.create(null);
     for (const m of this._motions) {
       this._heading[m] = character.motionInfo[m].heading;
       this._travel[m] = character.motionInfo[m].travel;
