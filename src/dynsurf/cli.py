@@ -18,7 +18,7 @@ from dynsurf.errors import DynsurfError
 # are appended alphabetically.
 VERB_ORDER = [
     "sample", "import_", "export", "info", "train", "eval", "graph", "bundle",
-    "play", "render", "demo",
+    "play", "render", "web", "demo",
 ]
 
 app = typer.Typer(
