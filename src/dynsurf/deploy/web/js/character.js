@@ -97,7 +97,8 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
   let total = 0;
   for (const m of motionsInfo) {
     if (m.offset !== total || !(m.frames > 0)) {
-      throw new CharacterError(`${file}: motion ${m.name} starts at ${m.offset}, expected ${total}`);
+      throw new CharacterError(`${file}: motion ${m.name} starts at ${m.offset}, `
+        + `expected ${total}`);
     }
     offsets[m.name] = m.offset;
     frames[m.name] = m.frames;
@@ -198,7 +199,9 @@ function makeDecoder(info, get, bin, N, d) {
 
 function makeGraph(info, get, bin, motions, total) {
   const E = info.edges, nodes = info.nodes, M = motions.length;
-  if (nodes !== total) throw new CharacterError(`${bin}: graph has ${nodes} nodes, motions ${total}`);
+  if (nodes !== total) {
+    throw new CharacterError(`${bin}: graph has ${nodes} nodes, the motions ${total} frames`);
+  }
   const src = get("edge_src"), dst = get("edge_dst"), kind = get("edge_kind");
   const cost = get("edge_cost"), bv = get("edge_bv"), cl = get("edge_cl"), yaw = get("edge_yaw");
   for (const [n, a] of [["edge_src", src], ["edge_dst", dst], ["edge_kind", kind],

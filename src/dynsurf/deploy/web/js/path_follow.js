@@ -10,7 +10,8 @@ export class Polyline {
   constructor(points) {
     if (!Array.isArray(points) || points.length < 2
         || !points.every((p) => Array.isArray(p) && p.length === 2)) {
-      throw new Error(`a path needs at least 2 points [[x, y], ...], got ${JSON.stringify(points)}`);
+      throw new Error("a path needs at least 2 points [[x, y], ...], got "
+        + `${JSON.stringify(points)}`);
     }
     if (!points.every((p) => Number.isFinite(p[0]) && Number.isFinite(p[1]))) {
       throw new Error("path points must be finite numbers");

@@ -111,7 +111,8 @@ export function runScript(character, text, fps = null) {
 }
 
 /** Follow a ground polyline until its end (`dynsurf render --path`), as offline.path_frames. */
-export function* pathFrames(player, points, actions = [], { motion = null, maxSeconds = null } = {}) {
+export function* pathFrames(player, points, actions = [],
+  { motion = null, maxSeconds = null } = {}) {
   player.follow(points, actions, { motion });
   const limit = maxSeconds || (3.0 * (player.pathSeconds() || 0.0) + 10.0);
   const n = Math.trunc(limit * player.fps);
