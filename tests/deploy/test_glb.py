@@ -175,6 +175,7 @@ def test_khronos_validator_reports_no_errors_or_warnings(exports: dict, label: s
     issues = report["issues"]
     bad = [m for m in issues["messages"] if m["severity"] <= 1]
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, bad
+    assert issues["numHints"] == 0
     # the only infos: our extension is unknown to the validator, and its data view is
     # referenced by that extension only (docs/formats.md lists them)
     assert {m["code"] for m in issues["messages"]} <= {"UNSUPPORTED_EXTENSION", "UNUSED_OBJECT"}
