@@ -170,3 +170,29 @@ def test_javascript_refuses_hostile_names(module_page: tuple[Any, Path]) -> None
         catch (e) { return `${e.name}: ${e.message}`; }
     }""")
     assert msg is not None and "distinct" in msg
+
+
+@pytest.mark.parametrize("deploy_character", ["dynsurf"], indirect=True)
+def test_bones_of_player_frames_use_the_cached_frames(module_page: tuple[Any, Path]) -> None:
+    """bones(frame.latent) combines the captured frames' cached bones (linear in z): the same
+    bones as the full product on a copy of the latent, for play, blend and upsampled frames."""
+    page, _ = module_page
+    got = page.evaluate("""async () => {
+        const M = window.dynsurfModules;
+        const ch = await M.character.loadCharacter("character/");
+        const frames = M.script.runScript(ch, "walk 1s, run, jump, dance_a 1s", 60);
+        let worst = 0, scale = 0;
+        const states = new Set();
+        for (const [i, f] of frames.entries()) {
+            const fast = ch.decoder.bones(f.latent);
+            const full = ch.decoder.bones(Float32Array.from(f.latent));  // no mix: full product
+            for (let k = 0; k < fast.length; k++) {
+                worst = Math.max(worst, Math.abs(fast[k] - full[k]));
+                scale = Math.max(scale, Math.abs(full[k]));
+            }
+            states.add(`${f.state}:${i % 2 === 0 ? "key" : "between"}`);  // 30 fps keys
+        }
+        return {worst, scale, states: [...states].sort(), n: frames.length};
+    }""")
+    assert got["states"] == ["blend:between", "blend:key", "play:between", "play:key"], got
+    assert got["worst"] <= 1e-6 * got["scale"], got

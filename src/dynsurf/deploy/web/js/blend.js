@@ -1,6 +1,11 @@
 // Blend frames of a transition or loop edge (port of dynsurf.synth.blend): latents mixed along
 // the stored DTW warp with smoothstep weights rising from 0 to 1.
 
+/** How a Player frame's latent was made: latent -> [node0, w0, node1, w1, ...], the latent
+ *  being sum_i w_i z[node_i] (before float32 rounding). The skin decoder's bones(z) uses it to
+ *  combine cached per-node bones (bones are linear in z) instead of the full d x 12K product. */
+export const LATENT_MIX = new WeakMap();
+
 /** C1 ease 3x^2 - 2x^3 on [0, 1] (same operation order as NumPy). */
 export function smoothstep(x) {
   const c = Math.min(Math.max(x, 0.0), 1.0);

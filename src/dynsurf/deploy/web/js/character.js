@@ -2,6 +2,8 @@
 // loadCharacter(baseUrl) -> Character (see docs/web.md, "player"); decodeCentred(character, z)
 // decodes one latent on the CPU with the same maths as the GPU shader.
 
+import { LATENT_MIX } from "./blend.js";
+
 export const WEB_FORMAT = "dynsurf.web-character";
 export const WEB_VERSION = 1;
 
@@ -115,7 +117,7 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
   for (let i = 0; i < faces.length; i++) {
     if (faces[i] >= N) throw new CharacterError(`${bin}: face index ${faces[i]} >= ${N} vertices`);
   }
-  const decoder = makeDecoder(manifest.decoder, get, bin, N, d);
+  const decoder = makeDecoder(manifest.decoder, get, bin, N, d, latents);
   const graph = makeGraph(manifest.graph, get, bin, motions, total);
   let node = 0;
   motions.forEach((m, i) => {
@@ -145,7 +147,7 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
   };
 }
 
-function makeDecoder(info, get, bin, N, d) {
+function makeDecoder(info, get, bin, N, d, latents) {
   if (info?.kind === "skin") {
     const K = info.num_bones, J = info.influences;
     const rest = get("rest"), index = get("index"), weightU8 = get("weight");
@@ -167,23 +169,54 @@ function makeDecoder(info, get, bin, N, d) {
       for (let k = 0; k < K12; k++) basisT[k * d + j] = basis[j * K12 + k];
     }
     const zd = new Float64Array(d), d4 = d - (d & 3);
+    // sum_j z_j basis_j of latent z into acc (four partial sums: no SIMD in JS, this doubles
+    // the throughput)
+    const linear = (z, acc) => {
+      for (let j = 0; j < d; j++) zd[j] = z[j];
+      for (let k = 0, o = 0; k < K12; k++, o += d) {
+        let s0 = 0, s1 = 0, s2 = 0, s3 = 0, j = 0;
+        for (; j < d4; j += 4) {
+          s0 += zd[j] * basisT[o + j];
+          s1 += zd[j + 1] * basisT[o + j + 1];
+          s2 += zd[j + 2] * basisT[o + j + 2];
+          s3 += zd[j + 3] * basisT[o + j + 3];
+        }
+        for (; j < d; j++) s0 += zd[j] * basisT[o + j];
+        acc[k] = (s0 + s1) + (s2 + s3);
+      }
+      return acc;
+    };
+    // the linear part of each captured frame's bones, computed the first time it is needed
+    const nodeLinear = new Map();
+    const nodeBones = (n) => {
+      let L = nodeLinear.get(n);
+      if (L === undefined) {
+        L = linear(latents.subarray(n * d, (n + 1) * d), new Float64Array(K12));
+        nodeLinear.set(n, L);
+      }
+      return L;
+    };
+    const acc = new Float64Array(K12);
     return {
       kind: "skin", numBones: K, influences: J, rest, index, weight, weightU8, x0, basis,
-      /** Affine bones of latent z: K row-major 3x4 matrices, x0 + sum_j z_j basis_j. */
+      /** Affine bones of latent z: K row-major 3x4 matrices, x0 + sum_j z_j basis_j. A
+       *  Player frame's latent is a weighted sum of at most four captured frames' latents
+       *  (LATENT_MIX), and bones are linear in z, so for those the cached bones of the
+       *  captured frames are combined (4 x 12K multiply-adds instead of d x 12K). */
       bones(z, out = new Float32Array(K12)) {
-        // four independent partial sums (no SIMD in JS: this doubles the throughput)
-        for (let j = 0; j < d; j++) zd[j] = z[j];
-        for (let k = 0, o = 0; k < K12; k++, o += d) {
-          let s0 = 0, s1 = 0, s2 = 0, s3 = 0, j = 0;
-          for (; j < d4; j += 4) {
-            s0 += zd[j] * basisT[o + j];
-            s1 += zd[j + 1] * basisT[o + j + 1];
-            s2 += zd[j + 2] * basisT[o + j + 2];
-            s3 += zd[j + 3] * basisT[o + j + 3];
+        const mix = LATENT_MIX.get(z);
+        if (mix === undefined) {
+          linear(z, acc);
+        } else {
+          acc.fill(0);
+          for (let i = 0; i < mix.length; i += 2) {
+            const w = mix[i + 1];
+            if (w === 0) continue;
+            const L = nodeBones(mix[i]);
+            for (let k = 0; k < K12; k++) acc[k] += w * L[k];
           }
-          for (; j < d; j++) s0 += zd[j] * basisT[o + j];
-          out[k] = x0[k] + ((s0 + s1) + (s2 + s3));
         }
+        for (let k = 0; k < K12; k++) out[k] = x0[k] + acc[k];
         return out;
       },
     };

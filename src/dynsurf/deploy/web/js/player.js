@@ -7,7 +7,7 @@
 // Math.fround, like NumPy's float32 arithmetic), roots and angles float64, in the Python
 // operation order, so frames equal the Python Player's.
 
-import { lerpLatent, planEdge } from "./blend.js";
+import { LATENT_MIX, lerpLatent, planEdge } from "./blend.js";
 import { MotionGraph } from "./graph.js";
 import { PathFollower, Polyline } from "./path_follow.js";
 import { RootState, upIndex, wrapAngle } from "./root_motion.js";
@@ -17,6 +17,20 @@ const STEER_GAIN = 0.15;
 const MAX_TURN_RAD_PER_S = 120.0 * (Math.PI / 180.0);
 // a motion "travels" (can follow a path) above this speed, in character sizes per second
 const MIN_TRAVEL = 0.05;
+
+/** [n0, wa * w0, ...a, m0, wb * v0, ...b]: the mix of (wa * latent a + wb * latent b). */
+function scaledMix(a, wa, b, wb) {
+  const out = new Array(a.length + b.length);
+  for (let i = 0; i < a.length; i += 2) {
+    out[i] = a[i];
+    out[i + 1] = wa * a[i + 1];
+  }
+  for (let i = 0, o = a.length; i < b.length; i += 2, o += 2) {
+    out[o] = b[i];
+    out[o + 1] = wb * b[i + 1];
+  }
+  return out;
+}
 
 /** A bad request (unknown motion, node out of range, a motion that cannot follow a path). */
 export class PlayerError extends Error {
@@ -195,9 +209,10 @@ export class Player {
     while (tau >= this._keyTime + 1 - 1e-9) this._advanceKey();
     const frac = tau - this._keyTime;
     const a = this._prev;
-    let z, pos, yaw, label, weight;
+    let z, pos, yaw, label, weight, mix;
     if (frac <= 1e-9) {
       z = a.z;
+      mix = a.mix;
       pos = a.position;
       yaw = a.yaw;
       label = a;
@@ -206,6 +221,7 @@ export class Player {
       if (this._next === null) this._next = this._generateKey();
       const b = this._next;
       z = lerpLatent(a.z, b.z, frac);
+      mix = scaledMix(a.mix, 1.0 - frac, b.mix, frac);
       pos = [0, 1, 2].map((i) => (1.0 - frac) * a.position[i] + frac * b.position[i]);
       yaw = a.yaw + frac * wrapAngle(b.yaw - a.yaw);
       label = frac < 0.5 ? a : b;
@@ -213,6 +229,8 @@ export class Player {
       weight = b.state === "blend" ? (1.0 - frac) * wa + frac * b.weight : label.weight;
       if (label.state !== "blend") weight = 0.0; // a play frame has no blend weight
     }
+    const latent = Float32Array.from(z);
+    LATENT_MIX.set(latent, mix);
     return {
       motion: label.state === "blend" ? label.targetMotion : label.sourceMotion,
       state: label.state,
@@ -221,7 +239,7 @@ export class Player {
       targetMotion: label.targetMotion,
       node: label.node,
       time: t,
-      latent: Float32Array.from(z),
+      latent,
       position: Array.from(pos),
       yaw,
       edgeKind: label.edgeKind,
@@ -249,11 +267,11 @@ export class Player {
     return this.graph.motionOf(node);
   }
 
-  _makeKey(z, node, state, weight, src, tgt, kind, sourceNode = null) {
+  _makeKey(z, node, state, weight, src, tgt, kind, sourceNode = null, mix = null) {
     return {
       z: Float32Array.from(z), node, state, weight, sourceMotion: src, targetMotion: tgt,
       position: Float64Array.from(this._root.position), yaw: this._root.yaw, edgeKind: kind,
-      sourceNode: sourceNode === null ? node : sourceNode,
+      sourceNode: sourceNode === null ? node : sourceNode, mix: mix || [node, 1.0],
     };
   }
 
@@ -338,7 +356,7 @@ export class Player {
         velocity: vel,
         height: (1.0 - a) * this._height[s] + a * this._height[g],
         dyaw: (a - wPrev) * delta,
-        source: s, target: g, weight: a, kind: edge.kind,
+        source: s, target: g, weight: a, kind: edge.kind, mix: [s, 1.0 - a, g, a],
       });
       wPrev = a;
     }
@@ -412,6 +430,6 @@ export class Player {
     this._node = b.target;
     const [srcM, tgtM] = this._blendMotions;
     if (this._queue.length === 0) this._inMotion = 0;
-    return this._makeKey(b.z, b.target, "blend", b.weight, srcM, tgtM, b.kind, b.source);
+    return this._makeKey(b.z, b.target, "blend", b.weight, srcM, tgtM, b.kind, b.source, b.mix);
   }
 }
