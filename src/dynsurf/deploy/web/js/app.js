@@ -20,6 +20,7 @@
 
 import * as THREE from "three";
 import { loadCharacter } from "./character.js";
+import { UnreachableError } from "./graph.js";
 import { Player } from "./player.js";
 import { runScript, worldVertices } from "./script.js";
 import { CharacterMesh, characterGeometry, frameColour, groundBasis, Stage } from "./render.js";
@@ -189,6 +190,36 @@ async function main() {
   stage.pan(delta.set(target.x - stage.controls.target.x, 0, target.z - stage.controls.target.z));
   stage.setFocus(target);
 
+  // one output frame (n player steps, the last one shown) for every character
+  const update = (n) => {
+    const t0 = performance.now();
+    for (let c = 0; c < count; c++) {
+      const p = players[c];
+      if (c > 0) {
+        nextChange[c] -= n / outFps;
+        if (nextChange[c] <= 0) {
+          nextChange[c] = CROWD_CHANGE_S[0] + random() * (CROWD_CHANGE_S[1] - CROWD_CHANGE_S[0]);
+          const m = motions[Math.floor(random() * motions.length)];
+          try {
+            p.request(m);
+          } catch (e) { // a motion this member cannot reach from here: it keeps going
+            if (!(e instanceof UnreachableError)) throw e;
+          }
+        }
+      }
+      let f = frames[c];
+      for (let s = 0; s < n; s++) f = p.step();
+      frames[c] = f;
+    }
+    const t1 = performance.now();
+    for (let c = 0; c < count; c++) meshes[c].show(frames[c]);
+    const t2 = performance.now();
+    stepMs += t1 - t0;
+    steps += n * count;
+    showMs += t2 - t1;
+    shows += count;
+  };
+
   let owed = 0;
   let last = performance.now();
   let frozen = false; // api.show(i): a still of one script frame, nothing moves
@@ -205,27 +236,14 @@ async function main() {
       const n = Math.floor(owed);
       owed -= n;
       if (n > 0) {
-        const t0 = performance.now();
-        for (let c = 0; c < count; c++) {
-          const p = players[c];
-          if (c > 0) {
-            nextChange[c] -= n / outFps;
-            if (nextChange[c] <= 0) {
-              nextChange[c] = CROWD_CHANGE_S[0] + random() * (CROWD_CHANGE_S[1] - CROWD_CHANGE_S[0]);
-              p.request(motions[Math.floor(random() * motions.length)]);
-            }
-          }
-          let f = frames[c];
-          for (let s = 0; s < n; s++) f = p.step();
-          frames[c] = f;
+        try {
+          update(n);
+        } catch (e) { // a broken player must not spin: stop, and say so (as `dynsurf play`)
+          playing = false;
+          panel.setPlaying(false);
+          panel.message(`playback stopped: ${e && e.message ? e.message : e}`);
+          console.error(e);
         }
-        const t1 = performance.now();
-        for (let c = 0; c < count; c++) meshes[c].show(frames[c]);
-        const t2 = performance.now();
-        stepMs += t1 - t0;
-        steps += n * count;
-        showMs += t2 - t1;
-        shows += count;
       }
     }
     if (following && lead.following === false) following = false;
@@ -310,10 +328,7 @@ async function main() {
   // measured over many frames (the page's clock is too coarse for one)
   api.measureUpdate = (n = 200) => {
     const t0 = performance.now();
-    for (let r = 0; r < n; r++) {
-      for (let c = 0; c < count; c++) frames[c] = players[c].step();
-      for (let c = 0; c < count; c++) meshes[c].show(frames[c]);
-    }
+    for (let r = 0; r < n; r++) update(1);
     const t1 = performance.now();
     return (1000 * (t1 - t0)) / (n * count);
   };

@@ -130,8 +130,9 @@ export class Stage {
     // screen-space derivatives; GL line primitives that cross the near plane get dropped by
     // some software GLs). The floor follows the camera; the grid stays put in the world.
     const cell = roundCell(size / 4);
-    const floorMaterial = new THREE.MeshStandardMaterial({ color: "#e6e6e2", roughness: 1,
-      metalness: 0 });
+    // Lambert: a matte floor looks the same as a rough PBR one at a fraction of the cost per
+    // pixel, and the floor covers most of the screen (twice the frame rate on software GL)
+    const floorMaterial = new THREE.MeshLambertMaterial({ color: "#e6e6e2" });
     floorMaterial.onBeforeCompile = (shader) => {
       shader.uniforms.dsCell = { value: cell };
       shader.uniforms.dsFade = { value: 25 * size };

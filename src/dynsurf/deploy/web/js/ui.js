@@ -30,10 +30,7 @@ export class Panel {
       box.appendChild(b);
       this.buttons[m] = b;
     }
-    $("play").addEventListener("click", this.guard(() => {
-      const playing = actions.togglePlay();
-      $("play").textContent = playing ? "Pause" : "Play";
-    }));
+    $("play").addEventListener("click", this.guard(() => this.setPlaying(actions.togglePlay())));
     $("reset").addEventListener("click", this.guard(() => actions.reset()));
     $("speed").addEventListener("input", () => {
       const v = parseFloat($("speed").value);
@@ -86,6 +83,10 @@ export class Panel {
 
   fps(text) {
     $("fps").textContent = text;
+  }
+
+  setPlaying(on) {
+    $("play").textContent = on ? "Pause" : "Play";
   }
 
   setDrawing(on) {
