@@ -273,3 +273,22 @@ def test_player_errors_match_python(js_page: Any, character: Character) -> None:
             } catch (e) { return `${e.name}: ${e.message}`; }
         }""", [op, arg, PATH])
         assert msg == f"PlayerError: {err.value}", (op, arg)
+
+
+def test_python_player_figures_the_page_ships(character: Character) -> None:
+    """Player.size / Player.travel (shipped in character.json) mean what they say."""
+    from dynsurf.synth.root_motion import to_ground
+
+    p = Player(character)
+    for m in character.motions:
+        heading, length = p.travel(m)
+        g = to_ground(character.roots[m].astype(np.float64), character.up_axis)
+        assert length == pytest.approx(np.linalg.norm(np.diff(g, axis=0), axis=1).sum())
+        d = g[-1] - g[0]
+        assert heading == pytest.approx(np.arctan2(d[1], d[0]))
+        assert p.speed(m) == pytest.approx(length / (character.frames(m) - 1) * character.fps)
+    height = character.all_roots()[:, 1]  # the sample is y up
+    assert character.up_axis == "y"
+    assert p.size > np.ptp(height)
+    with pytest.raises(InputError, match="unknown motion"):
+        p.travel("fly")

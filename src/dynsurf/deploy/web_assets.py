@@ -109,13 +109,13 @@ def _player_figures(character: Character) -> tuple[dict[str, dict[str, float | N
     from dynsurf.synth.player import Player
 
     player = Player(character)
-    figures = {m: {"heading": player._heading[m], "travel": player._travel[m]}
+    figures = {m: dict(zip(("heading", "travel"), player.travel(m), strict=True))
                for m in character.motions}
     g = character.graph
     yaw = np.zeros(len(g.edges), np.float64)
     for e in np.nonzero(g.edges.kind != 0)[0]:
         yaw[e] = player.heading_offset(g.edge(int(e)))
-    return figures, float(player._size), yaw
+    return figures, float(player.size), yaw
 
 
 def _add_decoder(pack: _Packer, structure: SkinStructure | LinearStructure) -> dict[str, object]:

@@ -288,6 +288,18 @@ class Player:
             latent=np.array(z, np.float32),
         )
 
+    @property
+    def size(self) -> float:
+        """The character's size (root height range + half its decoded extent): the yardstick
+        for path look-ahead and for which motions travel."""
+        return self._size
+
+    def travel(self, motion: str) -> tuple[float | None, float]:
+        """(heading angle of the motion's overall ground travel or None, its ground path
+        length): what decides whether the motion can follow a path, and its speed."""
+        self._check_motion(motion)
+        return self._heading[motion], self._travel[motion]
+
     def heading_offset(self, edge: Any) -> float:
         """Yaw (radians) the world heading turns by over loop/transition `edge`'s blend (0 for
         a step, or without heading correction); what playing the edge applies."""
