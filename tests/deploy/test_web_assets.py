@@ -196,3 +196,19 @@ def test_bones_of_player_frames_use_the_cached_frames(module_page: tuple[Any, Pa
     }""")
     assert got["states"] == ["blend:between", "blend:key", "play:between", "play:key"], got
     assert got["worst"] <= 1e-6 * got["scale"], got
+
+
+def test_javascript_refuses_bad_sizes(module_page: tuple[Any, Path]) -> None:
+    page, site = module_page
+    manifest = json.loads((site / "character" / "character.json").read_text())
+    payload = (site / "character" / "character.bin").read_bytes()
+    for i, (key, value) in enumerate((("latent_dim", 0), ("up_axis", "w"), ("num_faces", 1))):
+        bad = site / f"sizes{i}"
+        bad.mkdir(exist_ok=True)
+        (bad / "character.bin").write_bytes(payload)
+        (bad / "character.json").write_text(json.dumps({**manifest, key: value}))
+        msg = page.evaluate("""async (dir) => {
+            try { await window.dynsurfModules.character.loadCharacter(dir); return null; }
+            catch (e) { return `${e.name}: ${e.message}`; }
+        }""", f"sizes{i}/")
+        assert msg is not None and msg.startswith(f"CharacterError: sizes{i}/character"), msg

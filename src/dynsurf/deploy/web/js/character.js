@@ -98,7 +98,7 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
   const colors = Object.create(null);
   let total = 0;
   for (const m of motionsInfo) {
-    if (m.offset !== total || !(m.frames > 0)) {
+    if (m.offset !== total || !(Number.isInteger(m.frames) && m.frames > 0)) {
       throw new CharacterError(`${file}: motion ${m.name} starts at ${m.offset}, `
         + `expected ${total}`);
     }
@@ -109,11 +109,18 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
   }
   const d = manifest.latent_dim;
   const N = manifest.num_vertices;
+  const positive = (x) => Number.isInteger(x) && x > 0;
+  if (!positive(d) || !positive(N) || !(manifest.fps > 0) || !(manifest.diagonal > 0)
+      || !(manifest.size > 0) || !["x", "y", "z"].includes(manifest.up_axis)) {
+    throw new CharacterError(`${file}: latent_dim, num_vertices, fps, diagonal, size or `
+      + "up_axis is missing or invalid");
+  }
   const latents = get("latents");
   expectShape(bin, "latents", latents, total * d);
   const roots = get("roots");
   expectShape(bin, "roots", roots, total * 3);
   const faces = get("faces");
+  expectShape(bin, "faces", faces, 3 * manifest.num_faces);
   for (let i = 0; i < faces.length; i++) {
     if (faces[i] >= N) throw new CharacterError(`${bin}: face index ${faces[i]} >= ${N} vertices`);
   }
