@@ -259,7 +259,8 @@ async function main() {
     stage.render();
     drawn += 1;
     shown.push(now);
-    while (shown.length && shown[0] < now - 1000) shown.shift();
+    // the last second of frames, or the last five seconds on a slow GL (at least two frames)
+    while (shown.length > 2 && shown[0] < now - (shown.length > 30 ? 1000 : 5000)) shown.shift();
     if (now - lastReadout > READOUT_PERIOD_S * 1000) {
       lastReadout = now;
       const fps = shown.length >= 2 ? (shown.length - 1) / ((shown[shown.length - 1] - shown[0]) / 1000) : 0;
