@@ -159,6 +159,19 @@ def test_path_mode_follows_clicked_points(open_page: Any) -> None:
     canvas.click(position={"x": 200, "y": 350})
     p.page.locator("#go").click()
     assert p.page.locator("#message").inner_text() == ""
+    # walk in circles (with a jump on each lap), as `dynsurf play`; a motion button or a
+    # second click stops the laps, Reset the following too
+    p.page.locator("#circle").click()
+    assert p.page.locator("#circle").inner_text() == "Stop circling"
+    assert p.js("window.dynsurf.state().following") is True
+    p.page.locator('button.motion[data-motion="run"]').click()
+    assert p.page.locator("#circle").inner_text() == "Walk in circles"
+    p.page.locator("#circle").click()
+    assert p.page.locator("#circle").inner_text() == "Stop circling"
+    p.page.locator("#circle").click()
+    assert p.page.locator("#circle").inner_text() == "Walk in circles"
+    p.page.locator("#reset").click()
+    assert p.js("window.dynsurf.state().following") is False
     assert p.errors == []
 
 

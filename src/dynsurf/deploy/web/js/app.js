@@ -30,6 +30,17 @@ const MAX_COUNT = 1000;
 const CAMERA_LAG_S = 0.5; // as the Python viewer's camera follow
 const READOUT_PERIOD_S = 0.5;
 const CROWD_CHANGE_S = [3, 8]; // crowd members pick a new motion this often (seconds)
+const CIRCLE_RADIUS = 2.0; // of the "walk in circles" path, in character heights (as the viewer)
+
+/** Points [[x, y], ...] of a counter-clockwise arc (viewer_scene.circle_arc). */
+function circleArc(centre, radius, start, sweep, points = 30) {
+  const out = [];
+  for (let i = 0; i < points; i++) {
+    const a = start + (sweep * i) / (points - 1);
+    out.push([centre[0] + radius * Math.cos(a), centre[1] + radius * Math.sin(a)]);
+  }
+  return out;
+}
 
 function intParam(params, name, fallback, lo, hi) {
   const raw = params.get(name);
@@ -122,7 +133,6 @@ async function main() {
   let follow = true;
   let drawing = false;
   let pathPoints = [];
-  let following = false;
   const lead = players[0];
 
   const leadGround = () => {
@@ -131,13 +141,30 @@ async function main() {
     return [p[0] * h1[0] + p[1] * h1[1] + p[2] * h1[2], p[0] * h2[0] + p[1] * h2[1] + p[2] * h2[2]];
   };
 
+  // paths are walked in "walk" if there is one, else the current motion (as `dynsurf play`)
+  const pathMotion = () => (motions.includes("walk") ? "walk" : lead.currentMotion);
+  let circle = null; // {centre, radius} while walking in circles
+  const nextLap = () => {
+    // a lap is 90% of the circle: a path that ends where it starts would be done at once
+    const here = leadGround();
+    const start = Math.atan2(here[1] - circle.centre[1], here[0] - circle.centre[0]);
+    const arc = circleArc(circle.centre, circle.radius, start, 0.9 * 2 * Math.PI);
+    lead.follow(arc, motions.includes("jump") ? [[0.5, "jump"]] : [], { motion: pathMotion() });
+  };
+  const stopCircling = () => {
+    if (circle === null) return;
+    circle = null;
+    panel.setCircling(false);
+    stage.drawPath([]);
+  };
+
   const panel = new Panel(character, {
-    motion: (m) => { following = false; lead.request(m); },
+    motion: (m) => { stopCircling(); lead.request(m); },
     togglePlay: () => { playing = !playing; return playing; },
     reset: () => {
+      stopCircling();
       players.forEach((p, i) => p.reset(motions[i % motions.length]));
       pathPoints = [];
-      following = false;
       stage.drawPath([]);
     },
     speed: (v) => { speed = v; },
@@ -145,13 +172,30 @@ async function main() {
     drawing: (on) => { drawing = on; },
     followPath: () => {
       if (!pathPoints.length) throw new Error("click the ground to add points first");
+      stopCircling();
       const pts = [leadGround(), ...pathPoints];
-      lead.follow(pts, []);
-      following = true;
+      lead.follow(pts, [], { motion: pathMotion() });
       stage.drawPath(pts);
       pathPoints = [];
     },
     clearPath: () => { pathPoints = []; stage.drawPath([]); },
+    circle: () => {
+      if (circle !== null) {
+        stopCircling();
+        return false;
+      }
+      const start = leadGround();
+      const radius = CIRCLE_RADIUS * size;
+      circle = { centre: [start[0] - radius, start[1]], radius };
+      try {
+        nextLap();
+      } catch (e) {
+        circle = null;
+        throw e;
+      }
+      stage.drawPath(circleArc(circle.centre, radius, 0, 2 * Math.PI, 65));
+      return true;
+    },
     count: (n) => {
       const q = new URLSearchParams(window.location.search);
       q.set("count", String(n));
@@ -246,7 +290,6 @@ async function main() {
         }
       }
     }
-    if (following && lead.following === false) following = false;
     if (follow) {
       leadWorld();
       const a = 1 - Math.exp(-dt / CAMERA_LAG_S);
@@ -263,6 +306,14 @@ async function main() {
     while (shown.length > 2 && shown[0] < now - (shown.length > 30 ? 1000 : 5000)) shown.shift();
     if (now - lastReadout > READOUT_PERIOD_S * 1000) {
       lastReadout = now;
+      if (circle !== null && playing && lead.following === false) {
+        try {
+          nextLap();
+        } catch (e) {
+          stopCircling();
+          panel.message(e && e.message ? e.message : String(e));
+        }
+      }
       const fps = shown.length >= 2 ? (shown.length - 1) / ((shown[shown.length - 1] - shown[0]) / 1000) : 0;
       const stepMicros = steps ? (1000 * stepMs) / steps : 0;
       const showMicros = shows ? (1000 * showMs) / shows : 0;
@@ -273,7 +324,7 @@ async function main() {
         + `/character · ${count} character${count === 1 ? "" : "s"}`);
     }
     panel.status(frames[0], `#${frameColour(frames[0], character.colors, colour).getHexString()}`,
-      following);
+      lead.following);
   };
 
   let lastScript = null;
@@ -334,7 +385,8 @@ async function main() {
     return (1000 * (t1 - t0)) / (n * count);
   };
   api.state = () => ({ motion: frames[0].motion, state: frames[0].state,
-    targetMotion: frames[0].targetMotion, playing, following, count, motions: [...motions],
+    targetMotion: frames[0].targetMotion, playing, following: lead.following, count,
+    motions: [...motions],
     position: Array.from(frames[0].position) });
 
   stage.render();

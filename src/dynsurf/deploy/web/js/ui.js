@@ -13,7 +13,7 @@ function textOn(hex) {
 
 export class Panel {
   /** `actions`: { motion(name), togglePlay(), reset(), speed(x), follow(on), drawing(on),
-   *  followPath(), clearPath(), count(n) }; each may throw, which shows in the panel. */
+   *  followPath(), clearPath(), circle() -> on, count(n) }; each may throw, which shows in the panel. */
   constructor(character, actions, { count = 1 } = {}) {
     this.actions = actions;
     this.buttons = {};
@@ -41,6 +41,7 @@ export class Panel {
     $("draw").addEventListener("change", () => actions.drawing($("draw").checked));
     $("go").addEventListener("click", this.guard(() => actions.followPath()));
     $("clear").addEventListener("click", this.guard(() => actions.clearPath()));
+    $("circle").addEventListener("click", this.guard(() => this.setCircling(actions.circle())));
     $("count").value = String(count);
     $("apply-count").addEventListener("click", this.guard(() => {
       actions.count(Math.max(1, Math.round(parseFloat($("count").value) || 1)));
@@ -87,6 +88,10 @@ export class Panel {
 
   setPlaying(on) {
     $("play").textContent = on ? "Pause" : "Play";
+  }
+
+  setCircling(on) {
+    $("circle").textContent = on ? "Stop circling" : "Walk in circles";
   }
 
   setDrawing(on) {
