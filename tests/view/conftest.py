@@ -37,9 +37,17 @@ def chromium_path() -> str:
     )
 
 
+#: the one Chromium of the test session: `browser` is also registered by tests/deploy/conftest.py,
+#: and two sync Playwright instances cannot run at once in one thread
+_SHARED_BROWSER: list[Any] = []
+
+
 @pytest.fixture(scope="session")
 def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     """A headless Chromium with a fresh profile; missing Chromium is an error, not a skip."""
+    if _SHARED_BROWSER:  # already started for another directory's tests: share it
+        yield _SHARED_BROWSER[0]
+        return
     from playwright.sync_api import sync_playwright
 
     exe = chromium_path()
@@ -52,8 +60,12 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
             args=CHROMIUM_ARGS,
             viewport={"width": 800, "height": 600},
         )
-        yield context
-        context.close()
+        _SHARED_BROWSER.append(context)
+        try:
+            yield context
+        finally:
+            _SHARED_BROWSER.clear()
+            context.close()
 
 
 @pytest.fixture(scope="session")
