@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from dynsurf.bundle import MANIFEST
 from dynsurf.cli import app
+from dynsurf.errors import DynsurfError
 
 REPO = Path(__file__).resolve().parents[2]
 runner = CliRunner()
@@ -100,6 +101,14 @@ def test_web_refuses_a_dense_codec_naming_the_exportable_ones(ae_character: Path
     assert list(tmp_path.iterdir()) == []
 
 
+def _refused(args: list[str]) -> str:
+    """The message of the DynsurfError a CLI call raises (the entry point prints it as one
+    line with exit 2; `test_web_refuses_a_dense_codec...` runs that for real)."""
+    r = runner.invoke(app, args)
+    assert isinstance(r.exception, DynsurfError), (r.exit_code, r.output, r.exception)
+    return str(r.exception)
+
+
 def test_web_overwrite_replaces_only_a_site_it_wrote(pca_character: Path,
                                                      tmp_path: Path) -> None:
     site = tmp_path / "site"
@@ -107,33 +116,34 @@ def test_web_overwrite_replaces_only_a_site_it_wrote(pca_character: Path,
     stale = site / "js" / "stale.js"
     stale.write_text("// from an older site\n")
 
-    r = _cli("web", str(pca_character), "-o", str(site))
-    assert r.returncode == 2 and "already exists (use --overwrite)" in r.stderr
+    assert "already exists (use --overwrite)" in _refused(["web", str(pca_character), "-o",
+                                                           str(site)])
     assert stale.is_file()
 
-    r = _cli("web", str(pca_character), "-o", str(site), "--overwrite")
-    assert r.returncode == 0, r.stderr
+    r = runner.invoke(app, ["web", str(pca_character), "-o", str(site), "--overwrite"])
+    assert r.exit_code == 0, r.output
     assert not stale.exists() and (site / "index.html").is_file()
 
     # a folder that is not ours is never replaced, not even with --overwrite
     other = tmp_path / "mine"
     other.mkdir()
     (other / "notes.txt").write_text("keep me")
-    r = _cli("web", str(pca_character), "-o", str(other), "--overwrite")
-    assert r.returncode == 2, r.stderr
-    assert "not a site written by `dynsurf web`" in r.stderr and "Traceback" not in r.stderr
+    msg = _refused(["web", str(pca_character), "-o", str(other), "--overwrite"])
+    assert "not a site written by `dynsurf web`" in msg and str(other) in msg
     assert [p.name for p in other.iterdir()] == ["notes.txt"]
-    # nor a file
+    # nor a file, nor a link to a site
     f = tmp_path / "file.html"
     f.write_text("<p>mine</p>")
-    r = _cli("web", str(pca_character), "-o", str(f), "--overwrite")
-    assert r.returncode == 2 and f.read_text() == "<p>mine</p>"
+    _refused(["web", str(pca_character), "-o", str(f), "--overwrite"])
+    assert f.read_text() == "<p>mine</p>"
+    link = tmp_path / "link"
+    link.symlink_to(site)
+    _refused(["web", str(pca_character), "-o", str(link), "--overwrite"])
+    assert link.is_symlink() and (site / "index.html").is_file()
 
 
 def test_web_names_a_missing_character(tmp_path: Path) -> None:
-    r = _cli("web", str(tmp_path / "nope"), "-o", str(tmp_path / "site"))
-    assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert "nope" in r.stderr
+    assert "nope" in _refused(["web", str(tmp_path / "nope"), "-o", str(tmp_path / "site")])
     assert not (tmp_path / "site").exists()
 
 

@@ -18,16 +18,29 @@ READY_TIMEOUT_MS = 60_000
 PANEL_X = 550  # the control panel covers x >= 560 of the 800x600 page
 
 
-@pytest.fixture(scope="module")
-def site(deploy_character: Path, tmp_path_factory: pytest.TempPathFactory
-         ) -> Iterator[tuple[str, Path]]:
-    """(base URL, character bundle) of a site written by write_site, served on 127.0.0.1."""
+def _serve_site(character: Path, tmp_path_factory: pytest.TempPathFactory
+                ) -> Iterator[tuple[str, Path]]:
     from dynsurf.deploy.site import write_site
 
     out = tmp_path_factory.mktemp("web-page") / "site"
-    write_site(deploy_character, out)
+    write_site(character, out)
     with serve_directory(out) as url:
-        yield url, deploy_character
+        yield url, character
+
+
+@pytest.fixture(scope="module")
+def site(deploy_character: Path, tmp_path_factory: pytest.TempPathFactory
+         ) -> Iterator[tuple[str, Path]]:
+    """(base URL, character bundle) of a site written by write_site, served on 127.0.0.1,
+    for each exportable codec (what depends on the decoder runs for both)."""
+    yield from _serve_site(deploy_character, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def ui_site(dynsurf_character: Path, tmp_path_factory: pytest.TempPathFactory
+            ) -> Iterator[tuple[str, Path]]:
+    """The same for the default codec only: the controls do not depend on the decoder."""
+    yield from _serve_site(dynsurf_character, tmp_path_factory)
 
 
 class Page:
@@ -69,21 +82,32 @@ class Page:
         self.page.close()
 
 
-@pytest.fixture
-def open_page(browser: Any, site: tuple[str, Path]) -> Iterator[Any]:
+def _pages(browser: Any, base: str) -> Iterator[Any]:
     pages: list[Page] = []
 
     def open_(query: str = "", small: bool = True) -> Page:
         """`small`: a smaller window without shadows (for tests that look at no pixels)."""
         if small:
             query = (query + "&" if query else "?") + "shadows=0"
-        p = Page(browser, site[0] + query, small=small)
+        p = Page(browser, base + query, small=small)
         pages.append(p)
         return p
 
     yield open_
     for p in pages:
         p.close()
+
+
+@pytest.fixture
+def open_page(browser: Any, site: tuple[str, Path]) -> Iterator[Any]:
+    """Open a tab on `site` (both codecs)."""
+    yield from _pages(browser, site[0])
+
+
+@pytest.fixture
+def open_ui_page(browser: Any, ui_site: tuple[str, Path]) -> Iterator[Any]:
+    """Open a tab on `ui_site` (the default codec)."""
+    yield from _pages(browser, ui_site[0])
 
 
 def _codec(character: Path) -> str:
@@ -108,8 +132,8 @@ def test_page_loads_offline_and_plays(open_page: Any, site: tuple[str, Path]) ->
     assert p.errors == [] and p.external == []
 
 
-def test_motion_buttons_switch_motions(open_page: Any) -> None:
-    p = open_page()
+def test_motion_buttons_switch_motions(open_ui_page: Any) -> None:
+    p = open_ui_page()
     p.page.locator("#speed").fill("2")  # the slider's top speed: transitions come sooner
     assert p.page.locator("#speed-value").inner_text() == "2.00"
     for motion in ("run", "jump", "dance_a", "walk"):
@@ -127,11 +151,11 @@ def test_motion_buttons_switch_motions(open_page: Any) -> None:
     assert p.errors == []
 
 
-def test_count_draws_a_crowd(open_page: Any) -> None:
-    one = open_page()
+def test_count_draws_a_crowd(open_ui_page: Any) -> None:
+    one = open_ui_page()
     one.wait("window.dynsurf.stats().frames > 2")
     calls_one = one.js("window.dynsurf.stats().drawCalls")
-    ten = open_page("?count=10")
+    ten = open_ui_page("?count=10")
     assert ten.ready["count"] == 10
     ten.wait("window.dynsurf.stats().frames > 2")
     s = ten.js("window.dynsurf.stats()")
@@ -142,8 +166,8 @@ def test_count_draws_a_crowd(open_page: Any) -> None:
     assert one.errors == [] and ten.errors == []
 
 
-def test_path_mode_follows_clicked_points(open_page: Any) -> None:
-    p = open_page()
+def test_path_mode_follows_clicked_points(open_ui_page: Any) -> None:
+    p = open_ui_page()
     p.page.locator("#draw").check()
     canvas = p.page.locator("#view canvas")
     for x, y in ((180, 340), (100, 380)):  # the ground, in front of the character
