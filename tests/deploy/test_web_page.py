@@ -259,3 +259,19 @@ def test_screenshot_shows_the_character_lit_on_the_ground(open_page: Any,
     height = ys.max() - ys.min()
     assert abs(np.median(sy) - ys.max()) < 0.35 * height, "the shadow is not at the feet"
     assert p.errors == [] and q.errors == []
+
+
+def test_page_plays_from_a_subfolder(browser: Any, dynsurf_character: Path,
+                                     tmp_path: Path) -> None:
+    """GitHub Pages serves a project site under /REPO/: every URL must be relative."""
+    from dynsurf.deploy.site import write_site
+
+    write_site(dynsurf_character, tmp_path / "user.github.io" / "myrepo")
+    with serve_directory(tmp_path / "user.github.io") as base:
+        p = Page(browser, base + "myrepo/?shadows=0", small=True)
+        try:
+            assert p.ready["decoder"] == "skin"
+            p.wait("window.dynsurf.stats().frames > 2")
+            assert p.errors == [] and p.external == []
+        finally:
+            p.close()
