@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -142,6 +143,24 @@ def test_motion_buttons_switch_motions(open_ui_page: Any) -> None:
         p.wait(f"document.querySelector('#status-text').textContent.includes('{motion}')")
         cls = p.page.locator(f'button.motion[data-motion="{motion}"]').get_attribute("class")
         assert "current" in (cls or "")
+    # the mesh colour: the motion's, and during a blend the two mixed in sRGB by the blend
+    # weight, as dynsurf.view.viewer_scene.frame_colour
+    from dynsurf.view.viewer_scene import frame_colour
+
+    colours = {"a": np.array([255.0, 0.0, 0.0]), "b": np.array([30.0, 200.0, 90.0])}
+    for state, w in (("play", 0.0), ("blend", 0.25), ("blend", 0.5), ("blend", 1.0)):
+        frame = SimpleNamespace(state=state, blend_weight=w, motion="a", source_motion="a",
+                                target_motion="b")
+        want = np.array(frame_colour(frame, colours))
+        got = p.js("""async ([state, w]) => {
+            const THREE = await import("three");
+            const { frameColour } = await import("./js/render.js");
+            const f = {state, blendWeight: w, motion: "a", sourceMotion: "a", targetMotion: "b"};
+            return frameColour(f, {a: "#ff0000", b: "#1ec85a"}, new THREE.Color()).getHexString();
+        }""", [state, w])
+        # within 1 of 255 (three.js rounds through linear light); mixing in linear light
+        # instead would be off by up to 60
+        assert np.abs(np.array(list(bytes.fromhex(got))) - want).max() <= 1, (state, w, got, want)
     # pause stops the player, play resumes it
     p.page.locator("#play").click()
     assert p.js("window.dynsurf.state().playing") is False

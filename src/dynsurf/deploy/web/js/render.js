@@ -58,16 +58,18 @@ export function placement(m, upAxis, yaw, position, offset) {
 
 /** "#rrggbb" colours of a frame: its motion's, or the source and target mixed by the blend
  *  weight during a blend (dynsurf.view.viewer_scene.frame_colour). */
+const SRC = new THREE.Color(), DST = new THREE.Color();
+const SRC_RGB = { r: 0, g: 0, b: 0 }, DST_RGB = { r: 0, g: 0, b: 0 };
+
 export function frameColour(frame, colours, out) {
   const grey = "#a0a0a0";
   if (frame.state === "blend") {
     const a = Math.min(1, Math.max(0, frame.blendWeight));
-    const src = new THREE.Color(colours[frame.sourceMotion] || grey);
-    const dst = new THREE.Color(colours[frame.targetMotion] || grey);
-    // mix in sRGB like the Python viewer (not in linear light)
-    out.setRGB((1 - a) * src.r + a * dst.r, (1 - a) * src.g + a * dst.g,
-      (1 - a) * src.b + a * dst.b, THREE.SRGBColorSpace);
-    return out;
+    // mix the sRGB values like the Python viewer (three.js keeps colours in linear light)
+    SRC.set(colours[frame.sourceMotion] || grey).getRGB(SRC_RGB, THREE.SRGBColorSpace);
+    DST.set(colours[frame.targetMotion] || grey).getRGB(DST_RGB, THREE.SRGBColorSpace);
+    return out.setRGB((1 - a) * SRC_RGB.r + a * DST_RGB.r, (1 - a) * SRC_RGB.g + a * DST_RGB.g,
+      (1 - a) * SRC_RGB.b + a * DST_RGB.b, THREE.SRGBColorSpace);
   }
   return out.set(colours[frame.motion] || grey);
 }
