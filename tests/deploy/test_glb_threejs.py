@@ -1,7 +1,8 @@
 """three.js (the vendored GLTFLoader, in Debian's Chromium) loads the exported GLB, plays every
 clip with an AnimationMixer, and the skinned / morphed vertices it computes on the CPU
 (Mesh.getVertexPosition: morph targets, then SkinnedMesh.applyBoneTransform) at keyframes
-equal `codec.decode(latents) + root` in glTF space within 1e-5 of the diagonal."""
+equal `codec.decode(latents) + root` in glTF space within 1e-5 of the diagonal; a
+cross-fade of two morph-target clips is the Player's latent blend."""
 
 from __future__ import annotations
 
@@ -13,8 +14,9 @@ import pytest
 
 from dynsurf.bundle import load_character
 from dynsurf.deploy.glb import export_gltf
+from dynsurf.synth.blend import plan_edge
 from tests.deploy.conftest import serve_directory
-from tests.deploy.test_glb import TOL, diagonal, expected_frames
+from tests.deploy.test_glb import TO_Y_UP, TOL, diagonal, expected_frames
 
 VENDOR = Path(__file__).resolve().parents[2] / "src" / "dynsurf" / "deploy" / "web" / "vendor"
 
@@ -46,6 +48,28 @@ window.glbVertices = (url, name, t) => {
   action.clampWhenFinished = true;
   action.reset().play();
   mixer.setTime(t);
+  gltf.scene.updateMatrixWorld(true);
+  const v = new THREE.Vector3(), out = [];
+  for (let i = 0; i < mesh.geometry.attributes.position.count; i++) {
+    mesh.getVertexPosition(i, v);
+    v.applyMatrix4(mesh.matrixWorld);
+    out.push(v.x, v.y, v.z);
+  }
+  return out;
+};
+// cross-fade: clip a at time ta with weight 1 - w, clip b at time tb with weight w
+window.glbFade = (url, a, ta, b, tb, w) => {
+  const { gltf, mesh, mixer } = loaded[url];
+  mixer.stopAllAction();
+  const acts = [[a, 1 - w], [b, w]].map(([name, weight]) => {
+    const act = mixer.clipAction(THREE.AnimationClip.findByName(gltf.animations, name));
+    act.reset(); act.setLoop(THREE.LoopOnce, 1); act.clampWhenFinished = true;
+    act.setEffectiveWeight(weight); act.play();
+    return act;
+  });
+  mixer.setTime(0);
+  acts[0].time = ta; acts[1].time = tb;
+  mixer.update(0);
   gltf.scene.updateMatrixWorld(true);
   const v = new THREE.Vector3(), out = [];
   for (let i = 0; i < mesh.geometry.attributes.position.count; i++) {
@@ -90,5 +114,27 @@ def test_threejs_plays_every_clip_and_matches_the_decode(
                         [f"{label}.glb", m, k / char.fps]), np.float64).reshape(-1, 3)
                     err = float(np.abs(got - exp[k]).max()) / diagonal(exp)
                     assert err < TOL, f"three.js, {label} {m!r} keyframe {k}: {err:.2e}"
+        # morph targets: three.js's cross-fade of two clips (weights and root blended
+        # linearly) is exactly the Player's latent blend at a real transition of the graph
+        char = chars["pca"]
+        g = char.graph
+        blends = [e for e in range(len(g.edges)) if int(g.edges.kind[e]) == 2]
+        assert blends
+        edge = g.edge(blends[0])
+        plan = plan_edge(edge)
+        where = [(m, k) for m in char.motions for k in range(char.frames(m))]
+        z, roots = char.all_latents(), char.all_roots()
+        up = TO_Y_UP[char.up_axis]
+        for t in range(len(plan)):
+            s, tg, a = int(plan.source[t]), int(plan.target[t]), float(plan.weight[t])
+            (ma, ka), (mb, kb) = where[s], where[tg]
+            got = np.asarray(page.evaluate(
+                "([u, a, ta, b, tb, w]) => window.glbFade(u, a, ta, b, tb, w)",
+                ["pca.glb", ma, ka / char.fps, mb, kb / char.fps, a]), np.float64)
+            zb = (1 - a) * z[s].astype(np.float64) + a * z[tg]
+            want = (char.codec.decode(zb[None].astype(np.float32))[0]
+                    + (1 - a) * roots[s] + a * roots[tg]) @ up.T
+            err = float(np.abs(got.reshape(-1, 3) - want).max()) / diagonal(want[None])
+            assert err < TOL, f"three.js cross-fade, blend frame {t} (weight {a:.2f}): {err:.2e}"
         page.close()
         assert not errors, errors
