@@ -23,7 +23,7 @@ from dynsurf.progress import error_line
 # are appended alphabetically.
 VERB_ORDER = [
     "sample", "import_", "export", "info", "train", "eval", "graph", "bundle",
-    "play", "render", "demo",
+    "play", "render", "web", "demo",
 ]
 
 app = typer.Typer(

@@ -23,9 +23,9 @@ class CliReporter:
         self._stack: contextlib.ExitStack | None = None
         self._task: Task | None = None
 
-    def print(self, markup: str) -> None:
+    def print(self, markup: str, *, soft_wrap: bool = False) -> None:
         if not is_quiet():
-            self.console.print(markup)
+            self.console.print(markup, soft_wrap=soft_wrap)
 
     def stage_start(self, index: int, total: int, name: str, what: str) -> None:
         self.print(f"[bold][{index}/{total}] {name}[/bold]  {what}")
@@ -109,6 +109,13 @@ def register(app: typer.Typer) -> None:
         result = run_demo(cfg, reporter)
         total = sum(r.seconds for r in result.stages.values())
         reporter.print(f"[bold]ready[/bold] in {total:.1f} s: {result.character}")
+        if result.site is not None:
+            from dynsurf.commands.web import open_hint
+
+            reporter.print(f"web page ({result.site_status}): {result.site}; "
+                                   f"{open_hint(result.site)}", soft_wrap=True)
+        else:
+            reporter.print(result.site_status, soft_wrap=True)
         if headless:
             reporter.print(f"video: {result.video}")
             return

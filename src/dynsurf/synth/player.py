@@ -62,6 +62,7 @@ class PlayerFrame:
     yaw: float = 0.0  # world heading offset about the up axis (radians)
     edge_kind: str = "step"  # edge that produced this frame: step | loop | transition
     source_node: int = -1  # while blending, the source frame s_t mixed in; else = node
+    latent: np.ndarray | None = None  # (d,) float32 latent code that `vertices` decodes
 
 
 @dataclass
@@ -287,7 +288,27 @@ class Player:
             yaw=float(yaw),
             edge_kind=label.edge_kind,
             source_node=int(label.source_node),
+            latent=np.array(z, np.float32),
         )
+
+    @property
+    def size(self) -> float:
+        """The character's size (root height range + half its decoded extent): the yardstick
+        for path look-ahead and for which motions travel."""
+        return self._size
+
+    def travel(self, motion: str) -> tuple[float | None, float]:
+        """(heading angle of the motion's overall ground travel or None, its ground path
+        length): what decides whether the motion can follow a path, and its speed."""
+        self._check_motion(motion)
+        return self._heading[motion], self._travel[motion]
+
+    def heading_offset(self, edge: Any) -> float:
+        """Yaw (radians) the world heading turns by over loop/transition `edge`'s blend (0 for
+        a step, or without heading correction); what playing the edge applies."""
+        if edge.kind == "step":
+            return 0.0
+        return self._heading_offset(edge, plan_edge(edge))
 
     # ------------------------------------------------------------------ internals
     def _travels(self, motion: str) -> bool:
