@@ -600,7 +600,7 @@ def test_info_on_a_model_with_truncated_latents_fails(art: Artifacts, tmp_path: 
 def test_play_with_a_bad_fps_exits(art: Artifacts, capsys: pytest.CaptureFixture[str],
                                    fps: str) -> None:
     code, out = _run_with_deadline(capsys, ["play", art.character, "--fps", fps, "--port", "0"])
-    assert_one_line_error(code, out, "player fps must be in (0, 1000]")
+    assert_one_line_error(code, out, f"--fps must be between 1 and 240, got {float(fps):g}")
 
 
 def test_mismatch_messages_name_each_path_once(art: Artifacts, tmp_path: Path) -> None:

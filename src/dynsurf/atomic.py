@@ -214,7 +214,12 @@ def _describe_existing(path: Path, kind: Replaceable | None) -> str:
                 if kind is not None and manifest == kind.manifest:
                     return f"a directory with {manifest} but also other files"
                 return f"a directory with {manifest} of another kind"
-        return "a directory holding other files"
+        try:
+            names = sorted(e.name for e in os.scandir(path))
+        except OSError:
+            names = []
+        example = f" ({names[0]}{', ...' if len(names) > 1 else ''})" if names else ""
+        return f"a directory holding other files{example}"
     if path.is_file():
         return "a regular file"
     return "not a regular file or directory"

@@ -104,5 +104,5 @@ def test_cli_refuses_bad_fps(tmp_path: Path) -> None:
         r = runner.invoke(app, ["import", str(tmp_path / "a.npz"), "-o", str(tmp_path / "ds"),
                                 "--fps", bad])
         assert isinstance(r.exception, DynsurfError), (bad, r.output)
-        assert "--fps must be positive" in str(r.exception)
+        assert "--fps must be more than 0" in str(r.exception)
     assert not (tmp_path / "ds").exists()

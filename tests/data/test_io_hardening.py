@@ -17,7 +17,7 @@ from dynsurf.data.formats import read_raw, read_sequence, template_path, write_s
 from dynsurf.data.formats.obj import parse_obj
 from dynsurf.data.formats.ply import parse_ply
 from dynsurf.data.importer import import_sequences
-from dynsurf.errors import InputError, TopologyMismatchError
+from dynsurf.errors import DynsurfError, InputError, TopologyMismatchError
 from tests.data.io_fixtures import leftovers, snapshot
 from tests.data.synthetic import grid, mdd_bytes, pc2_bytes, trimesh_obj
 
@@ -318,26 +318,27 @@ def test_export_refuses_before_writing_anything(tmp_path: Path) -> None:
     out = tmp_path / "out"
     out.mkdir()
     (out / "walk.pc2.obj").mkdir()  # the template's place is taken by a folder
-    for overwrite in (False, True):
-        with pytest.raises(InputError, match=r"walk\.pc2\.obj: exists and is not a regular"):
+    for overwrite, why in ((False, "already exists"),
+                           (True, "refusing to replace it: it is a directory")):
+        with pytest.raises(DynsurfError, match=rf"walk\.pc2\.obj: {why}"):
             export_dataset(ds, out / "walk.pc2", "pc2", overwrite=overwrite)
         assert sorted(p.name for p in out.iterdir()) == ["walk.pc2.obj"]
     (out / "walk.pc2.obj").rmdir()
     export_dataset(ds, out / "walk.pc2", "pc2")
     before = snapshot(out)
-    with pytest.raises(InputError, match=r"walk\.pc2: already exists"):
+    with pytest.raises(DynsurfError, match=r"walk\.pc2: already exists"):
         export_dataset(ds, out / "walk.pc2", "pc2")
     assert snapshot(out) == before
     (out / "walk.pc2").unlink()
     (out / "walk.pc2.obj").write_bytes(b"theirs")
-    with pytest.raises(InputError, match=r"walk\.pc2\.obj: already exists"):
+    with pytest.raises(DynsurfError, match=r"walk\.pc2\.obj: already exists"):
         write_sequence(out / "walk.pc2", *grid(2), "pc2", overwrite=False)
     assert not (out / "walk.pc2").exists()  # neither half of the pair was written
     assert (out / "walk.pc2.obj").read_bytes() == b"theirs"
     (out / "file").write_text("x")
-    with pytest.raises(InputError, match=r"file: exists and is not a folder"):
+    with pytest.raises(DynsurfError, match=r"file: refusing to replace it: it is a regular file"):
         export_dataset(ds, out / "file", "obj", overwrite=True)
-    with pytest.raises(InputError, match=r"cannot write: .*file is not a folder"):
+    with pytest.raises(DynsurfError, match=r"cannot be written: a parent of it is a regular file"):
         export_dataset(ds, out / "file" / "x.npz", "npz")
     assert leftovers(out) == []
 
@@ -346,16 +347,17 @@ def test_output_under_a_file_or_unwritable_place_is_an_input_error(tmp_path: Pat
     v, f = grid(3)
     np.savez(tmp_path / "a.npz", vertices=v, faces=f)
     (tmp_path / "afile").write_text("x")
-    with pytest.raises(InputError, match=r"afile/ds: cannot write: .*afile is not a folder"):
+    with pytest.raises(DynsurfError, match=r"afile/ds: cannot be written: a parent of it is a "
+                       r"regular file, not a directory \(.*afile\)"):
         import_sequences([tmp_path / "a.npz"], tmp_path / "afile" / "ds")
     import_sequences([tmp_path / "a.npz"], tmp_path / "ds")
     for fmt, out in (("obj", "afile/y"), ("pc2", "afile/z/y.pc2")):
-        with pytest.raises(InputError, match=r"cannot write: .*afile is not a folder"):
+        with pytest.raises(DynsurfError, match=r"cannot be written: a parent of it is a regular"):
             export_dataset(tmp_path / "ds", tmp_path / out, fmt)
     # /proc refuses new entries even to root: the OSError becomes an InputError naming it
-    with pytest.raises(InputError, match=r"/proc.*cannot (read or )?write"):
+    with pytest.raises(DynsurfError, match=r"/proc.*cannot (read or )?(write|be written)"):
         import_sequences([tmp_path / "a.npz"], Path("/proc/dynsurf-test-ds"))
-    with pytest.raises(InputError, match=r"/proc.*cannot (read or )?write"):
+    with pytest.raises(DynsurfError, match=r"/proc.*cannot (read or )?(write|be written)"):
         export_dataset(tmp_path / "ds", Path("/proc/dynsurf-test.npz"), "npz")
 
 
@@ -396,11 +398,12 @@ def test_overwrite_replaces_only_a_folder_that_looks_like_an_export(tmp_path: Pa
     (thesis / "figs").mkdir()
     import_sequences([tmp_path / "take"] * 2, tmp_path / "ds2", names=["a", "b"], workers=1)
     for d, fmt in ((ds, "obj"), (tmp_path / "ds2", "npz")):  # one folder; several sequences
-        with pytest.raises(InputError, match=r"thesis: not replaced: it holds thesis\.tex"):
+        with pytest.raises(DynsurfError, match=r"thesis: refusing to replace it: it is a "
+                           r"directory holding other files \(figs, \.\.\.\)"):
             export_dataset(d, thesis, fmt, overwrite=True)
     (thesis / "thesis.tex").unlink()
     (thesis / "figs" / "plot.png").write_bytes(b"png")
-    with pytest.raises(InputError, match=r"not replaced: it holds figs/plot\.png"):
+    with pytest.raises(DynsurfError, match=r"thesis: refusing to replace it: .*\(figs\)"):
         export_dataset(ds, thesis, "obj", overwrite=True)
     assert (thesis / "figs" / "plot.png").read_bytes() == b"png"
     # an earlier export (or an empty folder) is replaced

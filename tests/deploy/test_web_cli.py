@@ -116,7 +116,7 @@ def test_web_overwrite_replaces_only_a_site_it_wrote(pca_character: Path,
     stale = site / "js" / "stale.js"
     stale.write_text("// from an older site\n")
 
-    assert "already exists (use --overwrite)" in _refused(["web", str(pca_character), "-o",
+    assert "already exists" in _refused(["web", str(pca_character), "-o",
                                                            str(site)])
     assert stale.is_file()
 
@@ -129,7 +129,7 @@ def test_web_overwrite_replaces_only_a_site_it_wrote(pca_character: Path,
     other.mkdir()
     (other / "notes.txt").write_text("keep me")
     msg = _refused(["web", str(pca_character), "-o", str(other), "--overwrite"])
-    assert "not a site written by `dynsurf web`" in msg and str(other) in msg
+    assert "refusing to replace it" in msg and "notes.txt" in msg and str(other) in msg
     assert [p.name for p in other.iterdir()] == ["notes.txt"]
     # nor a file, nor a link to a site
     f = tmp_path / "file.html"

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.atomic import atomic_dir, file_kind, folder_kind, prepare_output
+from dynsurf.atomic import atomic_dir, check_parent, file_kind, folder_kind, prepare_output
 from dynsurf.data.dataset import Dataset
-from dynsurf.data.formats import EXPORT_FORMATS, check_output_location, write_sequence
+from dynsurf.data.formats import EXPORT_FORMATS, write_sequence
 from dynsurf.data.formats.base import Progress, no_progress, os_errors_as_input_errors
 from dynsurf.data.formats.mesh_folder import MESH_FOLDER_KIND
 from dynsurf.data.formats.usd import USD_SUFFIXES
@@ -74,7 +74,7 @@ def export_dataset(
         elif out.suffix.lower() not in allowed:
             raise InputError(f"format {fmt} writes {' or '.join(allowed)}, not {out.suffix}",
                              path=out)
-    check_output_location(out)
+    check_parent(out)
     if len(names) > 1:
         kind = EXPORT_FOLDER_KIND
     elif suffix:

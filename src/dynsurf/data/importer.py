@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dynsurf.atomic import prepare_output
+from dynsurf.atomic import check_parent, prepare_output
 from dynsurf.data.centre import centre_inplace
 from dynsurf.data.dataset import KIND as DATASET_KIND
 from dynsurf.data.dataset import UP_AXES, Dataset, check_sequence_name
-from dynsurf.data.formats import check_output_location, detect_format, probe_frames, read_raw
+from dynsurf.data.formats import detect_format, probe_frames, read_raw
 from dynsurf.data.formats.base import (
     Progress,
     RawSequence,
@@ -127,7 +127,7 @@ def import_sequences(
     if template is not None and not {"pc2", "mdd"} & set(formats):
         raise InputError("a template mesh gives the faces of point caches (.pc2, .mdd), and "
                          "no input is one: it would be ignored", path=template)
-    check_output_location(out)
+    check_parent(out)
     if append:
         if not (out / "dataset.json").is_file():
             raise InputError(f"no dataset at {out} to append to")

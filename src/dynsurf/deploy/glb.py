@@ -28,6 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from dynsurf.atomic import file_kind, prepare_output
 from dynsurf.bundle import Character
 from dynsurf.codec.structure import LinearStructure, SkinStructure, decoder_structure
 from dynsurf.data.formats.base import UNITS_PER_METRE
@@ -187,6 +188,10 @@ def _extension(b: GltfBuilder, character: Character, arrays: dict[str, np.ndarra
     }
 
 
+#: what `overwrite` may replace: a regular file (never a folder or a link)
+GLTF_KIND = file_kind("glTF file")
+
+
 def export_gltf(
     character: Character, output: str | Path, *, fmt: str | None = None,
     representation: Representation = "auto", targets: TargetType = "float32",
@@ -198,9 +203,8 @@ def export_gltf(
     if output.is_dir():
         raise InputError(f"is a directory; give a file name ending .{fmt}", path=output)
     written = [output] if fmt == "glb" else [output, gltf_buffer_path(output)]
-    for p in written:
-        if p.exists() and not overwrite:
-            raise InputError("already exists (use --overwrite)", path=p)
+    for p in written:  # refused before any work: an existing file without overwrite, else
+        prepare_output(p, overwrite=overwrite, kind=GLTF_KIND)  # anything but a regular file
     structure = decoder_structure(character.codec)  # NotExportableError for paper/ae
     if representation == "auto":
         representation = "skin" if isinstance(structure, SkinStructure) else "morph"

@@ -20,12 +20,15 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from dynsurf.atomic import atomic_dir, atomic_write_json
+from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
 from dynsurf.errors import InputError
 
 SITE_FORMAT = "dynsurf.site"
 SITE_VERSION = 1
 SITE_MARKER = "dynsurf-site.json"
+#: what `overwrite` may replace: a folder holding only what `write_site` writes, marker included
+SITE_KIND = artifact_kind("dynsurf web site", SITE_MARKER, SITE_FORMAT,
+                          ("index.html", "js", "vendor", "character"))
 
 #: the page's own files, shipped as package data beside this module
 WEB_DIR = Path(__file__).resolve().parent / "web"
@@ -103,16 +106,11 @@ def write_site(character: str | Path, out: str | Path, *, overwrite: bool = Fals
     from dynsurf.deploy.web_assets import write_web_character
 
     character, out = Path(character), Path(out)
-    if out.exists() or out.is_symlink():
-        if not overwrite:
-            raise InputError("already exists (use --overwrite)", path=out)
-        if out.is_symlink() or not out.is_dir() or not is_site(out):
-            raise InputError(f"not a site written by `dynsurf web` (no {SITE_MARKER}); "
-                             "refusing to replace it: choose another -o", path=out)
+    prepare_output(out, overwrite=overwrite, kind=SITE_KIND)  # before loading anything
     files = page_files()
     ch = load_character(character)
     decoder_structure(ch.codec)  # NotExportableError (a DynsurfError) before any writing
-    with atomic_dir(out, overwrite=overwrite) as tmp:
+    with atomic_dir(out, overwrite=overwrite, kind=SITE_KIND) as tmp:
         for rel in files:
             dst = tmp / rel
             dst.parent.mkdir(parents=True, exist_ok=True)

@@ -16,8 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from dynsurf.atomic import file_kind, prepare_output
 from dynsurf.data.formats.base import Progress, RawSequence, no_progress
-from dynsurf.data.formats.mesh_folder import list_frames, read_mesh_folder, write_mesh_folder
+from dynsurf.data.formats.mesh_folder import (
+    MESH_FOLDER_KIND,
+    list_frames,
+    read_mesh_folder,
+    write_mesh_folder,
+)
 from dynsurf.data.formats.meshes import MESH_SUFFIXES, read_mesh, write_mesh_file
 from dynsurf.data.formats.npz import probe_npz, read_npz, write_npz
 from dynsurf.data.formats.pointcache import (
@@ -28,11 +34,11 @@ from dynsurf.data.formats.pointcache import (
     write_pc2,
 )
 from dynsurf.data.formats.usd import USD_SUFFIXES, probe_usd, read_usd, write_usd
-from dynsurf.errors import InputError
+from dynsurf.errors import DynsurfError, InputError
 
 __all__ = [
     "EXPORT_FORMATS", "RawSequence", "detect_format", "probe_frames", "read_raw",
-    "check_output_location", "check_replaceable_folder", "read_sequence", "template_path",
+    "read_sequence", "template_path",
     "write_sequence",
 ]
 
@@ -129,46 +135,11 @@ def _staged(path: Path) -> Path:
     return path.with_name(f".{path.stem}.{os.getpid()}.partial{path.suffix}")
 
 
-def check_output_location(path: str | Path) -> None:
-    """Refuse an output path whose nearest existing ancestor is not a folder (`-o file/x`)."""
-    for parent in Path(path).absolute().parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise InputError(f"cannot write: {parent} is not a folder", path=path)
-            return
-
-
-_EXPORT_SUFFIXES = {".obj", ".ply", ".npz", ".pc2", ".mdd", ".usd", ".usda", ".usdc"}
-
-
-def check_replaceable_folder(folder: Path) -> None:
-    """With overwrite, a folder is replaced only if it is empty or looks like an export:
-    nothing but animated-mesh files, and folders of mesh files, one level deep. Anything else
-    (a thesis folder named by mistake) is refused, naming a file that is not ours."""
-    for entry in sorted(folder.iterdir()):
-        if entry.is_symlink() or entry.name.startswith("."):
-            raise InputError(f"not replaced: it holds {entry.name}, which no export writes",
-                             path=folder)
-        if entry.is_dir():
-            stray = next((e for e in sorted(entry.iterdir()) if e.is_symlink() or not e.is_file()
-                          or e.suffix.lower() not in MESH_SUFFIXES), None)
-            if stray is not None:
-                raise InputError(f"not replaced: it holds {entry.name}/{stray.name}, which no "
-                                 "export writes", path=folder)
-        elif not entry.is_file() or entry.suffix.lower() not in _EXPORT_SUFFIXES:
-            raise InputError(f"not replaced: it holds {entry.name}, which no export writes",
-                             path=folder)
-
-
-def check_targets(targets: list[Path], overwrite: bool) -> None:
+def check_targets(targets: list[Path], overwrite: bool, fmt: str) -> None:
     """Refuse, before anything is written, a target that exists (unless `overwrite`) or that
-    is not a regular file (a folder is never replaced by a file)."""
+    is not a regular file (a folder is never replaced by a file): `atomic.prepare_output`."""
     for t in targets:
-        if t.is_symlink() or (t.exists() and not t.is_file()):
-            raise InputError("exists and is not a regular file: not replaced", path=t)
-        if t.exists() and not overwrite:
-            raise InputError("already exists (overwrite to replace it)", path=t)
-        check_output_location(t)
+        prepare_output(t, overwrite=overwrite, kind=file_kind(f"{fmt} file"))
 
 
 def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
@@ -200,22 +171,18 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
         raise InputError(f"{len(frame_names)} frame names for {len(v)} frames")
     name = name or path.stem or "mesh"
     if fmt in ("obj", "ply"):
-        check_output_location(path)
-        if path.exists() and not overwrite:
-            raise InputError("already exists (overwrite to replace it)", path=path)
-        if path.exists() and not path.is_dir():
-            raise InputError("exists and is not a folder: not replaced", path=path)
-        if path.exists():
-            check_replaceable_folder(path)
+        prepare_output(path, overwrite=overwrite, kind=MESH_FOLDER_KIND)  # before any work
         try:
             return write_mesh_folder(path, v, f, EXPORT_FORMATS[fmt], prefix=name,
                                      overwrite=overwrite, progress=progress)
+        except DynsurfError:
+            raise
         except OSError as e:
             raise InputError(f"cannot write ({e.strerror or e})", path=path) from None
     targets = [path]
     if fmt in ("pc2", "mdd") and template:
         targets.append(template_path(path))
-    check_targets(targets, overwrite)
+    check_targets(targets, overwrite, fmt)
     staged = [_staged(t) for t in targets]
     try:
         if fmt == "npz":
@@ -230,6 +197,8 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
             write_mesh_file(staged[1], v[0], f)
         for s, t in zip(staged, targets, strict=True):
             os.replace(s, t)
+    except DynsurfError:
+        raise
     except OSError as e:
         raise InputError(f"cannot write ({e.strerror or e})", path=path) from None
     finally:

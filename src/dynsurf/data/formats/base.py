@@ -11,7 +11,7 @@ from typing import ParamSpec, TypeVar
 
 import numpy as np
 
-from dynsurf.errors import InputError
+from dynsurf.errors import DynsurfError, InputError
 
 _P = ParamSpec("_P")
 _R = TypeVar("_R")
@@ -69,6 +69,8 @@ def os_errors_as_input_errors(fn: Callable[_P, _R]) -> Callable[_P, _R]:
     def wrapper(*args: _P.args, **kwargs: _P.kwargs) -> _R:
         try:
             return fn(*args, **kwargs)
+        except DynsurfError:
+            raise  # already one clear message (OutputError is an OSError too)
         except OSError as e:
             where = None if e.filename is None else Path(e.filename)
             if where is not None and where.name.startswith(".") and (
