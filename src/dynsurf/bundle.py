@@ -44,8 +44,8 @@ from dynsurf.manifest import (
     check_offsets,
     check_tree,
     contained,
+    load_motion_arrays,
     load_npy,
-    load_npz,
 )
 from dynsurf.manifest import read_manifest as _read_manifest
 
@@ -350,20 +350,6 @@ def verify_files(path: Path, manifest: dict[str, Any], *, hashes: bool = True) -
                               "or modified)")
 
 
-def _load_npz(path: Path, names: list[str], shapes: dict[str, tuple[int, ...]]
-              ) -> dict[str, np.ndarray]:
-    raw = load_npz(path, names)
-    out = {}
-    for n, a in raw.items():
-        if a.dtype.kind not in "fiu":
-            raise FormatError(f"{path}: motion {n!r} has dtype {a.dtype}, expected float32")
-        out[n] = a = a.astype(np.float32, copy=False)
-        if a.shape != shapes[n]:
-            raise FormatError(f"{path}: motion {n!r} has shape {a.shape}, expected {shapes[n]}")
-        if not np.isfinite(a).all():
-            raise FormatError(f"{path}: motion {n!r} holds NaN or infinite values")
-    return out
-
 
 def load_character(path: str | Path, *, verify: bool = True) -> Character:
     """Open a bundle: version and manifest check, containment and integrity check (sizes,
@@ -381,8 +367,8 @@ def load_character(path: str | Path, *, verify: bool = True) -> Character:
     if codec.latent_dim != d or codec.num_vertices != n_v:
         raise FormatError(f"{path / 'codec'}: decoder (latent {codec.latent_dim}, "
                           f"{codec.num_vertices} vertices) disagrees with {MANIFEST}")
-    latents = _load_npz(path / "latents.npz", names, {n: (frames[n], d) for n in names})
-    roots = _load_npz(path / "roots.npz", names, {n: (frames[n], 3) for n in names})
+    latents = load_motion_arrays(path / "latents.npz", {n: (frames[n], d) for n in names})
+    roots = load_motion_arrays(path / "roots.npz", {n: (frames[n], 3) for n in names})
     faces = load_npy(path / "faces.npy")
     if (faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu"
             or faces.size and (int(faces.min()) < 0 or int(faces.max()) >= n_v)):

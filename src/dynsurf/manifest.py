@@ -387,3 +387,20 @@ def load_npz(path: Path, keys: Iterable[str] | None = None) -> dict[str, np.ndar
             zipfile.LargeZipFile, NotImplementedError, KeyError, zlib.error) as e:
         # NotImplementedError: an unsupported zip compression method
         raise FormatError(f"{path}: unreadable ({type(e).__name__}: {e})") from e
+
+
+
+def load_motion_arrays(path: Path, shapes: dict[str, tuple[int, ...]], what: str = "motion"
+                       ) -> dict[str, np.ndarray]:
+    """One finite float32 array per name from an artifact's .npz (latents, roots), each of the
+    shape `shapes[name]`; anything else is a FormatError naming the file and the `what`."""
+    out = {}
+    for n, a in load_npz(path, list(shapes)).items():
+        if a.dtype.kind not in "fiu":
+            raise FormatError(f"{path}: {what} {n!r} has dtype {a.dtype}, expected float32")
+        out[n] = a = a.astype(np.float32, copy=False)
+        if a.shape != shapes[n]:
+            raise FormatError(f"{path}: {what} {n!r} has shape {a.shape}, expected {shapes[n]}")
+        if not np.isfinite(a).all():
+            raise FormatError(f"{path}: {what} {n!r} holds NaN or infinite values")
+    return out

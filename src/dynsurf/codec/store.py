@@ -36,8 +36,8 @@ from dynsurf.manifest import (
     Str,
     check_tree,
     contained,
+    load_motion_arrays,
     load_npy,
-    load_npz,
     read_manifest,
 )
 
@@ -232,22 +232,6 @@ def load_codec_dir(name: str, directory: Path) -> Codec:
                           ) from e
 
 
-def _load_npz(path: Path, names: list[str], shape_tail: tuple[int, ...], frames: dict[str, int]
-              ) -> dict[str, np.ndarray]:
-    raw = load_npz(path, names)
-    out = {}
-    for n, a in raw.items():
-        if a.dtype.kind not in "fiu":
-            raise FormatError(f"{path}: sequence {n!r} has dtype {a.dtype}, expected float32")
-        out[n] = a = a.astype(np.float32, copy=False)
-        if a.shape != (frames[n], *shape_tail):
-            raise FormatError(
-                f"{path}: sequence {n!r} has shape {a.shape}, expected {(frames[n], *shape_tail)}"
-            )
-        if not np.isfinite(a).all():
-            raise FormatError(f"{path}: sequence {n!r} holds NaN or infinite values")
-    return out
-
 
 def load_model(path: str | Path) -> Model:
     """Open a model directory (codec, latents, roots, faces), validating it."""
@@ -269,9 +253,11 @@ def _load_payload(path: Path, meta: dict[str, Any]
     """latents, roots and faces of a model, each checked against model.json."""
     names = [s["name"] for s in meta["sequences"]]
     frames = {s["name"]: int(s["frames"]) for s in meta["sequences"]}
-    latents = _load_npz(contained(path, "latents.npz"), names, (int(meta["latent_dim"]),),
-                        frames)
-    roots = _load_npz(contained(path, "roots.npz"), names, (3,), frames)
+    d = int(meta["latent_dim"])
+    latents = load_motion_arrays(contained(path, "latents.npz"),
+                                 {n: (frames[n], d) for n in names}, "sequence")
+    roots = load_motion_arrays(contained(path, "roots.npz"), {n: (frames[n], 3) for n in names},
+                               "sequence")
     fpath = contained(path, "faces.npy")
     faces = load_npy(fpath)
     n_v = int(meta["num_vertices"])
