@@ -129,7 +129,8 @@ def test_page_loads_offline_and_plays(open_page: Any, site: tuple[str, Path]) ->
            f"{start['position']}[i])) > 0.05")  # the character walks
     assert p.js("window.dynsurf.state().playing") is True
     assert p.page.locator("#status-text").inner_text().startswith("Motion: walk")
-    assert "fps" in p.page.locator("#fps").inner_text()
+    # the readout averages half a second of frames: on a busy machine it is still "starting"
+    p.wait("document.querySelector('#fps').innerText.includes('fps')")
     assert p.errors == [] and p.external == []
 
 
