@@ -260,10 +260,41 @@ def prepare_output(path: str | Path, *, overwrite: bool,
     check_replaceable(path, kind)
 
 
+#: the manifests of dynsurf artifact directories (an output never goes inside one)
+_ARTIFACT_MANIFESTS = ("dataset.json", "model.json", "graph.json", "character.json")
+
+
+def enclosing_artifact(path: str | Path) -> Path | None:
+    """The dynsurf artifact directory (dataset, model, graph, character) that `path` would
+    be written inside, following symbolic links of its folders; None when there is none. A
+    folder is one when its manifest is a small JSON object whose format is "dynsurf.*"."""
+    try:
+        parent = Path(os.path.realpath(Path(path).absolute().parent))
+    except (OSError, ValueError):
+        return None
+    for folder in (parent, *parent.parents):
+        for name in _ARTIFACT_MANIFESTS:
+            m = folder / name
+            try:
+                if not m.is_file() or m.stat().st_size > (64 << 20):
+                    continue
+                d = json.loads(m.read_bytes().decode("utf-8"))
+            except (OSError, ValueError, RecursionError):
+                continue
+            if isinstance(d, dict) and str(d.get("format", "")).startswith("dynsurf."):
+                return folder
+    return None
+
+
 def check_parent(path: str | Path) -> None:
     """Fail early (OutputError naming `path`) when `path` cannot be created: an existing
-    ancestor is a regular file, or the nearest existing one is not a writable directory."""
+    ancestor is a regular file, or the nearest existing one is not a writable directory, or
+    it lies inside a dynsurf artifact directory (writing there would alter that artifact)."""
     path = Path(path)
+    inside = enclosing_artifact(path)
+    if inside is not None:
+        raise OutputError(f"cannot be written inside the dynsurf artifact {inside} (it would "
+                          "alter it): choose a path outside it", path=path)
     for parent in path.absolute().parents:
         if os.path.lexists(parent):
             if not parent.is_dir():

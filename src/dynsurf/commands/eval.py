@@ -89,6 +89,11 @@ def register(app: typer.Typer) -> None:
 
         check_number("--hausdorff-frames", hausdorff_frames, low=0)
         to_stdout = json_path is not None and str(json_path) == "-"
+        if json_path is not None and not to_stdout:
+            from dynsurf.atomic import file_kind, prepare_output
+
+            # before evaluating: a folder, a path under a file, or inside an artifact fails
+            prepare_output(json_path, overwrite=True, kind=file_kind("JSON file"))
         if report is not None:
             from dynsurf.atomic import prepare_output
             from dynsurf.codec.report import REPORT_KIND

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import typer
 
 from dynsurf.commands._options import check_number
+from dynsurf.errors import OutputError
 from dynsurf.progress import Task, bars, info, quiet_option, warn
 
 MAX_BLEND_S = 60.0  # a blend window longer than a minute is not a transition
@@ -54,6 +56,10 @@ def register(app: typer.Typer) -> None:
         prepare_output(output, overwrite=overwrite, kind=KIND)  # before the build
         if report is not None:
             check_parent(report)
+            if Path(os.path.realpath(report)).is_relative_to(os.path.realpath(output)):
+                raise OutputError("cannot be written inside the graph it reports on (it "
+                                  f"would alter {output}): choose a path outside it",
+                                  path=report)
         params = GraphParams(alpha=alpha, blend_min=blend_min, blend_max=blend_max,
                              vertices=vertices, seed=seed, max_cost=max_cost,
                              cyclic_factor=cyclic_factor)

@@ -1,0 +1,98 @@
+"""An output never goes inside a dynsurf artifact (dataset, model, graph, character): a file
+written there would alter the artifact (`eval --json DATASET/dataset.json` replaced the
+dataset's manifest; `export DATASET -o DATASET/x.npz` added a file the dataset does not list),
+so every output check (`dynsurf.atomic.check_parent`) refuses it, naming the artifact, before
+any work and without touching the artifact."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import pytest
+
+from tests._artifacts import Artifacts, build_artifacts, copy_artifact
+from tests.test_untrusted_artifacts import assert_one_line_error, run_cli
+
+
+@pytest.fixture(scope="module")
+def art(tmp_path_factory: pytest.TempPathFactory) -> Artifacts:
+    return build_artifacts(tmp_path_factory.mktemp("art"))
+
+
+def tree_digest(root: Path) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def fresh(art: Artifacts, tmp_path: Path) -> Artifacts:
+    return Artifacts(copy_artifact(art.dataset, tmp_path / "ds"),
+                     copy_artifact(art.model, tmp_path / "model"),
+                     copy_artifact(art.graph, tmp_path / "graph"),
+                     copy_artifact(art.character, tmp_path / "c.character"), art.capture)
+
+
+def commands(a: Artifacts) -> list[tuple[Path, list[object]]]:
+    """(artifact that must stay untouched, CLI arguments writing inside it)."""
+    return [
+        (a.dataset, ["eval", a.model, a.dataset, "--json", a.dataset / "dataset.json", "-q"]),
+        (a.model, ["eval", a.model, a.dataset, "--json", a.model / "model.json", "-q"]),
+        (a.model, ["eval", a.model, a.dataset, "--report", a.model / "report", "-q"]),
+        (a.dataset, ["export", a.dataset, "-o", a.dataset / "x.npz", "--format", "npz"]),
+        (a.dataset, ["export", a.dataset, "-o", a.dataset / "sub" / "walk", "--format", "obj",
+                     "--sequence", "walk"]),
+        (a.dataset, ["import", a.capture, "-o", a.dataset / "inner"]),
+        (a.model, ["graph", a.model, "-o", a.model / "graph"]),
+        (a.graph, ["bundle", a.model, a.graph, "-o", a.graph / "c.character"]),
+        (a.character, ["export", a.character, "-o", a.character / "c.glb"]),
+        (a.model, ["train", a.dataset, "-o", a.model / "m", "--codec", "pca", "--latent", "2"]),
+    ]
+
+
+@pytest.mark.parametrize("case", range(10))
+def test_an_output_inside_an_artifact_is_refused(art: Artifacts, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str],
+                                                 case: int) -> None:
+    a = fresh(art, tmp_path)
+    target, args = commands(a)[case]
+    before = tree_digest(target)
+    code, out = run_cli(capsys, *args)
+    assert_one_line_error(code, out, "inside", str(target))
+    assert tree_digest(target) == before
+
+
+def test_an_output_through_a_symlink_into_an_artifact_is_refused(
+        art: Artifacts, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    a = fresh(art, tmp_path)
+    (tmp_path / "out").symlink_to(a.dataset)
+    before = tree_digest(a.dataset)
+    code, out = run_cli(capsys, "eval", a.model, a.dataset, "--json",
+                        tmp_path / "out" / "dataset.json", "-q")
+    assert_one_line_error(code, out, "inside")
+    assert tree_digest(a.dataset) == before
+
+
+def test_an_output_beside_an_artifact_is_fine(art: Artifacts, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    a = fresh(art, tmp_path)
+    code, out = run_cli(capsys, "eval", a.model, a.dataset, "--json", tmp_path / "e.json", "-q")
+    assert code == 0, out
+    assert (tmp_path / "e.json").is_file()
+
+
+def test_eval_json_into_a_missing_folder_fails_before_evaluating(
+        art: Artifacts, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "f").write_text("a file")
+    code, out = run_cli(capsys, "eval", art.model, art.dataset, "--json",
+                        tmp_path / "f" / "e.json", "-q")
+    assert_one_line_error(code, out, "parent")
+    code, out = run_cli(capsys, "eval", art.model, art.dataset, "--json", tmp_path, "-q")
+    assert_one_line_error(code, out, str(tmp_path))
+
+
+def test_graph_report_inside_the_new_graph_fails_before_the_build(
+        art: Artifacts, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out = run_cli(capsys, "graph", art.model, "-o", tmp_path / "g", "--report",
+                        tmp_path / "g" / "rep")
+    assert_one_line_error(code, out, "inside the graph")
+    assert not (tmp_path / "g").exists()  # refused before building anything
