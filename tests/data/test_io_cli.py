@@ -75,3 +75,14 @@ def test_installed_entry_point_exit_code_and_message(tmp_path: Path) -> None:
     assert "error:" in bad.stderr and f"b.npz: has {other[0].shape[1]} vertices" in bad.stderr
     assert "Traceback" not in bad.stderr
     assert snapshot(tmp_path / "ds") == before
+
+
+def test_export_names_the_file_it_wrote_when_it_added_the_suffix(tmp_path: Path) -> None:
+    from tests._artifacts import build_artifacts
+
+    art = build_artifacts(tmp_path / "art")
+    r = runner.invoke(app, ["export", str(art.dataset), "-o", str(tmp_path / "walk"),
+                            "--format", "pc2", "--sequence", "walk"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "walk.pc2").is_file() and not (tmp_path / "walk").exists()
+    assert f"to {tmp_path / 'walk.pc2'} " in r.output.replace("\n", "")

@@ -76,5 +76,8 @@ def register(app: typer.Typer) -> None:
             paths = export_dataset(ds, output, fmt, sequences=sequence or None,
                                    centred=centred, overwrite=overwrite,
                                    template=not no_template, progress=task.advance)
-        info(f"wrote {len(names)} sequence(s) to {output}"
+        # one sequence to a file: the file written (OUT may have got the format's suffix)
+        where = paths[0] if len(names) == 1 and paths and fmt.lower() not in ("obj", "ply") \
+            else output
+        info(f"wrote {len(names)} sequence(s) to {where}"
                    f" ({len(paths)} {'path' if len(paths) == 1 else 'paths'})")
