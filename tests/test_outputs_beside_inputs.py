@@ -96,3 +96,30 @@ def test_graph_report_inside_the_new_graph_fails_before_the_build(
                         tmp_path / "g" / "rep")
     assert_one_line_error(code, out, "inside the graph")
     assert not (tmp_path / "g").exists()  # refused before building anything
+
+
+@pytest.mark.parametrize("array", ["vertices", "root"])
+@pytest.mark.parametrize("verb", ["train", "eval", "export", "graph"])
+def test_a_dataset_with_non_finite_positions_is_refused_naming_file_and_frame(
+        art: Artifacts, tmp_path: Path, capsys: pytest.CaptureFixture[str], array: str,
+        verb: str) -> None:
+    """An edited or corrupt dataset holding NaN: one error naming the array file and the
+    frame (was a LinAlgError traceback from train, NaN written by export, and an error naming
+    the model's roots.npz, an output, for a non-finite root)."""
+    import numpy as np
+
+    ds = copy_artifact(art.dataset, tmp_path / "ds")
+    f = ds / "sequences" / "run" / f"{array}.npy"
+    a = np.load(f)
+    a[7, ..., 1] = np.inf if array == "root" else np.nan
+    np.save(f, a)
+    args: dict[str, list[object]] = {
+        "train": ["train", ds, "-o", tmp_path / "m", "--codec", "pca", "--latent", "2"],
+        "eval": ["eval", art.model, ds],
+        "export": ["export", ds, "-o", tmp_path / "x.npz", "--format", "npz",
+                   "--sequence", "run"],
+        "graph": ["graph", ds, "-o", tmp_path / "g"],
+    }
+    code, out = run_cli(capsys, *args[verb])
+    assert_one_line_error(code, out, str(f), "frame 7", "NaN")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # nothing written

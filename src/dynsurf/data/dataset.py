@@ -187,6 +187,17 @@ def _validate_arrays(faces: np.ndarray, vertices: np.ndarray, root: np.ndarray, 
         raise InputError(f"faces must be (F, 3), got {faces.shape}")
 
 
+def _check_finite(path: Path, name: str, a: np.ndarray, block: int = 256) -> None:
+    """FormatError naming `path` and the first frame of `a` (frames first) holding NaN or
+    an infinite value; read in blocks of frames, so a memory-mapped array stays mapped."""
+    for start in range(0, len(a), block):
+        chunk = np.asarray(a[start : start + block]).reshape(min(block, len(a) - start), -1)
+        bad = ~np.isfinite(chunk).all(axis=1)
+        if bad.any():
+            raise FormatError(f"{path}, frame {start + int(np.argmax(bad))}: sequence "
+                              f"{name!r} holds NaN or infinite values")
+
+
 class Dataset:
     """An opened dataset directory. Use `Dataset.open` or `Dataset.build`."""
 
@@ -194,6 +205,7 @@ class Dataset:
         self.path = path
         self.meta = meta
         self.faces = faces
+        self._finite: set[str] = set()  # sequences whose arrays were checked finite
 
     # ----------------------------------------------------------------- reading
     @classmethod
@@ -265,6 +277,10 @@ class Dataset:
                 f"{d}: sequence {name!r} has shape {v.shape}/{r.shape}, dataset.json says "
                 f"({meta.frames}, {self.num_vertices}, 3)"
             )
+        if name not in self._finite:  # once per opened dataset: a pass over the frames
+            _check_finite(d / "root.npy", name, r)
+            _check_finite(d / "vertices.npy", name, v)
+            self._finite.add(name)
         return Sequence(meta, v, r)
 
     @property
