@@ -100,3 +100,35 @@ def test_existing_output_needs_overwrite(sample_model_and_graph, sample_characte
     model, graph = sample_model_and_graph
     with pytest.raises(InputError, match="already exists"):
         build_bundle(model, graph, Path(sample_character))
+
+
+def test_bundle_refuses_a_graph_built_from_another_dataset_with_the_same_names(
+        tmp_path: Path) -> None:
+    """A graph built from a dataset whose motions are named and sized like the model's but hold
+    other frames (here walk and run swapped) was bundled silently: its transitions belong to
+    other poses. The model records its training dataset's content hash; bundle compares."""
+    import numpy as np
+
+    from dynsurf.bundle import build_bundle
+    from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.train import train_model
+    from dynsurf.data.dataset import Dataset
+    from dynsurf.errors import InputError
+    from dynsurf.graph.build import build_graph, open_input
+    from dynsurf.graph.store import save_graph
+    from tests._artifacts import grid_mesh, wave
+
+    base, faces = grid_mesh()
+    clips = {"walk": wave(base, 60, 1.0), "run": wave(base, 60, 2.0)}
+    for name, order in (("ds", ("walk", "run")), ("other", ("run", "walk"))):
+        with Dataset.build(tmp_path / name, faces, len(base), fps=30.0) as ds:
+            for seq, clip in zip(("walk", "run"), order, strict=True):
+                ds.append_sequence(seq, clips[clip], np.zeros((60, 3), np.float32))
+    model = train_model(tmp_path / "ds", tmp_path / "model", codec_name="pca",
+                        config=FitConfig(latent_dim=4, seed=0))
+    own = save_graph(build_graph(open_input(tmp_path / "ds")).graph, tmp_path / "g_own")
+    build_bundle(model, own, tmp_path / "ok.character")  # its own dataset's graph is fine
+    other = save_graph(build_graph(open_input(tmp_path / "other")).graph, tmp_path / "g")
+    with pytest.raises(InputError, match="another dataset"):
+        build_bundle(model, other, tmp_path / "c.character")
+    assert not (tmp_path / "c.character").exists()

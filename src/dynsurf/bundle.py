@@ -191,6 +191,14 @@ def check_graph_matches(model: Any, graph: Any, graph_path: Path) -> None:
                 f"{src['content_hash']}), not {model.path}: rebuild the graph from this model",
                 path=graph_path,
             )
+    trained_on = model.meta.get("dataset")
+    trained_hash = trained_on.get("content_hash") if isinstance(trained_on, dict) else None
+    if src.get("kind") == "dataset" and src.get("content_hash") and trained_hash \
+            and src["content_hash"] != trained_hash:
+        raise InputError(
+            f"this graph was built from another dataset ({src.get('path')}, content "
+            f"{src['content_hash']}) than model {model.path} was trained on (content "
+            f"{trained_hash}): rebuild the graph from this model", path=graph_path)
     names = list(graph.motions)
     if names != list(model.sequence_names):
         raise InputError(

@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from dynsurf.graph.loops import ClipEnding, choose_loop, hold_edges
 from dynsurf.graph.motion_graph import LOOP, STEP, TRANSITION, EdgeArrays, MotionGraph
 from dynsurf.graph.prune import next_hop_tables, prune, strongly_connected
 from dynsurf.graph.similarity import motion_features, select_vertices, similarity_matrix
+
+if TYPE_CHECKING:
+    from dynsurf.data.dataset import Dataset
 
 #: progress callback: (stage, done, total)
 Progress = Callable[[str, int, int], None]
@@ -94,6 +97,15 @@ def _hash_files(paths: list[Path]) -> str:
     return h.hexdigest()[:16]
 
 
+def dataset_content_hash(ds: Dataset) -> str:
+    """The content hash of a dataset as a graph built from it records (`source`), and as a
+    model trained on it records (`dataset.content_hash`): bundle compares the two."""
+    files = [Path(ds.path) / "dataset.json"] + [
+        Path(ds.path) / "sequences" / n / "vertices.npy" for n in ds.sequence_names
+    ]
+    return _hash_files(files)
+
+
 def open_input(path: str | Path) -> GraphInput:
     """A Model directory (model.json) or a Dataset directory (dataset.json)."""
     path = Path(path)
@@ -122,13 +134,10 @@ def open_input(path: str | Path) -> GraphInput:
         from dynsurf.data.dataset import Dataset
 
         ds = Dataset.open(path)
-        files = [path / "dataset.json"] + [
-            path / "sequences" / n / "vertices.npy" for n in ds.sequence_names
-        ]
         return GraphInput(
             "dataset", path, ds.name, list(ds.sequence_names),
             [s.frames for s in ds.meta.sequences], ds.fps, ds.num_vertices, ds.topology_hash,
-            _hash_files(files), lambda m: ds.sequence(m).vertices,
+            dataset_content_hash(ds), lambda m: ds.sequence(m).vertices,
         )
     if not path.exists():
         raise InputError("no such file or directory", path=path)
