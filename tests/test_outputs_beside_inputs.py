@@ -123,3 +123,16 @@ def test_a_dataset_with_non_finite_positions_is_refused_naming_file_and_frame(
     code, out = run_cli(capsys, *args[verb])
     assert_one_line_error(code, out, str(f), "frame 7", "NaN")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # nothing written
+
+
+def test_append_through_a_symlinked_dataset_names_the_real_one(
+        art: Artifacts, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Was `refusing to replace it: it is a symbolic link ... nothing was deleted`, a message
+    about replacing when the user appended."""
+    ds = copy_artifact(art.dataset, tmp_path / "ds")
+    (tmp_path / "link").symlink_to(ds)
+    before = tree_digest(ds)
+    code, out = run_cli(capsys, "import", art.capture, "-o", tmp_path / "link", "--append")
+    assert_one_line_error(code, out, "symbolic link", str(ds.resolve()))
+    assert "replace it" not in out
+    assert tree_digest(ds) == before and (tmp_path / "link").is_symlink()

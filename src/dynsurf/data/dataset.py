@@ -32,6 +32,7 @@ from dynsurf.errors import (
     FormatError,
     InputError,
     InvalidValueError,
+    OutputError,
     TopologyMismatchError,
     UnknownNameError,
 )
@@ -359,6 +360,10 @@ class Dataset:
         concurrent writer waits, and then extends the dataset this one wrote."""
         path = Path(path)
         cls.open(path)  # refuse a missing or corrupt dataset before doing anything
+        if path.is_symlink():  # the new version replaces `path`: it would replace the link
+            raise OutputError("cannot be changed through a symbolic link (the new version "
+                              "would replace the link): give the dataset's own directory, "
+                              f"{os.path.realpath(path)}", path=path)
         check_tree(path)  # no symbolic link: the linked copy below must not reach outside
         with writer_lock(path):
             cls.open(path)  # as it is now, after any writer we waited for
