@@ -136,3 +136,21 @@ def test_append_through_a_symlinked_dataset_names_the_real_one(
     assert_one_line_error(code, out, "symbolic link", str(ds.resolve()))
     assert "replace it" not in out
     assert tree_digest(ds) == before and (tmp_path / "link").is_symlink()
+
+
+def test_a_second_training_of_the_same_model_is_refused_at_once(
+        art: Artifacts, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Two `train -o same` at once: the second trained in full (deleting and overwriting the
+    first's checkpoint) and then failed with `already exists`, leaving its checkpoint. Now the
+    running one holds the claim and the second is refused before it reads anything."""
+    from dynsurf.codec.train import training_claim
+
+    out = tmp_path / "m"
+    args = ["train", art.dataset, "-o", out, "--codec", "pca", "--latent", "2"]
+    with training_claim(out):  # what a running `dynsurf train -o m` holds
+        code, text = run_cli(capsys, *args)
+        assert_one_line_error(code, text, "another dynsurf process is training", str(out))
+        assert sorted(p.name for p in tmp_path.iterdir()) == []
+    code, text = run_cli(capsys, *args)  # released when that run ends
+    assert code == 0, text
+    assert (out / "model.json").is_file()

@@ -8,7 +8,11 @@ every global frame index."""
 
 from __future__ import annotations
 
+import errno
+import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +25,7 @@ from dynsurf.codec.registry import get_codec_class
 from dynsurf.codec.store import KIND as MODEL_KIND
 from dynsurf.codec.store import save_model
 from dynsurf.data.dataset import Dataset
-from dynsurf.errors import InputError
+from dynsurf.errors import InputError, OutputError
 
 ENCODE_BLOCK = 256
 
@@ -102,6 +106,36 @@ def default_checkpoint(out: Path) -> Path:
     return out.with_name(out.name + ".checkpoint.pt")
 
 
+@contextmanager
+def training_claim(out: Path) -> Iterator[None]:
+    """Claim output `out` for one training run: a second run of the same output (which would
+    share and delete the first's checkpoint, train in full and then fail on the finished
+    model) is refused at once. The claim is a Linux abstract socket named after the output's
+    real path: no file is made, and the kernel drops it when the process ends, even by
+    `kill -9`. Elsewhere there is no claim."""
+    import hashlib
+    import socket
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        yield
+        return
+    real = os.path.realpath(out)
+    key = hashlib.sha256(real.encode("utf-8", "surrogateescape")).hexdigest()[:32]
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        try:
+            sock.bind(f"\0dynsurf-train-{key}")
+        except OSError as e:
+            if e.errno != errno.EADDRINUSE:
+                raise
+            raise OutputError("another dynsurf process is training this model now: wait for "
+                              "it to finish, or choose another output", path=out) from None
+        yield
+    finally:
+        sock.close()
+
+
 def train_model(
     dataset: Dataset | str | Path,
     out: str | Path,
@@ -126,73 +160,74 @@ def train_model(
     is what a resumed run continues from)."""
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
     out = Path(out)
-    overwrite = overwrite or config.resume  # resuming continues the run that wrote `out`
-    prepare_output(out, overwrite=overwrite, kind=MODEL_KIND)  # before any training
-    codec_cls = get_codec_class(codec_name)
-    split = make_split(ds, val_fraction, holdout, config.seed)
-    train, val = gather_frames(ds, split)
-    if len(train) < 2:
-        raise InputError(f"only {len(train)} training frame(s) after the split", path=ds.path)
-    if config.checkpoint is None:
-        config.checkpoint = default_checkpoint(out)
-    checkpoint = Path(config.checkpoint)
-    if config.resume:
-        resume_checkpoint(config)
-    elif checkpoint.is_file():
-        checkpoint.unlink()  # an earlier run's: this run starts afresh and writes its own
+    with training_claim(out):  # one run per output at a time
+        overwrite = overwrite or config.resume  # resuming continues the run that wrote `out`
+        prepare_output(out, overwrite=overwrite, kind=MODEL_KIND)  # before any training
+        codec_cls = get_codec_class(codec_name)
+        split = make_split(ds, val_fraction, holdout, config.seed)
+        train, val = gather_frames(ds, split)
+        if len(train) < 2:
+            raise InputError(f"only {len(train)} training frame(s) after the split", path=ds.path)
+        if config.checkpoint is None:
+            config.checkpoint = default_checkpoint(out)
+        checkpoint = Path(config.checkpoint)
+        if config.resume:
+            resume_checkpoint(config)
+        elif checkpoint.is_file():
+            checkpoint.unlink()  # an earlier run's: this run starts afresh and writes its own
 
-    history: list[dict[str, Any]] = []
+        history: list[dict[str, Any]] = []
 
-    def record(rec: dict[str, Any]) -> None:
-        history.append({k: rec.get(k) for k in
-                        ("epoch", "elapsed_s", "train_error", "val_error")})
-        if progress is not None:
-            progress(rec)
+        def record(rec: dict[str, Any]) -> None:
+            history.append({k: rec.get(k) for k in
+                            ("epoch", "elapsed_s", "train_error", "val_error")})
+            if progress is not None:
+                progress(rec)
 
-    t0 = time.perf_counter()
-    codec = codec_cls.fit(train, val if len(val) else None, ds.faces, config, record)
-    elapsed = time.perf_counter() - t0
-    fit_info = dict(getattr(codec, "fit_info", {}) or {})
-    # a resumed torch fit reports the whole history, the epochs before the resume included
-    history = [{k: h.get(k) for k in ("epoch", "elapsed_s", "train_error", "val_error")}
-               for h in fit_info.pop("history", None) or history]
+        t0 = time.perf_counter()
+        codec = codec_cls.fit(train, val if len(val) else None, ds.faces, config, record)
+        elapsed = time.perf_counter() - t0
+        fit_info = dict(getattr(codec, "fit_info", {}) or {})
+        # a resumed torch fit reports the whole history, the epochs before the resume included
+        history = [{k: h.get(k) for k in ("epoch", "elapsed_s", "train_error", "val_error")}
+                   for h in fit_info.pop("history", None) or history]
 
-    latents, roots = {}, {}
-    for seq in ds:
-        latents[seq.name] = encode_sequence(codec, seq.vertices)
-        roots[seq.name] = np.asarray(seq.root, np.float32)
+        latents, roots = {}, {}
+        for seq in ds:
+            latents[seq.name] = encode_sequence(codec, seq.vertices)
+            roots[seq.name] = np.asarray(seq.root, np.float32)
 
-    vals = [h["val_error"] for h in history if h.get("val_error") is not None]
-    training = {
-        "epochs": history[-1]["epoch"] if history else 0,
-        "elapsed_s": round(elapsed, 3),
-        "train_frames": int(len(train)),
-        "validation_frames": int(len(val)),
-        "best_val_error": min(vals) if vals else None,
-        "final_train_error": history[-1]["train_error"] if history else None,
-        "seed": config.seed,
-        "options": dict(config.options),
-        "history": history,
-        **fit_info,
-    }
-    from dynsurf.graph.build import dataset_content_hash
+        vals = [h["val_error"] for h in history if h.get("val_error") is not None]
+        training = {
+            "epochs": history[-1]["epoch"] if history else 0,
+            "elapsed_s": round(elapsed, 3),
+            "train_frames": int(len(train)),
+            "validation_frames": int(len(val)),
+            "best_val_error": min(vals) if vals else None,
+            "final_train_error": history[-1]["train_error"] if history else None,
+            "seed": config.seed,
+            "options": dict(config.options),
+            "history": history,
+            **fit_info,
+        }
+        from dynsurf.graph.build import dataset_content_hash
 
-    meta = {
-        "topology_hash": ds.topology_hash,
-        "dataset": {"name": ds.name, "path": str(Path(ds.path).resolve()),
-                    "content_hash": dataset_content_hash(ds)},
-        "fps": ds.fps,
-        "units": ds.meta.units,
-        "up_axis": ds.meta.up_axis,
-        "sequences": [{"name": s.name, "frames": s.frames} for s in ds.meta.sequences],
-        "split": split.to_json(),
-        "training": training,
-    }
-    path = save_model(out, codec, latents, roots, ds.faces, meta, overwrite=overwrite)
-    interrupted = bool(fit_info.get("interrupted")) or fit_info.get("stopped") == "interrupted"
-    if not keep_checkpoint and not interrupted:
-        checkpoint.unlink(missing_ok=True)
-    return path
+        meta = {
+            "topology_hash": ds.topology_hash,
+            "dataset": {"name": ds.name, "path": str(Path(ds.path).resolve()),
+                        "content_hash": dataset_content_hash(ds)},
+            "fps": ds.fps,
+            "units": ds.meta.units,
+            "up_axis": ds.meta.up_axis,
+            "sequences": [{"name": s.name, "frames": s.frames} for s in ds.meta.sequences],
+            "split": split.to_json(),
+            "training": training,
+        }
+        path = save_model(out, codec, latents, roots, ds.faces, meta, overwrite=overwrite)
+        interrupted = bool(fit_info.get("interrupted")) or fit_info.get("stopped") == "interrupted"
+        if not keep_checkpoint and not interrupted:
+            checkpoint.unlink(missing_ok=True)
+        return path
 
 
 def stale_checkpoint(out: str | Path, config: FitConfig) -> Path | None:
