@@ -86,3 +86,20 @@ def test_export_names_the_file_it_wrote_when_it_added_the_suffix(tmp_path: Path)
     assert r.exit_code == 0, r.output
     assert (tmp_path / "walk.pc2").is_file() and not (tmp_path / "walk").exists()
     assert f"to {tmp_path / 'walk.pc2'} " in r.output.replace("\n", "")
+
+
+def test_import_names_a_sequence_from_a_unicode_or_long_file_name(tmp_path: Path) -> None:
+    """`wälk data.npz` became sequence 'wälk_data', which the name check refuses, so the
+    import failed unless --name was given; a 250-character stem failed the same way."""
+    from tests._artifacts import build_artifacts
+
+    art = build_artifacts(tmp_path / "art")
+    long = "x" * 250
+    for stem in ("wälk data", "跑步", long):
+        src = tmp_path / f"{stem}.npz"
+        src.write_bytes(art.capture.read_bytes())
+        out = tmp_path / f"ds_{len(stem)}"
+        r = runner.invoke(app, ["import", str(src), "-o", str(out)])
+        assert r.exit_code == 0, r.output
+        (name,) = Dataset.open(out).sequence_names
+        assert name == {"wälk data": "walk_data", "跑步": "sequence"}.get(stem, long[:200])

@@ -7,6 +7,7 @@ leaves no dataset behind, and with `append` the previous dataset stays byte-iden
 from __future__ import annotations
 
 import math
+import unicodedata
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,10 +61,15 @@ def parse_root_vertices(spec: str | Path | None) -> np.ndarray | None:
 
 
 def default_name(path: Path) -> str:
-    """Sequence name from an input path: its stem, made a valid name."""
+    """Sequence name from an input path: its stem, made a valid name (`check_sequence_name`:
+    ASCII letters and digits, `_-.`, at most 200 characters): accents are dropped (`wälk` ->
+    `walk`), any other character becomes `_`; nothing usable left gives `sequence`."""
     stem = path.name if path.is_dir() else path.stem
-    clean = "".join(c if c.isalnum() or c in "_-." else "_" for c in stem).lstrip("._-")
-    return clean or "sequence"
+    plain = "".join(c for c in unicodedata.normalize("NFKD", stem)
+                    if not unicodedata.combining(c))
+    clean = "".join(c if (c.isascii() and c.isalnum()) or c in "_-." else "_"
+                    for c in plain).lstrip("._-")
+    return clean[:200] if clean.strip("_") else "sequence"
 
 
 def _centre(raw: RawSequence, name: str, centred: bool, root_vertices: np.ndarray | None
