@@ -23,7 +23,9 @@ class Gltf:
         if binary:
             self.blob = self.g.binary_blob()
         else:
-            self.blob = (path.parent / self.g.buffers[0].uri).read_bytes()
+            from urllib.parse import unquote
+
+            self.blob = (path.parent / unquote(self.g.buffers[0].uri)).read_bytes()
 
     def accessor(self, index: int) -> np.ndarray:
         cache = self.__dict__.setdefault("_cache", {})

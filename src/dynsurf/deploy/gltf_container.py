@@ -9,6 +9,7 @@ import json
 import struct
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 
@@ -143,6 +144,8 @@ class GltfBuilder:
         if bin_path.parent != path.parent or bin_path == path:
             raise ValueError(f"{bin_path}: the buffer must be another file beside {path}")
         atomic_write_bytes(bin_path, self.binary)
-        text = json.dumps(self._json(bin_path.name), indent=1).encode()
+        # the buffer's uri is a relative URI reference (RFC 3986): a name with a space, '#' or
+        # '%' is percent-encoded, or engines fetch another file (and the validator warns)
+        text = json.dumps(self._json(quote(bin_path.name)), indent=1).encode()
         atomic_write_bytes(path, text + b"\n")
         return [path, bin_path]
