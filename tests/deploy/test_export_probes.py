@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from urllib.parse import unquote
 
+import numpy as np
 import pytest
 
 from dynsurf.bundle import load_character
@@ -35,3 +36,57 @@ def test_plain_gltf_buffer_uri_is_the_bare_name(pca_character: Path, tmp_path: P
                                                 name: str) -> None:
     export_gltf(load_character(pca_character), tmp_path / name)
     assert json.loads((tmp_path / name).read_text())["buffers"][0]["uri"] == "plain.bin"
+
+
+# ---------------------------------------------------------------------------- 65,536 vertices
+def _grid_character(root: Path, n: int) -> Path:
+    """A PCA character of an n x n rippling grid (n * n vertices), built as the CLI does."""
+    from dynsurf.bundle import build_bundle
+    from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.train import train_model
+    from dynsurf.data.dataset import Dataset
+    from dynsurf.graph.build import build_graph, open_input
+    from dynsurf.graph.store import save_graph
+    from tests._artifacts import grid_mesh, wave
+
+    base, faces = grid_mesh(n)
+    base *= 6.0 / n  # a grid about 0.6 wide, whatever n
+    with Dataset.build(root / "ds", faces, len(base), fps=30.0) as ds:
+        for name, freq in (("walk", 1.0), ("run", 2.0)):
+            ds.append_sequence(name, wave(base, 30, freq), np.zeros((30, 3), np.float32))
+    model = train_model(root / "ds", root / "model", codec_name="pca",
+                        config=FitConfig(latent_dim=3, seed=0))
+    graph = save_graph(build_graph(open_input(model)).graph, root / "graph")
+    return Path(build_bundle(model, graph, root / "grid.character"))
+
+
+@pytest.fixture(scope="module")
+def grid_65536(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _grid_character(tmp_path_factory.mktemp("grid65536"), 256)
+
+
+def test_web_faces_of_65536_vertices_are_uint32(grid_65536: Path, tmp_path: Path) -> None:
+    """WebGL 2 always restarts primitives at index 0xFFFF of a uint16 index buffer, so the
+    vertex 65,535 cannot be addressed with uint16 indices: 65,536 vertices need uint32."""
+    from dynsurf.deploy.web_assets import write_web_character
+
+    char = load_character(grid_65536)
+    assert char.num_vertices == 65536 and int(char.faces.max()) == 65535
+    write_web_character(char, tmp_path / "character")
+    manifest = json.loads((tmp_path / "character" / "character.json").read_text())
+    faces = manifest["arrays"]["faces"]
+    assert faces["dtype"] == "uint32" and faces["bytes"] == 4 * 3 * len(char.faces)
+
+
+def test_glb_of_65536_vertices_has_uint32_indices_and_is_valid(grid_65536: Path,
+                                                                tmp_path: Path) -> None:
+    char = load_character(grid_65536)
+    out = tmp_path / "grid.glb"
+    export_gltf(char, out)
+    from tests.deploy.gltf_reference import Gltf
+
+    g = Gltf(out).g
+    assert g.accessors[g.meshes[0].primitives[0].indices].componentType == 5125
+    report = _validate(out)
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0
+    assert_every_keyframe_exact(char, out)

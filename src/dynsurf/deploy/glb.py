@@ -36,6 +36,7 @@ from dynsurf.deploy.gltf_container import (
     ARRAY_BUFFER,
     ELEMENT_ARRAY_BUFFER,
     GltfBuilder,
+    index_dtype,
 )
 from dynsurf.deploy.gltf_trs import decompose_clip
 from dynsurf.errors import InputError
@@ -223,8 +224,8 @@ def export_gltf(
         {"name": "dynsurf_root"},
     ]
     faces = np.asarray(character.faces, np.int64)
-    index_type = np.uint16 if character.num_vertices < 2**16 else np.uint32
-    indices = b.accessor(faces.reshape(-1).astype(index_type), target=ELEMENT_ARRAY_BUFFER)
+    indices = b.accessor(faces.reshape(-1).astype(index_dtype(character.num_vertices)),
+                         target=ELEMENT_ARRAY_BUFFER)
     motions = character.motions
     times = {m: (np.arange(character.frames(m)) / character.fps).astype(np.float32)
              for m in motions}

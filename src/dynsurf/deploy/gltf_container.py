@@ -27,6 +27,13 @@ _COMPONENT = {
 _TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 
 
+def index_dtype(num_vertices: int) -> type[np.unsignedinteger]:
+    """Triangle index type for `num_vertices`: uint16 only while every index is below 0xFFFF,
+    which glTF forbids and WebGL 2 always treats as a primitive restart (so from 65,536
+    vertices, uint32). The GLB and the web page's assets both use it."""
+    return np.uint16 if num_vertices < 0xFFFF + 1 else np.uint32
+
+
 def _pad(n: int, align: int = 4) -> int:
     return (-n) % align
 

@@ -37,6 +37,7 @@ import numpy as np
 
 from dynsurf.atomic import atomic_write_bytes, atomic_write_json
 from dynsurf.codec.structure import LinearStructure, SkinStructure, decoder_structure
+from dynsurf.deploy.gltf_container import index_dtype
 from dynsurf.errors import FormatError
 
 if TYPE_CHECKING:
@@ -180,7 +181,7 @@ def write_web_character(character: Character, directory: str | Path) -> dict[str
     pack.add("latents", character.all_latents(), np.float32)
     pack.add("roots", character.all_roots(), np.float32)
     faces = np.asarray(character.faces, np.int64)
-    pack.add("faces", faces, np.uint16 if character.num_vertices <= 65536 else np.uint32)
+    pack.add("faces", faces, index_dtype(character.num_vertices))
     decoder = _add_decoder(pack, structure)
     figures, size, yaw = _player_figures(character)
     graph = _add_graph(pack, character, yaw)
