@@ -90,3 +90,16 @@ def test_glb_of_65536_vertices_has_uint32_indices_and_is_valid(grid_65536: Path,
     report = _validate(out)
     assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0
     assert_every_keyframe_exact(char, out)
+
+
+def test_web_takes_quiet_like_the_other_writing_verbs(pca_character: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from dynsurf.cli import app
+
+    runner = CliRunner()
+    r = runner.invoke(app, ["web", str(pca_character), "-o", str(tmp_path / "site"), "-q"])
+    assert r.exit_code == 0, r.output
+    assert r.output == "" and (tmp_path / "site" / "index.html").is_file()
+    r = runner.invoke(app, ["web", str(pca_character), "-o", str(tmp_path / "site2")])
+    assert r.exit_code == 0 and "wrote" in r.output and "http.server" in r.output

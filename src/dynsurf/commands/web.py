@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from dynsurf.progress import info, quiet_option
+
 
 def open_hint(site: Path) -> str:
     """How to look at a written site locally."""
@@ -20,6 +22,7 @@ def register(app: typer.Typer) -> None:
         output: Path = typer.Option(..., "-o", "--output", help="Site folder to write."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace a site that "
                                        "`dynsurf web` wrote before."),
+        quiet: bool = quiet_option(),
     ) -> None:
         """Write a static web player (index.html, JavaScript, three.js, the character's
         assets) that plays the character with its motion graph in a browser, offline."""
@@ -27,9 +30,9 @@ def register(app: typer.Typer) -> None:
 
         s = write_site(character, output, overwrite=overwrite)
         mb = 1e6
-        typer.echo(
+        info(
             f"wrote {output}: character assets {s.character_bytes / mb:.2f} MB "
             f"({s.character_ratio:.2f}x the bundle's {s.bundle_bytes / mb:.2f} MB), page "
             f"{s.page_bytes / 1e3:.0f} kB, three.js {s.vendor_bytes / 1e3:.0f} kB"
         )
-        typer.echo(open_hint(output))
+        info(open_hint(output))
