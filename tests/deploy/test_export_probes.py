@@ -103,3 +103,26 @@ def test_web_takes_quiet_like_the_other_writing_verbs(pca_character: Path, tmp_p
     assert r.output == "" and (tmp_path / "site" / "index.html").is_file()
     r = runner.invoke(app, ["web", str(pca_character), "-o", str(tmp_path / "site2")])
     assert r.exit_code == 0 and "wrote" in r.output and "http.server" in r.output
+
+
+@pytest.mark.parametrize("args", [["-o", "x.glb"], ["-o", "x.gltf"],
+                                  ["-o", "x", "--format", "glb"]])
+def test_gltf_export_of_a_non_character_says_it_needs_a_character(
+        dynsurf_character: Path, tmp_path: Path, args: list[str]) -> None:
+    """A model, a dataset or a missing path exported to glTF: refused as "not a character",
+    not with the dataset path's "--format is required" / "not a dynsurf dataset"."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.deploy.test_glb import REPO
+
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    model = dynsurf_character.parent / "model"
+    for source in (model, tmp_path / "missing"):
+        r = subprocess.run([sys.executable, "-m", "dynsurf.cli", "export", str(source),
+                            *[str(tmp_path / a) if a.startswith("x") else a for a in args]],
+                           capture_output=True, text=True, env=env, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert "not a dynsurf character" in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert not list(tmp_path.glob("x*"))

@@ -59,7 +59,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Export a dataset as obj/ply frame folders, npz, pc2, mdd or usd, or a character as
         glTF (.glb / .gltf), atomically."""
-        if (source / "character.json").is_file():
+        # a character bundle, or a glTF target (only characters export to glTF: a source that
+        # is not one is refused as such, not asked for a dataset --format)
+        gltf_target = (fmt or output.suffix.lower().lstrip(".")) in ("glb", "gltf")
+        if (source / "character.json").is_file() or gltf_target:
             _export_character(source, output, fmt, representation, targets, overwrite)
             return
         from dynsurf.data.dataset import Dataset
