@@ -12,6 +12,7 @@ import pytest
 
 from dynsurf.bundle import load_character
 from dynsurf.deploy.glb import export_gltf
+from dynsurf.errors import OutputError
 from tests.deploy.test_glb import _validate, assert_every_keyframe_exact
 
 
@@ -126,3 +127,26 @@ def test_gltf_export_of_a_non_character_says_it_needs_a_character(
         assert r.returncode == 2, r.stderr
         assert "not a dynsurf character" in r.stderr and "Traceback" not in r.stderr, r.stderr
         assert not list(tmp_path.glob("x*"))
+
+
+@pytest.mark.parametrize("verb", ["web", "export"])
+def test_output_inside_the_character_bundle_is_refused_and_the_bundle_still_loads(
+        pca_character: Path, tmp_path: Path, verb: str) -> None:
+    """Writing the site / GLB into the bundle left a file its manifest does not list, and the
+    character refused to load from then on."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from dynsurf.cli import app
+
+    bundle = shutil.copytree(pca_character, tmp_path / "c.character")
+    before = sorted(p.relative_to(bundle) for p in bundle.rglob("*"))
+    target = bundle / ("site" if verb == "web" else "c.glb")
+    for out in (target, bundle):
+        fmt = ["--format", "glb"] if verb == "export" else []
+        r = CliRunner().invoke(app, [verb, str(bundle), "-o", str(out), "--overwrite", *fmt])
+        assert isinstance(r.exception, OutputError), (r.exit_code, r.output, r.exception)
+        assert "inside the character bundle" in str(r.exception)
+    assert sorted(p.relative_to(bundle) for p in bundle.rglob("*")) == before
+    load_character(bundle)

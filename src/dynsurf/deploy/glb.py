@@ -32,6 +32,7 @@ from dynsurf.atomic import file_kind, prepare_output
 from dynsurf.bundle import Character
 from dynsurf.codec.structure import LinearStructure, SkinStructure, decoder_structure
 from dynsurf.data.formats.base import UNITS_PER_METRE
+from dynsurf.deploy import check_outside_bundle
 from dynsurf.deploy.gltf_container import (
     ARRAY_BUFFER,
     ELEMENT_ARRAY_BUFFER,
@@ -204,6 +205,8 @@ def export_gltf(
     if output.is_dir():
         raise InputError(f"is a directory; give a file name ending .{fmt}", path=output)
     written = [output] if fmt == "glb" else [output, gltf_buffer_path(output)]
+    for p in written:
+        check_outside_bundle(p, character.path)
     for p in written:  # refused before any work: an existing file without overwrite, else
         prepare_output(p, overwrite=overwrite, kind=GLTF_KIND)  # anything but a regular file
     structure = decoder_structure(character.codec)  # NotExportableError for paper/ae

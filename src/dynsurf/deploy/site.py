@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
+from dynsurf.deploy import check_outside_bundle
 from dynsurf.errors import InputError
 
 SITE_FORMAT = "dynsurf.site"
@@ -106,6 +107,7 @@ def write_site(character: str | Path, out: str | Path, *, overwrite: bool = Fals
     from dynsurf.deploy.web_assets import write_web_character
 
     character, out = Path(character), Path(out)
+    check_outside_bundle(out, character)
     prepare_output(out, overwrite=overwrite, kind=SITE_KIND)  # before loading anything
     files = page_files()
     ch = load_character(character)
