@@ -143,9 +143,8 @@ def test_output_inside_the_character_bundle_is_refused_and_the_bundle_still_load
     bundle = shutil.copytree(pca_character, tmp_path / "c.character")
     before = sorted(p.relative_to(bundle) for p in bundle.rglob("*"))
     target = bundle / ("site" if verb == "web" else "c.glb")
-    for out in (target, bundle):
-        fmt = ["--format", "glb"] if verb == "export" else []
-        r = CliRunner().invoke(app, [verb, str(bundle), "-o", str(out), "--overwrite", *fmt])
+    for out in (target, bundle) if verb == "web" else (target,):  # export: a dir is refused
+        r = CliRunner().invoke(app, [verb, str(bundle), "-o", str(out), "--overwrite"])
         assert isinstance(r.exception, OutputError), (r.exit_code, r.output, r.exception)
         assert "inside the character bundle" in str(r.exception)
     assert sorted(p.relative_to(bundle) for p in bundle.rglob("*")) == before
