@@ -294,3 +294,14 @@ def test_page_plays_from_a_subfolder(browser: Any, dynsurf_character: Path,
             assert p.errors == [] and p.external == []
         finally:
             p.close()
+
+
+def test_vertices_refuses_a_frame_that_is_not_one(open_ui_page: Any) -> None:
+    """`window.dynsurf.vertices(1.5)` (or "2") threw a TypeError from deep in the maths."""
+    p = open_ui_page()
+    n = p.js("window.dynsurf.script('walk 10f', null).length")
+    assert n == 10 and len(p.js("window.dynsurf.vertices(9)")) > 0
+    for bad, shown in (("1.5", "1.5"), ("'2'", "2"), ("NaN", "NaN"), ("10", "10"), ("-1", "-1")):
+        msg = p.js(f"(() => {{ try {{ window.dynsurf.vertices({bad}); return null; }} "
+                   f"catch (e) {{ return e.message; }} }})()")
+        assert msg == f"dynsurf: frame {shown} out of range (the last script has {n})", bad

@@ -335,7 +335,7 @@ async function main() {
   };
   api.vertices = (i) => {
     if (!lastScript) throw new Error("dynsurf: run window.dynsurf.script(...) first");
-    if (!(i >= 0 && i < lastScript.length)) {
+    if (!(Number.isInteger(i) && i >= 0 && i < lastScript.length)) {
       throw new Error(`dynsurf: frame ${i} out of range (the last script has ${lastScript.length})`);
     }
     return Array.from(worldVertices(character, lastScript[i]));
@@ -345,7 +345,7 @@ async function main() {
   // {xy: [x0, y0, ...] CSS pixels, depth: [...] view depth, width, height}
   api.show = (i) => {
     if (!lastScript) throw new Error("dynsurf: run window.dynsurf.script(...) first");
-    if (!(i >= 0 && i < lastScript.length)) {
+    if (!(Number.isInteger(i) && i >= 0 && i < lastScript.length)) {
       throw new Error(`dynsurf: frame ${i} out of range (the last script has ${lastScript.length})`);
     }
     frozen = true;
