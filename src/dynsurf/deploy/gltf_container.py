@@ -9,6 +9,7 @@ import json
 import struct
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 
@@ -24,6 +25,13 @@ _COMPONENT = {
     np.dtype(np.float32): FLOAT,
 }
 _TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
+
+
+def index_dtype(num_vertices: int) -> type[np.unsignedinteger]:
+    """Triangle index type for `num_vertices`: uint16 only while every index is below 0xFFFF,
+    which glTF forbids and WebGL 2 always treats as a primitive restart (so from 65,536
+    vertices, uint32). The GLB and the web page's assets both use it."""
+    return np.uint16 if num_vertices < 0xFFFF + 1 else np.uint32
 
 
 def _pad(n: int, align: int = 4) -> int:
@@ -143,6 +151,8 @@ class GltfBuilder:
         if bin_path.parent != path.parent or bin_path == path:
             raise ValueError(f"{bin_path}: the buffer must be another file beside {path}")
         atomic_write_bytes(bin_path, self.binary)
-        text = json.dumps(self._json(bin_path.name), indent=1).encode()
+        # the buffer's uri is a relative URI reference (RFC 3986): a name with a space, '#' or
+        # '%' is percent-encoded, or engines fetch another file (and the validator warns)
+        text = json.dumps(self._json(quote(bin_path.name)), indent=1).encode()
         atomic_write_bytes(path, text + b"\n")
         return [path, bin_path]
