@@ -69,7 +69,7 @@ def register(app: typer.Typer) -> None:
                                    help='Actions, e.g. "walk 4s, run 4s, jump, walk 2s".'),
         path: str = typer.Option(None, "--path", help='Ground path "x,y; x,y; ..." to follow.'),
         motion: str = typer.Option(None, "--motion", help="Motion that follows --path "
-                                   "(default: the script's first, else the first travelling)."),
+                                   "(default: the first that travels)."),
         action: list[str] = typer.Option([], "--action", help="With --path: FRACTION:MOTION, "
                                          "e.g. 0.6:jump (repeatable)."),
         interpolate: str = typer.Option(None, "--interpolate", help="Still strip of latent "
@@ -140,6 +140,9 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
             raise InputError("already exists (use --overwrite to replace it)", path=target)
     if not (script or path or interpolate):
         raise InputError("nothing to render: give --script, --path or --interpolate")
+    if script and path is not None:
+        raise InputError("--script and --path do not combine: a path run takes its motion "
+                         "from --motion and its timed actions from --action")
     if interpolate is not None and (script or path):
         raise InputError("--interpolate makes a still strip; it does not combine with "
                          "--script/--path")
@@ -178,6 +181,10 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
     if action and path is None:
         raise InputError("--action needs --path (use the script for timed actions)")
     points = parse_path(path) if path is not None else None
+    if points is not None and motion is None:
+        moving = Player(ch, fps=out_fps).travelling_motions()
+        motion = moving[0] if moving else None  # none: follow() names the problem
+        start = motion
     path_actions = parse_actions(action)
 
     def run() -> Iterator[Any]:

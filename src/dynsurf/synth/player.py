@@ -316,6 +316,10 @@ class Player:
         return (self._heading[motion] is not None
                 and self.speed(motion) >= _MIN_TRAVEL * self._size)
 
+    def travelling_motions(self) -> list[str]:
+        """The motions that move along the ground (those that can follow a path), in order."""
+        return self._locomotions()
+
     def _locomotions(self) -> list[str]:
         return [m for m in self._motions if self._travels(m)]
 

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from dynsurf.errors import InputError
+from dynsurf.synth.path_follow import Polyline
 from dynsurf.synth.player import Player, PlayerFrame
 from dynsurf.synth.root_motion import from_ground, to_ground, up_index
 from dynsurf.synth.script import Action
@@ -76,7 +77,14 @@ def path_frames(player: Player, points: np.ndarray, actions: Sequence[tuple[floa
                 ) -> Iterator[PlayerFrame]:
     """Follow a ground polyline until its end (or a time cap well beyond the expected time)."""
     player.follow(points, actions, motion=motion)
-    limit = max_seconds or (3.0 * (player.path_seconds() or 0.0) + 10.0)
+    expected = player.path_seconds() or 0.0
+    if not math.isfinite(expected) or expected > MAX_SECONDS:
+        m = motion or player.current_motion
+        raise InputError(
+            f"the path is {Polyline(points).length:.4g} long: at {m!r}'s speed "
+            f"({player.speed(m):.3g}/s) it takes about {expected:.3g} s, more than the "
+            f"{MAX_SECONDS:g} s one render makes")
+    limit = max_seconds or (3.0 * expected + 10.0)
     for _ in range(int(limit * player.fps)):
         yield player.step()
         if player.path_done:

@@ -1,0 +1,67 @@
+"""Hostile `render --path` inputs on a tiny synthetic character whose first motion stands still
+and whose second travels (no real capture needed; built in about a second)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dynsurf.cli import app
+from dynsurf.errors import InputError
+from tests._artifacts import grid_mesh, wave
+
+
+@pytest.fixture(scope="module")
+def idle_walk(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Character with motions `idle` (root still) and `walk` (root moves 1 unit/s along x)."""
+    from dynsurf.bundle import build_bundle
+    from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.train import train_model
+    from dynsurf.data.dataset import Dataset
+    from dynsurf.graph.build import build_graph, open_input
+    from dynsurf.graph.store import save_graph
+
+    root = tmp_path_factory.mktemp("idle_walk")
+    base, faces = grid_mesh()
+    with Dataset.build(root / "ds", faces, len(base), fps=30.0) as ds:
+        for name, freq, speed in (("idle", 1.0, 0.0), ("walk", 2.0, 1.0)):
+            r = np.zeros((60, 3), np.float32)
+            r[:, 0] = np.arange(60) * speed / 30.0
+            ds.append_sequence(name, wave(base, 60, freq), r)
+    model = train_model(root / "ds", root / "model", codec_name="pca",
+                        config=FitConfig(latent_dim=4, seed=0))
+    graph = save_graph(build_graph(open_input(model)).graph, root / "graph")
+    return Path(build_bundle(model, graph, root / "c.character"))
+
+
+def render(character: Path, *args: str) -> tuple[int, str, BaseException | None]:
+    res = CliRunner().invoke(app, ["render", str(character), *args])
+    return res.exit_code, res.output, res.exception
+
+
+def test_path_defaults_to_the_first_travelling_motion(idle_walk, tmp_path):
+    # --help: "--motion ... (default: the script's first, else the first travelling)"
+    code, out, exc = render(idle_walk, "--path", "0,0; 2,0", "-o", str(tmp_path / "p.gif"),
+                            "--size", "32x32", "--quiet")
+    assert code == 0, (out, exc)
+    assert (tmp_path / "p.gif").is_file()
+
+
+@pytest.mark.parametrize("path", ["0,0; 1e300,0", "0,0; 1e6,0"])
+def test_a_path_too_long_for_one_render_is_refused_before_any_work(idle_walk, tmp_path, path):
+    code, out, exc = render(idle_walk, "--path", path, "--motion", "walk",
+                            "-o", str(tmp_path / "p.mp4"))
+    assert code != 0 and isinstance(exc, InputError), (out, exc)
+    assert "more than the 600 s one render makes" in str(exc)
+    assert not (tmp_path / "p.mp4").exists()
+
+
+def test_script_with_path_is_refused_not_half_ignored(idle_walk, tmp_path):
+    code, out, exc = render(idle_walk, "--path", "0,0; 2,0", "--script", "walk 1s, idle 5s",
+                            "-o", str(tmp_path / "p.gif"))
+    assert code != 0 and isinstance(exc, InputError), (out, exc)
+    assert "--script" in str(exc) and "--path" in str(exc)
+    assert not (tmp_path / "p.gif").exists()
