@@ -50,12 +50,16 @@ def test_path_defaults_to_the_first_travelling_motion(idle_walk, tmp_path):
     assert (tmp_path / "p.gif").is_file()
 
 
-@pytest.mark.parametrize("path", ["0,0; 1e300,0", "0,0; 1e6,0"])
-def test_a_path_too_long_for_one_render_is_refused_before_any_work(idle_walk, tmp_path, path):
+@pytest.mark.parametrize(("path", "message"), [
+    ("0,0; 1e300,0", "too large"),  # was an OverflowError traceback
+    ("0,0; 1e6,0", "more than the 600 s one render makes"),
+])
+def test_a_path_too_long_for_one_render_is_refused_before_any_work(idle_walk, tmp_path, path,
+                                                                   message):
     code, out, exc = render(idle_walk, "--path", path, "--motion", "walk",
                             "-o", str(tmp_path / "p.mp4"))
     assert code != 0 and isinstance(exc, InputError), (out, exc)
-    assert "more than the 600 s one render makes" in str(exc)
+    assert message in str(exc)
     assert not (tmp_path / "p.mp4").exists()
 
 

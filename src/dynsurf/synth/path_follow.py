@@ -20,7 +20,10 @@ class Polyline:
             raise InputError(f"a path needs at least 2 points (K, 2), got shape {p.shape}")
         if not np.isfinite(p).all():
             raise InputError("path points must be finite numbers")
-        seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        with np.errstate(over="ignore"):
+            seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        if not np.isfinite(seg).all():
+            raise InputError("path coordinates are too large (its length overflows)")
         keep = np.concatenate([[True], seg > 1e-9])
         p = p[keep]
         if len(p) < 2:

@@ -215,6 +215,9 @@ class Player:
 
     def request_frame(self, node: int) -> None:
         """Go to a given graph node: route into its motion, then play on until reaching it."""
+        # a whole number (int or numpy integer): 1.7 must not become node 1, nor True node 1
+        if isinstance(node, bool) or not isinstance(node, (int, np.integer)):
+            raise InputError(f"node must be a whole number, got {node!r}")
         if not 0 <= int(node) < self.graph.num_nodes:
             raise InputError(f"node {node} is not in the graph (0 .. {self.graph.num_nodes - 1})")
         self._rewind_lookahead()
