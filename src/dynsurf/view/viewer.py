@@ -233,7 +233,10 @@ class Viewer:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        host = self.host
+        if ":" in host:  # an IPv6 address goes in brackets (RFC 3986), else the URL is broken
+            host = f"[{host.strip('[]')}]"
+        return f"http://{host}:{self.port}"
 
     @property
     def current_motion(self) -> str:
