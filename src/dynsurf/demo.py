@@ -84,11 +84,31 @@ class DemoConfig:
                 raise InputError(f"--rebuild {s!r}: stages are {', '.join(STAGES)}")
         if c.minutes <= 0:
             raise InputError(f"--minutes must be positive, got {c.minutes}")
+        if c.headless:
+            _check_video_script(c.script, c.clips)
         return c
 
     @property
     def resolution(self) -> str:
         return "low" if self.quick else "full"
+
+
+def _check_video_script(script: str, clips: str) -> None:
+    """Refuse, before any stage runs, a --headless script the video stage could not render:
+    bad syntax, a motion the sampled clips lack (the sample names each motion after its clip),
+    or more than one render's length."""
+    from dynsurf.data.sample.clips import resolve_clip_names
+    from dynsurf.synth.script import parse_script
+    from dynsurf.view.offline import MAX_SECONDS
+
+    try:
+        actions = parse_script(script, resolve_clip_names(clips))
+    except InputError as e:
+        raise InputError(f"--script {script!r}: {e}") from None
+    seconds = sum(a.duration_frames(30.0) or 0 for a in actions) / 30.0
+    if seconds > MAX_SECONDS:
+        raise InputError(f"--script lasts {seconds:g} s, more than the {MAX_SECONDS:g} s one "
+                         "render makes")
 
 
 @dataclass
