@@ -69,3 +69,14 @@ def test_script_with_path_is_refused_not_half_ignored(idle_walk, tmp_path):
     assert code != 0 and isinstance(exc, InputError), (out, exc)
     assert "--script" in str(exc) and "--path" in str(exc)
     assert not (tmp_path / "p.gif").exists()
+
+
+def test_output_and_export_naming_one_path_are_refused_before_any_work(idle_walk, tmp_path):
+    # a folder name is both a PNG-frames output and an OBJ export: the export was written,
+    # then the frames refused to replace it (exit 2 with half the work on disk)
+    target = tmp_path / "same_obj"
+    code, out, exc = render(idle_walk, "--script", "walk 0.3s", "--export", str(target),
+                            "-o", str(tmp_path / "." / "same_obj"), "--size", "32x32")
+    assert code != 0 and isinstance(exc, InputError), (out, exc)
+    assert "same path" in str(exc)
+    assert not target.exists()

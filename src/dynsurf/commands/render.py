@@ -135,6 +135,9 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
     if output is None and export is None:
         raise InputError("give -o OUTPUT (video, image or frames folder) and/or --export")
     kind = output_kind(output) if output is not None else None  # refuse unknown types early
+    if output is not None and export is not None and output.resolve() == export.resolve():
+        raise InputError("-o and --export name the same path: give each its own",
+                         path=output)
     for target in (output, export):
         if target is not None and target.exists() and not overwrite:
             raise InputError("already exists (use --overwrite to replace it)", path=target)
