@@ -80,3 +80,20 @@ def test_output_and_export_naming_one_path_are_refused_before_any_work(idle_walk
     assert code != 0 and isinstance(exc, InputError), (out, exc)
     assert "same path" in str(exc)
     assert not target.exists()
+
+
+@pytest.mark.parametrize(("args", "size"), [
+    (["--size", "640x480"], (640, 480)),  # was silently 1400x420: taken for the default
+    (["--size", "320x96"], (320, 96)),
+    ([], (1400, 420)),  # a strip's own default
+])
+def test_an_interpolation_strip_has_the_size_asked_for(idle_walk, tmp_path, args, size):
+    from PIL import Image
+
+    out = tmp_path / "strip.png"
+    code, text, exc = render(idle_walk, "--interpolate", "idle:walk", "--steps", "3",
+                             "-o", str(out), *args)
+    assert code == 0, (text, exc)
+    with Image.open(out) as im:
+        assert im.size == size
+    assert f"{size[0]}x{size[1]}" in text

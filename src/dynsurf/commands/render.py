@@ -79,9 +79,10 @@ def register(app: typer.Typer) -> None:
         fps: float = typer.Option(None, "--fps", help="Output frame rate, "
                                   f"{MIN_FPS:g} to {MAX_FPS:g} (default: the character's; 60 "
                                   "upsamples 30 fps data; a GIF plays at most 50)."),
-        size: str = typer.Option("640x480", "--size", help="Image size WIDTHxHEIGHT, sides "
+        size: str = typer.Option(None, "--size", help="Image size WIDTHxHEIGHT, sides "
                                  f"{MIN_SIDE} to {MAX_SIDE}, at most {MAX_SIDE}x2160 in all "
-                                 "(an .mp4 needs even sides: odd ones are rounded down)."),
+                                 "(default 640x480, an --interpolate strip 1400x420; an .mp4 "
+                                 "needs even sides: odd ones are rounded down)."),
         export: Path = typer.Option(None, "--export", help="Also write the meshes (world "
                                     "coordinates): .npz, .pc2, .mdd, .usd/.usda, or an .obj/.ply "
                                     "folder name ending in _obj/_ply or given with a suffix."),
@@ -99,7 +100,8 @@ def register(app: typer.Typer) -> None:
 
 def run_render(character: Path, *, output: Path | None, script: str | None, path: str | None,
                motion: str | None, action: list[str], interpolate: str | None, steps: int,
-               fps: float | None, size: str, export: Path | None, overwrite: bool) -> None:
+               fps: float | None, size: str | None, export: Path | None,
+               overwrite: bool) -> None:
     """The `render` verb (module level so that its memory can be measured in-process)."""
     import numpy as np
 
@@ -131,7 +133,8 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
     )
 
     check_fps(fps)
-    w, h = parse_size(size)
+    # no --size: 640x480, or the wide default of an --interpolate strip
+    w, h = parse_size(size or ("1400x420" if interpolate is not None else "640x480"))
     if output is None and export is None:
         raise InputError("give -o OUTPUT (video, image or frames folder) and/or --export")
     kind = output_kind(output) if output is not None else None  # refuse unknown types early
@@ -161,10 +164,9 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
         if not 2 <= steps <= MAX_STEPS:
             raise InputError(f"--steps must be between 2 and {MAX_STEPS}, got {steps}")
         a, b = parse_interpolate(interpolate, ch.motions)
-        img = interpolation_strip(ch, a, b, steps=steps,
-                                  size=(w, h) if size != "640x480" else (1400, 420))
+        img = interpolation_strip(ch, a, b, steps=steps, size=(w, h))
         write_image(output, img, overwrite=overwrite)
-        info(f"wrote {output}: {steps} meshes from {a[0]}:{a[1]} to {b[0]}:{b[1]}")
+        info(f"wrote {output}: {steps} meshes from {a[0]}:{a[1]} to {b[0]}:{b[1]}, {w}x{h}")
         return
 
     actions = parse_script(script, ch.motions) if script else []
