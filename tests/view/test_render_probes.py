@@ -97,3 +97,13 @@ def test_an_interpolation_strip_has_the_size_asked_for(idle_walk, tmp_path, args
     with Image.open(out) as im:
         assert im.size == size
     assert f"{size[0]}x{size[1]}" in text
+
+
+@pytest.mark.parametrize("name", [".mp4", ".GIF", ".png"])
+def test_a_bare_suffix_output_name_is_refused_not_made_a_hidden_frames_folder(idle_walk,
+                                                                             tmp_path, name):
+    code, out, exc = render(idle_walk, "--script", "walk 0.3s", "-o", str(tmp_path / name),
+                            "--size", "32x32")
+    assert code != 0 and isinstance(exc, InputError), (out, exc)
+    assert "name" in str(exc)
+    assert not (tmp_path / name).exists()

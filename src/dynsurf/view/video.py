@@ -28,6 +28,10 @@ FRAMES_KIND = folder_kind("folder of rendered frames", r"frame_[0-9]{5,}\.png")
 def output_kind(path: Path) -> str:
     """"mp4" | "gif" | "png" (a single image) | "frames" (a folder of PNGs)."""
     s = path.suffix.lower()
+    if s == "" and path.name.lower() in (".mp4", ".gif", ".png"):
+        # Path(".mp4").suffix is "": it would silently become a hidden folder of PNG frames
+        raise InputError(f"{path.name!r} is only a suffix: give the file a name, e.g. "
+                         f"out{path.name}", path=path)
     if s in (".mp4", ".gif", ".png"):
         return s[1:]
     if s == "":
