@@ -107,3 +107,12 @@ def test_a_bare_suffix_output_name_is_refused_not_made_a_hidden_frames_folder(id
     assert code != 0 and isinstance(exc, InputError), (out, exc)
     assert "name" in str(exc)
     assert not (tmp_path / name).exists()
+
+
+def test_motion_without_path_is_refused_not_ignored(idle_walk, tmp_path):
+    # --script "idle 1s" --motion walk rendered idle and said nothing of --motion
+    code, out, exc = render(idle_walk, "--script", "idle 1s", "--motion", "walk",
+                            "-o", str(tmp_path / "x.gif"), "--size", "32x32")
+    assert code != 0 and isinstance(exc, InputError), (out, exc)
+    assert "--motion needs --path" in str(exc)
+    assert not (tmp_path / "x.gif").exists()

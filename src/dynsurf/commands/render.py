@@ -185,6 +185,8 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
                          f"{MAX_SECONDS:g} s one render makes")
     if action and path is None:
         raise InputError("--action needs --path (use the script for timed actions)")
+    if motion is not None and path is None:
+        raise InputError("--motion needs --path (a script names its own motions)")
     points = parse_path(path) if path is not None else None
     if points is not None and motion is None:
         moving = Player(ch, fps=out_fps).travelling_motions()
