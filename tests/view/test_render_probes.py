@@ -116,3 +116,11 @@ def test_motion_without_path_is_refused_not_ignored(idle_walk, tmp_path):
     assert code != 0 and isinstance(exc, InputError), (out, exc)
     assert "--motion needs --path" in str(exc)
     assert not (tmp_path / "x.gif").exists()
+
+
+def test_steps_without_interpolate_is_refused_not_ignored(idle_walk, tmp_path):
+    code, out, exc = render(idle_walk, "--script", "idle 0.3s", "--steps", "30",
+                            "-o", str(tmp_path / "x.gif"), "--size", "32x32")
+    assert code != 0 and isinstance(exc, InputError), (out, exc)
+    assert "--steps needs --interpolate" in str(exc)
+    assert not (tmp_path / "x.gif").exists()

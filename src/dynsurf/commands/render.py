@@ -74,8 +74,8 @@ def register(app: typer.Typer) -> None:
                                          "e.g. 0.6:jump (repeatable)."),
         interpolate: str = typer.Option(None, "--interpolate", help="Still strip of latent "
                                         "interpolation A:B, e.g. walk:10:run:5 (paper Fig 7)."),
-        steps: int = typer.Option(7, "--steps", help="Meshes in an --interpolate strip "
-                                  f"(2 to {MAX_STEPS})."),
+        steps: int = typer.Option(None, "--steps", help="Meshes in an --interpolate strip "
+                                  f"(2 to {MAX_STEPS}; default 7)."),
         fps: float = typer.Option(None, "--fps", help="Output frame rate, "
                                   f"{MIN_FPS:g} to {MAX_FPS:g} (default: the character's; 60 "
                                   "upsamples 30 fps data; a GIF plays at most 50)."),
@@ -99,7 +99,8 @@ def register(app: typer.Typer) -> None:
 
 
 def run_render(character: Path, *, output: Path | None, script: str | None, path: str | None,
-               motion: str | None, action: list[str], interpolate: str | None, steps: int,
+               motion: str | None, action: list[str], interpolate: str | None,
+               steps: int | None,
                fps: float | None, size: str | None, export: Path | None,
                overwrite: bool) -> None:
     """The `render` verb (module level so that its memory can be measured in-process)."""
@@ -149,6 +150,8 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
     if script and path is not None:
         raise InputError("--script and --path do not combine: a path run takes its motion "
                          "from --motion and its timed actions from --action")
+    if steps is not None and interpolate is None:
+        raise InputError("--steps needs --interpolate (it counts the meshes of a strip)")
     if interpolate is not None and (script or path):
         raise InputError("--interpolate makes a still strip; it does not combine with "
                          "--script/--path")
@@ -161,6 +164,7 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
     if interpolate is not None:
         if output is None or kind != "png":
             raise InputError("--interpolate writes a still: give -o STRIP.png")
+        steps = 7 if steps is None else steps
         if not 2 <= steps <= MAX_STEPS:
             raise InputError(f"--steps must be between 2 and {MAX_STEPS}, got {steps}")
         a, b = parse_interpolate(interpolate, ch.motions)
