@@ -28,3 +28,16 @@ def test_a_bad_video_script_is_refused_before_any_stage(tmp_path: Path, kwargs, 
 def test_without_headless_the_script_is_not_needed(tmp_path: Path):
     c = DemoConfig(out=tmp_path / "d", quick=True, clips="walk,run").resolved()
     assert c.clips == "walk,run"
+
+
+@pytest.mark.parametrize("args", [["--script", "walk 1s"], ["--size", "320x240"]])
+def test_video_options_without_headless_are_refused_not_ignored(tmp_path: Path, args):
+    from typer.testing import CliRunner
+
+    from dynsurf.cli import app
+
+    out = tmp_path / "demo"
+    res = CliRunner().invoke(app, ["demo", "--quick", "--out", str(out), *args])
+    assert res.exit_code != 0 and isinstance(res.exception, InputError), res.output
+    assert "--headless" in str(res.exception)
+    assert not out.exists()

@@ -9,6 +9,7 @@ import typer
 
 from dynsurf.commands._options import check_number
 from dynsurf.demo import DEMO_SCRIPT, StageResult
+from dynsurf.errors import InputError
 from dynsurf.progress import Task, bars, console, is_quiet, quiet_option
 
 
@@ -99,6 +100,9 @@ def register(app: typer.Typer) -> None:
         from dynsurf.demo import DemoConfig, run_demo
 
         check_number("--minutes", minutes, low=0, low_open=True)
+        if not headless and (script is not None or video_size is not None):
+            raise InputError("--script and --size shape the --headless video: add --headless "
+                             "(the viewer plays whatever you click)")
         reporter = CliReporter()
         cfg = DemoConfig(
             out=out, quick=quick, headless=headless, minutes=minutes, codec=codec,
