@@ -69,19 +69,20 @@ def register(app: typer.Typer) -> None:
                                    help='Actions, e.g. "walk 4s, run 4s, jump, walk 2s".'),
         path: str = typer.Option(None, "--path", help='Ground path "x,y; x,y; ..." to follow.'),
         motion: str = typer.Option(None, "--motion", help="Motion that follows --path "
-                                   "(default: the script's first, else the first travelling)."),
+                                   "(default: the first that travels)."),
         action: list[str] = typer.Option([], "--action", help="With --path: FRACTION:MOTION, "
                                          "e.g. 0.6:jump (repeatable)."),
         interpolate: str = typer.Option(None, "--interpolate", help="Still strip of latent "
                                         "interpolation A:B, e.g. walk:10:run:5 (paper Fig 7)."),
-        steps: int = typer.Option(7, "--steps", help="Meshes in an --interpolate strip "
-                                  f"(2 to {MAX_STEPS})."),
+        steps: int = typer.Option(None, "--steps", help="Meshes in an --interpolate strip "
+                                  f"(2 to {MAX_STEPS}; default 7)."),
         fps: float = typer.Option(None, "--fps", help="Output frame rate, "
                                   f"{MIN_FPS:g} to {MAX_FPS:g} (default: the character's; 60 "
                                   "upsamples 30 fps data; a GIF plays at most 50)."),
-        size: str = typer.Option("640x480", "--size", help="Image size WIDTHxHEIGHT, sides "
+        size: str = typer.Option(None, "--size", help="Image size WIDTHxHEIGHT, sides "
                                  f"{MIN_SIDE} to {MAX_SIDE}, at most {MAX_SIDE}x2160 in all "
-                                 "(an .mp4 needs even sides: odd ones are rounded down)."),
+                                 "(default 640x480, an --interpolate strip 1400x420; an .mp4 "
+                                 "needs even sides: odd ones are rounded down)."),
         export: Path = typer.Option(None, "--export", help="Also write the meshes (world "
                                     "coordinates): .npz, .pc2, .mdd, .usd/.usda, or an .obj/.ply "
                                     "folder name ending in _obj/_ply or given with a suffix."),
@@ -98,8 +99,10 @@ def register(app: typer.Typer) -> None:
 
 
 def run_render(character: Path, *, output: Path | None, script: str | None, path: str | None,
-               motion: str | None, action: list[str], interpolate: str | None, steps: int,
-               fps: float | None, size: str, export: Path | None, overwrite: bool) -> None:
+               motion: str | None, action: list[str], interpolate: str | None,
+               steps: int | None,
+               fps: float | None, size: str | None, export: Path | None,
+               overwrite: bool) -> None:
     """The `render` verb (module level so that its memory can be measured in-process)."""
     import numpy as np
 
@@ -131,15 +134,24 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
     )
 
     check_fps(fps)
-    w, h = parse_size(size)
+    # no --size: 640x480, or the wide default of an --interpolate strip
+    w, h = parse_size(size or ("1400x420" if interpolate is not None else "640x480"))
     if output is None and export is None:
         raise InputError("give -o OUTPUT (video, image or frames folder) and/or --export")
     kind = output_kind(output) if output is not None else None  # refuse unknown types early
+    if output is not None and export is not None and output.resolve() == export.resolve():
+        raise InputError("-o and --export name the same path: give each its own",
+                         path=output)
     for target in (output, export):
         if target is not None and target.exists() and not overwrite:
             raise InputError("already exists (use --overwrite to replace it)", path=target)
     if not (script or path or interpolate):
         raise InputError("nothing to render: give --script, --path or --interpolate")
+    if script and path is not None:
+        raise InputError("--script and --path do not combine: a path run takes its motion "
+                         "from --motion and its timed actions from --action")
+    if steps is not None and interpolate is None:
+        raise InputError("--steps needs --interpolate (it counts the meshes of a strip)")
     if interpolate is not None and (script or path):
         raise InputError("--interpolate makes a still strip; it does not combine with "
                          "--script/--path")
@@ -152,13 +164,13 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
     if interpolate is not None:
         if output is None or kind != "png":
             raise InputError("--interpolate writes a still: give -o STRIP.png")
+        steps = 7 if steps is None else steps
         if not 2 <= steps <= MAX_STEPS:
             raise InputError(f"--steps must be between 2 and {MAX_STEPS}, got {steps}")
         a, b = parse_interpolate(interpolate, ch.motions)
-        img = interpolation_strip(ch, a, b, steps=steps,
-                                  size=(w, h) if size != "640x480" else (1400, 420))
+        img = interpolation_strip(ch, a, b, steps=steps, size=(w, h))
         write_image(output, img, overwrite=overwrite)
-        info(f"wrote {output}: {steps} meshes from {a[0]}:{a[1]} to {b[0]}:{b[1]}")
+        info(f"wrote {output}: {steps} meshes from {a[0]}:{a[1]} to {b[0]}:{b[1]}, {w}x{h}")
         return
 
     actions = parse_script(script, ch.motions) if script else []
@@ -177,7 +189,13 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
                          f"{MAX_SECONDS:g} s one render makes")
     if action and path is None:
         raise InputError("--action needs --path (use the script for timed actions)")
+    if motion is not None and path is None:
+        raise InputError("--motion needs --path (a script names its own motions)")
     points = parse_path(path) if path is not None else None
+    if points is not None and motion is None:
+        moving = Player(ch, fps=out_fps).travelling_motions()
+        motion = moving[0] if moving else None  # none: follow() names the problem
+        start = motion
     path_actions = parse_actions(action)
 
     def run() -> Iterator[Any]:

@@ -215,6 +215,9 @@ class Player:
 
     def request_frame(self, node: int) -> None:
         """Go to a given graph node: route into its motion, then play on until reaching it."""
+        # a whole number (int or numpy integer): 1.7 must not become node 1, nor True node 1
+        if isinstance(node, bool) or not isinstance(node, (int, np.integer)):
+            raise InputError(f"node must be a whole number, got {node!r}")
         if not 0 <= int(node) < self.graph.num_nodes:
             raise InputError(f"node {node} is not in the graph (0 .. {self.graph.num_nodes - 1})")
         self._rewind_lookahead()
@@ -315,6 +318,10 @@ class Player:
         """Whether a motion moves the character along the ground (can follow a path)."""
         return (self._heading[motion] is not None
                 and self.speed(motion) >= _MIN_TRAVEL * self._size)
+
+    def travelling_motions(self) -> list[str]:
+        """The motions that move along the ground (those that can follow a path), in order."""
+        return self._locomotions()
 
     def _locomotions(self) -> list[str]:
         return [m for m in self._motions if self._travels(m)]
