@@ -11,6 +11,7 @@ and the field, never another exception."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -404,3 +405,15 @@ def load_motion_arrays(path: Path, shapes: dict[str, tuple[int, ...]], what: str
         if not np.isfinite(a).all():
             raise FormatError(f"{path}: {what} {n!r} holds NaN or infinite values")
     return out
+
+
+def hash_files(paths: list[Path]) -> str:
+    """Content identity of an artifact's files (names and bytes, in order): 16 hex digits of
+    SHA-256, as graphs record their source and models their dataset."""
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(p.name.encode())
+        with open(p, "rb") as fh:
+            while chunk := fh.read(1 << 22):
+                h.update(chunk)
+    return h.hexdigest()[:16]

@@ -210,12 +210,10 @@ def train_model(
             "history": history,
             **fit_info,
         }
-        from dynsurf.graph.build import dataset_content_hash
-
         meta = {
             "topology_hash": ds.topology_hash,
             "dataset": {"name": ds.name, "path": str(Path(ds.path).resolve()),
-                        "content_hash": dataset_content_hash(ds)},
+                        "content_hash": ds.content_hash()},
             "fps": ds.fps,
             "units": ds.meta.units,
             "up_axis": ds.meta.up_axis,

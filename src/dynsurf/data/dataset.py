@@ -50,6 +50,7 @@ from dynsurf.manifest import (
     Str,
     check_tree,
     contained,
+    hash_files,
     load_npy,
     read_manifest,
     valid_name,
@@ -239,6 +240,13 @@ class Dataset:
     @property
     def num_vertices(self) -> int:
         return self.meta.num_vertices
+
+    def content_hash(self) -> str:
+        """Identity of the data (manifest + every sequence's vertices; reads them all once): a
+        graph built from the dataset records it as its `source`, a model as
+        `dataset.content_hash`, and `bundle` compares the two."""
+        return hash_files([self.path / "dataset.json"] + [
+            self.path / "sequences" / n / "vertices.npy" for n in self.sequence_names])
 
     @property
     def topology_hash(self) -> str:

@@ -5,12 +5,11 @@ Dataset (measured on the raw centred vertices)."""
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -21,9 +20,7 @@ from dynsurf.graph.loops import ClipEnding, choose_loop, hold_edges
 from dynsurf.graph.motion_graph import LOOP, STEP, TRANSITION, EdgeArrays, MotionGraph
 from dynsurf.graph.prune import next_hop_tables, prune, strongly_connected
 from dynsurf.graph.similarity import motion_features, select_vertices, similarity_matrix
-
-if TYPE_CHECKING:
-    from dynsurf.data.dataset import Dataset
+from dynsurf.manifest import hash_files
 
 #: progress callback: (stage, done, total)
 Progress = Callable[[str, int, int], None]
@@ -87,25 +84,6 @@ class GraphInput:
             yield self.read(m)
 
 
-def _hash_files(paths: list[Path]) -> str:
-    h = hashlib.sha256()
-    for p in paths:
-        h.update(p.name.encode())
-        with open(p, "rb") as fh:
-            while chunk := fh.read(1 << 22):
-                h.update(chunk)
-    return h.hexdigest()[:16]
-
-
-def dataset_content_hash(ds: Dataset) -> str:
-    """The content hash of a dataset as a graph built from it records (`source`), and as a
-    model trained on it records (`dataset.content_hash`): bundle compares the two."""
-    files = [Path(ds.path) / "dataset.json"] + [
-        Path(ds.path) / "sequences" / n / "vertices.npy" for n in ds.sequence_names
-    ]
-    return _hash_files(files)
-
-
 def open_input(path: str | Path) -> GraphInput:
     """A Model directory (model.json) or a Dataset directory (dataset.json)."""
     path = Path(path)
@@ -127,7 +105,7 @@ def open_input(path: str | Path) -> GraphInput:
         return GraphInput(
             "model", path, path.name, names,
             [int(model.latents[m].shape[0]) for m in names], model.fps, model.num_vertices,
-            model.topology_hash, _hash_files([f for f in files if f.is_file()]), decode,
+            model.topology_hash, hash_files([f for f in files if f.is_file()]), decode,
             {"codec": model.codec_name, "dataset": ds_name},
         )
     if (path / "dataset.json").is_file():
@@ -137,7 +115,7 @@ def open_input(path: str | Path) -> GraphInput:
         return GraphInput(
             "dataset", path, ds.name, list(ds.sequence_names),
             [s.frames for s in ds.meta.sequences], ds.fps, ds.num_vertices, ds.topology_hash,
-            dataset_content_hash(ds), lambda m: ds.sequence(m).vertices,
+            ds.content_hash(), lambda m: ds.sequence(m).vertices,
         )
     if not path.exists():
         raise InputError("no such file or directory", path=path)
