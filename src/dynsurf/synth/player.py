@@ -234,7 +234,7 @@ class Player:
         if not self._travels(motion):
             raise InputError(
                 f"motion {motion!r} does not travel, so it cannot follow a path "
-                f"(travelling motions: {', '.join(self._locomotions()) or 'none'})"
+                f"(travelling motions: {', '.join(self.travelling_motions()) or 'none'})"
             )
         acts = []
         for frac, act in actions:
@@ -321,9 +321,6 @@ class Player:
 
     def travelling_motions(self) -> list[str]:
         """The motions that move along the ground (those that can follow a path), in order."""
-        return self._locomotions()
-
-    def _locomotions(self) -> list[str]:
         return [m for m in self._motions if self._travels(m)]
 
     def _check_motion(self, motion: str) -> None:
