@@ -16,11 +16,11 @@ def sample_character(resolution: str = "low", codec: str = "pca", latent: int = 
     """Path of the cached character `sample-<resolution>-<codec>-<latent>`, built if absent."""
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.data.dataset import Dataset
     from dynsurf.data.sample.generate import build_sample
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     tag = f"sample-{resolution}-{codec}-{latent}"
     char = CACHE / f"{tag}.character"

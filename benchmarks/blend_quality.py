@@ -5,7 +5,7 @@
     PYTHONPATH=src .venv/bin/python benchmarks/blend_quality.py --sample DIR  # + a dataset
 
 Per capture: the default codec fitted on all frames (frames centred on their centroid,
-`dynsurf train` defaults), latents = its encoding. Measures (codec/evaluate.py, the ones
+`dynsurf train` defaults), latents = its encoding. Measures (model/evaluate.py, the ones
 `dynsurf eval` reports under `interpolation`): `far` = mean relative edge-length deviation of
 the worst blend along the paths between the 3 most distant latent pairs (9 interior weights
 each, relative to the blend of the decoded endpoints' edge lengths); `gap k` = mean vertex
@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 
 from dynsurf.codec.base import Codec, FitConfig
-from dynsurf.codec.dynsurf import DynsurfCodec
-from dynsurf.codec.evaluate import BLEND_GAPS, blend_figures, pooled_blend_figures
+from dynsurf.codec.skin.codec import DynsurfCodec
 from dynsurf.data.centre import centre
+from dynsurf.model.evaluate import BLEND_GAPS, blend_figures, pooled_blend_figures
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -82,7 +82,7 @@ def figure(codec: DynsurfCodec, v: np.ndarray, faces: np.ndarray, path: Path) ->
 
     import imageio.v3 as iio
 
-    from dynsurf.codec.evaluate import far_latent_pairs
+    from dynsurf.model.evaluate import far_latent_pairs
     from dynsurf.view.offline import interpolation_strip
 
     z = codec.encode(v).astype(np.float32)

@@ -5,8 +5,8 @@
 
 Each capture in ../shared/data becomes a one-sequence dataset; the sample is built with
 `dynsurf.data.sample` (cached in benchmarks/results/cache). Every codec is trained through
-`dynsurf.codec.train.train_model` (20 % random validation frames, seed 0) and measured with
-`dynsurf.codec.evaluate.evaluate`. Prints a table, writes benchmarks/results/compression.json
+`dynsurf.model.train.train_model` (20 % random validation frames, seed 0) and measured with
+`dynsurf.model.evaluate.evaluate`. Prints a table, writes benchmarks/results/compression.json
 (rows usable as `dynsurf eval --sweep-json`) and benchmarks/results/compression.png."""
 
 from __future__ import annotations
@@ -77,10 +77,10 @@ def spec(label: str) -> tuple[str, int, dict]:
 def run_one(ds, name: str, label: str, minutes: float, device: str, work: Path,
             epochs: int | None = None) -> dict | None:
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.evaluate import evaluate
     from dynsurf.codec.registry import CodecUnavailableError, get_codec_class
-    from dynsurf.codec.store import load_model
-    from dynsurf.codec.train import train_model
+    from dynsurf.model.evaluate import evaluate
+    from dynsurf.model.store import load_model
+    from dynsurf.model.train import train_model
 
     codec, latent, opts = spec(label)
     try:

@@ -11,7 +11,7 @@ Each figure: `--repeats` runs of `--seconds / --repeats` each, the best printed 
 in brackets and in the JSON), then frames per CPU-second of the process (best run; what a
 frame costs in CPU, all threads counted: steadier than wall time on shared cores).
 Rows next to today's, same run: `dynsurf` decodes through the sparse skin (compiled kernels,
-codec/skin_kernel.py; batches on two threads), `dynsurf-1thr` with batches on one thread,
+codec/skin/kernel.py; batches on two threads), `dynsurf-1thr` with batches on one thread,
 `dynsurf-dense` the way it decoded before (the skin expanded into a dense `(d, 3N)` basis,
 one GEMV / GEMM, BLAS threads as they come), each at the benchmark's latent cap (64) and at
 `dynsurf train`'s default (128, `@default`);
@@ -147,7 +147,7 @@ def random_codec(name: str, num_vertices: int):
     if name in ("paper", "ae"):
         import torch
 
-        from dynsurf.codec.dense import DenseAutoencoder, DenseCodec
+        from dynsurf.codec.dense.network import DenseAutoencoder, DenseCodec
         from dynsurf.codec.registry import get_codec_class
 
         cls = get_codec_class(name)
@@ -230,8 +230,8 @@ def blas_info() -> list[dict]:
 def synthetic_dynsurf(num_vertices: int, bones: int, latent: int, weights: int = 4):
     """A dynsurf codec of the given sizes with a random valid skin (distinct bones per vertex,
     weights in 1/255 steps): decode cost depends on the sizes only."""
-    from dynsurf.codec.dynsurf import DynsurfCodec
-    from dynsurf.codec.dynsurf_linear import StoredSkin, quantise_weights
+    from dynsurf.codec.skin.codec import DynsurfCodec
+    from dynsurf.codec.skin.linear import StoredSkin, quantise_weights
 
     rng = np.random.default_rng(0)
     n, K, J = num_vertices, bones, weights

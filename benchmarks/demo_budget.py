@@ -24,9 +24,9 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=Path("benchmarks/demo_budget.json"))
     args = ap.parse_args()
 
-    from dynsurf.codec.store import read_model_json
     from dynsurf.data.sample.generate import build_sample
     from dynsurf.demo import DemoConfig, Reporter, train_in_budget
+    from dynsurf.model.store import read_model_json
 
     base = DemoConfig(out=args.out, quick=args.quick).resolved()
     data = args.out / "dataset"

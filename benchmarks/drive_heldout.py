@@ -95,8 +95,8 @@ def main() -> None:
     args = ap.parse_args()
 
     from dynsurf.codec.base import FitConfig  # noqa: I001 (rig.build: rigsurf, not merged here)
-    from dynsurf.codec.store import load_model
-    from dynsurf.codec.train import train_model
+    from dynsurf.model.store import load_model
+    from dynsurf.model.train import train_model
     from dynsurf.data.dataset import Dataset
     from dynsurf.data.exporter import export_dataset
     from dynsurf.data.importer import import_motions

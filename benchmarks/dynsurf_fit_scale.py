@@ -77,9 +77,9 @@ def run_one(dataset: Path, config: str, epochs: int | None, out: Path, heap: boo
 
     from dynsurf.cluster import open_runner
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.dynsurf import DynsurfCodec
-    from dynsurf.codec.train import encode_motions, frame_views, gather_frames, make_split
+    from dynsurf.codec.skin.codec import DynsurfCodec
     from dynsurf.data.dataset import Dataset
+    from dynsurf.model.train import encode_motions, frame_views, gather_frames, make_split
 
     workers = {"workers1": 1, "workers2": 2}.get(config)
     # one worker is a Dask worker too (cluster_of_one), not the in-process default

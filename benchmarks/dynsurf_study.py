@@ -36,8 +36,8 @@ import numpy as np
 
 from dynsurf import metrics
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.dynsurf import DynsurfCodec
-from dynsurf.codec.dynsurf_skin import solve_bones
+from dynsurf.codec.skin.codec import DynsurfCodec
+from dynsurf.codec.skin.decompose import solve_bones
 from dynsurf.data.centre import centre
 
 DATA = Path(os.environ.get("DYNSURF_TEST_DATA")

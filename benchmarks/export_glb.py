@@ -69,9 +69,9 @@ def character(name: str, codec: str, rebuild: bool) -> tuple[Path, float]:
     """The cached character (default training settings) and its build time (0 when cached)."""
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     char = CACHE / f"glb-{name}-{codec}.character"
     if char.exists() and not rebuild:

@@ -10,7 +10,7 @@ algorithm (docs/steering.md) plays: member a's two captured frames at the phase
 (`Family.frame_at`) with weights (1 - w)(1 - t), (1 - w) t, member b's with w (1 - t'), w t',
 mixed by `codec.decode_mix` (at most 4 latents). Measures:
 
-* `edge%`: the eval's measure (codec/evaluate.py `far_edge_deviation`): the mean over mesh
+* `edge%`: the eval's measure (model/evaluate.py `far_edge_deviation`): the mean over mesh
   edges of |l / l_ref - 1|, l_ref the same weighted mix of the edge lengths of the 4 decoded
   captured frames; mean and worst over the phases. Goal (issue 19): <= 5 %.
 * the same for the plain latent lerp (`Codec.decode_mix` of the base class: decode of the
@@ -39,8 +39,8 @@ from _character import add_character_args, character_from_args
 
 from dynsurf.bundle import load_character
 from dynsurf.codec.base import Codec
-from dynsurf.codec.evaluate import edge_lengths, mesh_edges
 from dynsurf.graph.families import Family
+from dynsurf.model.evaluate import edge_lengths, mesh_edges
 
 RESULTS = Path(__file__).resolve().parent / "results"
 WEIGHTS = (0.25, 0.5, 0.75)

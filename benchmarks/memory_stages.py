@@ -132,7 +132,7 @@ def run_size(bodies: int, codecs: Sequence[str], tmp: Path) -> dict[str, Any]:
 
 def load_model_split(model: Path) -> dict[str, list[int]]:
     """Training frame indices of each motion of `model` (all but its validation frames)."""
-    from dynsurf.codec.store import load_model
+    from dynsurf.model.store import load_model
 
     m = load_model(model)
     val = m.split.get("validation", {})

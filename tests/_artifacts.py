@@ -44,11 +44,11 @@ def wave(base: np.ndarray, frames: int, freq: float, fps: float = 30.0) -> np.nd
 def build_artifacts(root: Path) -> Artifacts:
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.data.dataset import Dataset
     from dynsurf.data.formats import write_sequence
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     root.mkdir(parents=True, exist_ok=True)
     base, faces = grid_mesh()

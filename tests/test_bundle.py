@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from dynsurf.bundle import CHARACTER_VERSION, build_bundle, describe, load_character
-from dynsurf.codec.store import load_model
 from dynsurf.errors import FormatError, InputError
+from dynsurf.model.store import load_model
 from tests.synth import conftest as synth_fixtures
 
 # the session fixtures of tests/synth/conftest.py, shared with this top-level test module
@@ -86,7 +86,7 @@ def test_other_version_is_refused_with_a_clear_message(sample_character, tmp_pat
 def test_graph_from_another_model_is_refused(sample_model_and_graph, low_res_sample,
                                              tmp_path):
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
+    from dynsurf.model.train import train_model
 
     _, graph = sample_model_and_graph
     other = train_model(low_res_sample, tmp_path / "other_model", codec_name="pca",
@@ -111,11 +111,11 @@ def test_bundle_refuses_a_graph_built_from_another_dataset_with_the_same_names(
 
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.data.dataset import Dataset
     from dynsurf.errors import InputError
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
     from tests._artifacts import grid_mesh, wave
 
     base, faces = grid_mesh()

@@ -16,12 +16,12 @@ import pytest
 
 from dynsurf.bundle import Character, build_bundle, load_character
 from dynsurf.codec.base import Codec
-from dynsurf.codec.store import Model, load_model
 from dynsurf.contracts import Decoder, PlayableCharacter, PlayableGraph
 from dynsurf.errors import FormatError, InputError
 from dynsurf.graph.motion_graph import MotionGraph
 from dynsurf.graph.store import load_graph
 from dynsurf.identity import KINDS, MANIFESTS, identify, kind_of, model_content_hash
+from dynsurf.model.store import Model, load_model
 from dynsurf.synth.player import Player
 from tests._artifacts import Artifacts, build_artifacts
 
@@ -190,11 +190,11 @@ def test_build_bundle_opens_the_model_and_the_graph_once(
     open_input only to hash it) and read graph.json twice (once raw). The real loaders
     run; they are only counted."""
     import dynsurf.bundle
-    import dynsurf.codec.store
     import dynsurf.graph.graph_file
+    import dynsurf.model.store
 
     calls = {"model": 0, "graph.json": 0}
-    real_load, real_read = dynsurf.codec.store.load_model, dynsurf.graph.graph_file.read_manifest
+    real_load, real_read = dynsurf.model.store.load_model, dynsurf.graph.graph_file.read_manifest
 
     def counted_load(path: str | Path) -> Model:
         calls["model"] += 1
@@ -204,7 +204,7 @@ def test_build_bundle_opens_the_model_and_the_graph_once(
         calls["graph.json"] += 1
         return real_read(path)
 
-    monkeypatch.setattr(dynsurf.codec.store, "load_model", counted_load)
+    monkeypatch.setattr(dynsurf.model.store, "load_model", counted_load)
     monkeypatch.setattr(dynsurf.bundle, "load_model", counted_load, raising=False)
     monkeypatch.setattr(dynsurf.graph.graph_file, "read_manifest", counted_read)
     build_bundle(art.model, art.graph, tmp_path / "c.character")
@@ -227,10 +227,10 @@ def test_a_motion_named_allow_pickle_survives_the_whole_pipeline(tmp_path: Path)
     it: the model's and the bundle's latents and roots lost that motion, and loading them
     failed ("no array 'allow_pickle'")."""
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.data.dataset import Dataset
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
     from tests._artifacts import grid_mesh, wave
 
     base, faces = grid_mesh()

@@ -35,7 +35,7 @@ def test_first_run_builds_every_stage_in_the_documented_layout(demo_dir) -> None
 
     from dynsurf.bundle import load_character
     from dynsurf.codec.registry import DEFAULT_CODEC
-    from dynsurf.codec.store import read_model_json
+    from dynsurf.model.store import read_model_json
 
     out, statuses = demo_dir
     assert statuses == dict.fromkeys(("dataset", "model", "graph", "character", "video"), "built")

@@ -50,8 +50,8 @@ def test_budget_stops_before_a_sweep_and_the_tail_would_overrun() -> None:
 
 def test_a_stop_at_the_budget_is_a_finished_model_not_an_interruption(
         low_res_sample: Path, tmp_path: Path) -> None:
-    from dynsurf.codec.store import read_model_json
     from dynsurf.demo import _training_interrupted
+    from dynsurf.model.store import read_model_json
 
     # an enormous tail estimate: whatever the machine, the first sweep is the last that fits
     # (the codec's own clock, the same 30 s, does not stop it first)
@@ -84,8 +84,8 @@ def test_a_budget_shorter_than_one_sweep_is_kept_by_the_codec(
     finished model of the initial skin at the RMS latent size, the cut recorded."""
     import numpy as np
 
-    from dynsurf.codec.store import load_model, read_model_json
     from dynsurf.demo import _training_interrupted
+    from dynsurf.model.store import load_model, read_model_json
 
     c = DemoConfig(out=tmp_path, quick=True, minutes=1e-6).resolved()
     train_in_budget(low_res_sample, tmp_path / "model", c, Reporter(), tail_sweeps=0.0)

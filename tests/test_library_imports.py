@@ -1,5 +1,5 @@
 """The library never imports the command line: no module outside `dynsurf.cli` and
-`dynsurf.commands` imports either, not even lazily inside a function (codec/report.py took
+`dynsurf.commands` imports either, not even lazily inside a function (model/report.py took
 `error_scale` from commands/train.py)."""
 
 from __future__ import annotations

@@ -143,7 +143,7 @@ def test_a_second_training_of_the_same_model_is_refused_at_once(
     """Two `train -o same` at once: the second trained in full (deleting and overwriting the
     first's checkpoint) and then failed with `already exists`, leaving its checkpoint. Now the
     running one holds the claim and the second is refused before it reads anything."""
-    from dynsurf.codec.train import training_claim
+    from dynsurf.model.train import training_claim
 
     out = tmp_path / "m"
     args = ["train", art.dataset, "-o", out, "--codec", "pca", "--latent", "2"]

@@ -51,7 +51,7 @@ def open_artifact(kind: str, path: Path) -> None:
             np.asarray(ds.motion(name).vertices)
         describe(path)
     elif kind == "model":
-        from dynsurf.codec.store import describe, load_model
+        from dynsurf.model.store import describe, load_model
 
         load_model(path)
         describe(path)
@@ -612,10 +612,10 @@ def test_play_with_a_bad_fps_exits(art: Artifacts, capsys: pytest.CaptureFixture
 def test_mismatch_messages_name_each_path_once(art: Artifacts, tmp_path: Path) -> None:
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.store import load_model
-    from dynsurf.codec.train import train_model
     from dynsurf.data.dataset import Dataset
     from dynsurf.errors import InputError, TopologyMismatchError
+    from dynsurf.model.store import load_model
+    from dynsurf.model.train import train_model
     from tests._artifacts import grid_mesh, wave
 
     other = train_model(art.dataset, tmp_path / "other", codec_name="pca",

@@ -33,7 +33,6 @@ from dynsurf import __version__
 from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
 from dynsurf.codec.base import Codec
 from dynsurf.codec.registry import CODECS
-from dynsurf.codec.store import Model, load_codec_dir, load_model
 from dynsurf.errors import FormatError, InputError, InvalidValueError, TopologyMismatchError
 from dynsurf.graph.motion_graph import MotionGraph
 from dynsurf.graph.store import load_graph
@@ -57,6 +56,7 @@ from dynsurf.manifest import (
     save_npz,
 )
 from dynsurf.manifest import read_manifest as _read_manifest
+from dynsurf.model.store import Model, load_codec_dir, load_model
 from dynsurf.rig.rig import Rig
 from dynsurf.rig.skeleton import Poses
 from dynsurf.rig.store import MANIFEST as RIG_MANIFEST

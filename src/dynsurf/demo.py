@@ -245,7 +245,7 @@ def _validate(name: str, path: Path) -> None:
 
         Dataset.open(path)
     elif name == "model":
-        from dynsurf.codec.store import read_model_json
+        from dynsurf.model.store import read_model_json
 
         read_model_json(path)
     elif name == "graph":
@@ -361,8 +361,8 @@ def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
     `stopped_by: "dynsurf demo"`; a real Ctrl-C stays an interruption."""
     from dynsurf.atomic import atomic_write_json
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.store import read_model_json
-    from dynsurf.codec.train import train_model
+    from dynsurf.model.store import read_model_json
+    from dynsurf.model.train import train_model
 
     seconds = 60.0 * float(c.minutes or MINUTES)
     budget = StageBudget(seconds, tail_sweeps)
@@ -547,7 +547,7 @@ def _stale(
 
 
 def _training_interrupted(model: Path) -> bool:
-    from dynsurf.codec.store import read_model_json
+    from dynsurf.model.store import read_model_json
 
     training = read_model_json(model).get("training", {})
     return bool(training.get("interrupted")) or training.get("stopped") == "interrupted"

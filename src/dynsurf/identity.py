@@ -5,7 +5,7 @@ a bundle checks that its graph was built from its model).
 The artifact kinds are directories, each headed by its JSON manifest::
 
     dataset    dataset.json     "dynsurf.dataset"     (dynsurf.data.dataset)
-    model      model.json       "dynsurf.model"       (dynsurf.codec.store)
+    model      model.json       "dynsurf.model"       (dynsurf.model.store)
     graph      graph.json       "dynsurf.graph"       (dynsurf.graph.store)
     character  character.json   "dynsurf.character"   (dynsurf.bundle)
     rig        rig.json         "dynsurf.rig"         (dynsurf.rig.store)

@@ -15,7 +15,7 @@ from dynsurf.codec.bone_blend import (
     rotation_stretch,
     rotation_to_quaternion,
 )
-from dynsurf.codec.dynsurf import DynsurfCodec
+from dynsurf.codec.skin.codec import DynsurfCodec
 from dynsurf.errors import InputError
 
 

@@ -19,10 +19,10 @@ from typer.testing import CliRunner
 
 from dynsurf.cli import app
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.dynsurf import DynsurfCodec
-from dynsurf.codec.paper import PaperVAECodec
-from dynsurf.codec.train import default_checkpoint, train_model
+from dynsurf.codec.dense.paper import PaperVAECodec
+from dynsurf.codec.skin.codec import DynsurfCodec
 from dynsurf.errors import FormatError, InputError
+from dynsurf.model.train import default_checkpoint, train_model
 from tests.codec._datasets import build_dataset
 from tests.synthetic import synthetic_capture
 

@@ -8,8 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 from dynsurf.cli import app
-from dynsurf.codec.store import load_model
 from dynsurf.errors import InputError, TopologyMismatchError
+from dynsurf.model.store import load_model
 from tests.codec._datasets import build_dataset
 
 runner = CliRunner()

@@ -17,10 +17,10 @@ import pytest
 import torch
 
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.ddp import share, torchrun_env
-from dynsurf.codec.train import default_checkpoint, train_model
+from dynsurf.codec.dense.ddp import share, torchrun_env
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import InputError
+from dynsurf.model.train import default_checkpoint, train_model
 from tests.codec._datasets import build_dataset
 
 # batch 7 of 56 training frames: 8 global batches, each split 4 + 3 over two ranks

@@ -1,4 +1,4 @@
-"""The dynsurf decoder's compiled paths (codec/skin_kernel.py) against the float64 references:
+"""The dynsurf decoder's compiled paths (codec/skin/kernel.py) against the float64 references:
 `SkinStructure.decode/skin` and the dense expansion the codec decoded with before; one-frame
 and batched paths (every batch-size branch), J = 1..5 weights, uint8 and uint16 bone indices
 up to K = 65535, NaN bones, and the kernel bodies run as plain Python."""
@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dynsurf.codec import skin_kernel
 from dynsurf.codec.arrays import load_arrays, save_arrays
-from dynsurf.codec.dynsurf import DynsurfCodec
-from dynsurf.codec.dynsurf_linear import StoredSkin, dense_basis, quantise_weights
+from dynsurf.codec.skin import kernel as skin_kernel
+from dynsurf.codec.skin.codec import DynsurfCodec
+from dynsurf.codec.skin.linear import StoredSkin, dense_basis, quantise_weights
 from dynsurf.errors import FormatError, InputError
 
 

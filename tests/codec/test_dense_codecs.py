@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from dynsurf.codec.ae import AECodec
 from dynsurf.codec.arrays import OVERHEAD_PER_ARRAY
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.dense import DenseAutoencoder
-from dynsurf.codec.paper import PaperVAECodec
+from dynsurf.codec.dense.ae import AECodec
+from dynsurf.codec.dense.network import DenseAutoencoder
+from dynsurf.codec.dense.paper import PaperVAECodec
 from dynsurf.errors import InputError
 from tests.conftest import load_capture
 from tests.synthetic import synthetic_capture

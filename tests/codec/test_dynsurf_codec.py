@@ -7,8 +7,8 @@ import pytest
 
 from dynsurf.codec.arrays import OVERHEAD_PER_ARRAY
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.dynsurf import DynsurfCodec, auto_bones
-from dynsurf.codec.dynsurf_linear import quantise_weights
+from dynsurf.codec.skin.codec import DynsurfCodec, auto_bones
+from dynsurf.codec.skin.linear import quantise_weights
 from dynsurf.errors import InputError
 from tests.conftest import load_capture
 from tests.synthetic import synthetic_capture

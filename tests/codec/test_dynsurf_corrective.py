@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dynsurf.codec.dynsurf_corrective import Corrective, build_corrective, corrective_bytes
+from dynsurf.codec.corrective import Corrective, build_corrective, corrective_bytes
 
 
 def _latents(T: int = 30, d: int = 6, seed: int = 0) -> np.ndarray:

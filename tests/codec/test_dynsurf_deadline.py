@@ -12,9 +12,9 @@ import time
 import numpy as np
 import pytest
 
-import dynsurf.codec.dynsurf as dynsurf_mod
+import dynsurf.codec.skin.codec as dynsurf_mod
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.dynsurf import DynsurfCodec, _cut_dim
+from dynsurf.codec.skin.codec import DynsurfCodec, _cut_dim
 from tests.synthetic import synthetic_capture
 
 OPTS = {"bones": 16, "target": 0.005, "max_error": 0.02, "min_ratio": 0, "corrective": 0}

@@ -16,11 +16,11 @@ import pytest
 
 from dynsurf.cluster import SerialRunner, TaskProgress, TaskRunner
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.dynsurf import DynsurfCodec
 from dynsurf.codec.frames import FrameView
-from dynsurf.codec.store import load_model
-from dynsurf.codec.train import encode_motions, frame_views, gather_frames, make_split, train_model
+from dynsurf.codec.skin.codec import DynsurfCodec
 from dynsurf.errors import FormatError, InputError
+from dynsurf.model.store import load_model
+from dynsurf.model.train import encode_motions, frame_views, gather_frames, make_split, train_model
 from tests.codec._datasets import build_dataset
 from tests.conftest import load_capture
 from tests.synthetic import synthetic_capture

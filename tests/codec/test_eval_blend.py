@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 
 from dynsurf.cli import app
 from dynsurf.codec.base import Codec
-from dynsurf.codec.evaluate import BLEND_GAPS, blend_figures
-from dynsurf.codec.store import load_model
+from dynsurf.model.evaluate import BLEND_GAPS, blend_figures
+from dynsurf.model.store import load_model
 from tests.codec._datasets import build_dataset
 
 runner = CliRunner()

@@ -8,9 +8,9 @@ import pytest
 
 from dynsurf import metrics
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.evaluate import BLOCK, evaluate, split_indices
-from dynsurf.codec.store import load_model
-from dynsurf.codec.train import train_model
+from dynsurf.model.evaluate import BLOCK, evaluate, split_indices
+from dynsurf.model.store import load_model
+from dynsurf.model.train import train_model
 from tests.codec._datasets import build_dataset
 
 

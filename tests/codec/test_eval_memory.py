@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.evaluate import evaluate, far_latent_pairs
-from dynsurf.codec.store import load_model
-from dynsurf.codec.train import train_model
 from dynsurf.data.centre import centre
 from dynsurf.data.dataset import Dataset
+from dynsurf.model.evaluate import evaluate, far_latent_pairs
+from dynsurf.model.store import load_model
+from dynsurf.model.train import train_model
 from tests.synthetic import synthetic_capture
 
 REPEATS = 20  # the 400-frame synthetic stand-in 20 times: 8,000 frames, 46 MB of float32
@@ -36,7 +36,7 @@ def _exhaustive(z: np.ndarray, count: int) -> list[tuple[int, int]]:
 
 
 def test_far_pairs_in_blocks_are_the_exhaustive_ones(monkeypatch) -> None:
-    import dynsurf.codec.evaluate as ev
+    import dynsurf.model.evaluate as ev
 
     z = np.random.default_rng(5).normal(size=(301, 4)).astype(np.float32)
     monkeypatch.setattr(ev, "FAR_BLOCK_BYTES", 8 * 301 * 7)  # 7 rows a block: many blocks

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.evaluate import evaluate
 from dynsurf.codec.registry import DEFAULT_CODEC, get_codec_class
-from dynsurf.codec.store import describe, load_model
-from dynsurf.codec.train import make_split, train_model
 from dynsurf.errors import FormatError, InputError, TopologyMismatchError
+from dynsurf.model.evaluate import evaluate
+from dynsurf.model.store import describe, load_model
+from dynsurf.model.train import make_split, train_model
 from tests.codec._datasets import build_dataset
 
 

@@ -7,11 +7,11 @@ import json
 import pytest
 
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.evaluate import evaluate
-from dynsurf.codec.report import sweep_table, write_report
-from dynsurf.codec.store import load_model
-from dynsurf.codec.train import train_model
 from dynsurf.errors import InputError
+from dynsurf.model.evaluate import evaluate
+from dynsurf.model.report import sweep_table, write_report
+from dynsurf.model.store import load_model
+from dynsurf.model.train import train_model
 from tests.codec._datasets import build_dataset
 
 

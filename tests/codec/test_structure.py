@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.dynsurf import DynsurfCodec
 from dynsurf.codec.pca import PCACodec
+from dynsurf.codec.skin.codec import DynsurfCodec
 from dynsurf.codec.structure import (
     LinearStructure,
     NotExportableError,

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.paper import PaperVAECodec
+from dynsurf.codec.dense.paper import PaperVAECodec
 from dynsurf.errors import InputError
 from tests.conftest import load_capture
 from tests.synthetic import synthetic_capture

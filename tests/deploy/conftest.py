@@ -24,9 +24,9 @@ DEPLOY_CODECS: dict[str, dict[str, object]] = {
 def _build_character(low_res_sample: Path, root: Path, codec: str) -> Path:
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     model = train_model(low_res_sample, root / "model", codec_name=codec,
                         config=FitConfig(**DEPLOY_CODECS[codec]))  # type: ignore[arg-type]

@@ -47,10 +47,10 @@ def _grid_character(root: Path, n: int) -> Path:
     """A PCA character of an n x n rippling grid (n * n vertices), built as the CLI does."""
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.data.dataset import Dataset
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
     from tests._artifacts import grid_mesh, wave
 
     base, faces = grid_mesh(n)

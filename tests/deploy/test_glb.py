@@ -251,9 +251,9 @@ def test_dense_codec_character_is_refused_naming_exportable_codecs(
         low_res_sample: Path, tmp_path: Path) -> None:
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     cfg = FitConfig(latent_dim=4, epochs=1, device="cpu",
                     options={"optimizer": "adam", "hidden": "16,8"})

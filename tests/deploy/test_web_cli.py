@@ -34,9 +34,9 @@ def ae_character(low_res_sample: Path, tmp_path_factory: pytest.TempPathFactory)
     """A character whose codec (the dense autoencoder) cannot be exported."""
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     root = tmp_path_factory.mktemp("web-ae")
     cfg = FitConfig(latent_dim=4, epochs=1, device="cpu",

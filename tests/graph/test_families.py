@@ -298,8 +298,8 @@ def test_graph_from_a_model_measures_families_on_its_roots_and_decoded_frames(
     """A model input: speeds from the model's root trajectories (as the dataset's), phases
     from the decoded frames (a 16-d PCA: still walk + run)."""
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.store import load_model
-    from dynsurf.codec.train import train_model
+    from dynsurf.model.store import load_model
+    from dynsurf.model.train import train_model
 
     path = train_model(low_res_sample, tmp_path / "model", codec_name="pca",
                        config=FitConfig(latent_dim=16))

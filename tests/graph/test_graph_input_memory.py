@@ -13,12 +13,12 @@ import pytest
 
 from dynsurf.codec.base import FitConfig, decode_chunked
 from dynsurf.codec.decoded_frames import DecodedFrames
-from dynsurf.codec.store import load_model
-from dynsurf.codec.train import train_model
 from dynsurf.data.centre import centre
 from dynsurf.data.dataset import Dataset
 from dynsurf.graph.build import GraphParams, motion_features_of, open_input
 from dynsurf.graph.similarity import motion_features, select_vertices
+from dynsurf.model.store import load_model
+from dynsurf.model.train import train_model
 from tests.synthetic import synthetic_capture
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.store import load_model
-from dynsurf.codec.train import train_model
 from dynsurf.graph.build import build_graph, open_input
 from dynsurf.graph.similarity import motion_features, similarity_matrix
+from dynsurf.model.store import load_model
+from dynsurf.model.train import train_model
 
 
 def test_graph_from_model_uses_decoded_meshes(low_res_sample, tmp_path):

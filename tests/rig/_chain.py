@@ -103,8 +103,8 @@ def model_rig(model_path: Path, *, corrective: bool = True):  # -> Rig
     honest hand-made skeleton in place of the fitter: two joints, the child's rotation about
     Z following the ripple's phase, every vertex skinned to the root. Its skinning is the
     flat grid; the corrective learns the ripple from the pose."""
-    from dynsurf.codec.store import load_model
     from dynsurf.identity import model_content_hash
+    from dynsurf.model.store import load_model
     from dynsurf.rig.build import assemble_rig, model_frames
 
     model = load_model(model_path)

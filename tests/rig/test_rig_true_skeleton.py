@@ -21,7 +21,7 @@ pytestmark = pytest.mark.skipif(
 @pytest.fixture(scope="module")
 def sample_model(low_res_sample: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
+    from dynsurf.model.train import train_model
 
     out = tmp_path_factory.mktemp("truerig") / "model"
     return Path(train_model(low_res_sample, out, codec_name="pca",

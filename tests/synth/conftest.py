@@ -12,9 +12,9 @@ import pytest
 def sample_model_and_graph(low_res_sample: Path, tmp_path_factory: pytest.TempPathFactory
                            ) -> tuple[Path, Path]:
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     root = tmp_path_factory.mktemp("synth")
     model = train_model(low_res_sample, root / "model", codec_name="pca",

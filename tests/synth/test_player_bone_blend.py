@@ -21,9 +21,9 @@ from dynsurf.synth.root_motion import yaw_matrix
 def character(low_res_sample: Path, tmp_path_factory: pytest.TempPathFactory) -> Character:
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     root = tmp_path_factory.mktemp("bone-blend")
     model = train_model(low_res_sample, root / "model", codec_name="dynsurf",

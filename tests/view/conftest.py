@@ -178,9 +178,9 @@ def small_character(tmp_path_factory: pytest.TempPathFactory, low_res_sample: Pa
     the PCA codec (fast to fit), its motion graph, bundled. Built once per session."""
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     root = tmp_path_factory.mktemp("viewer-character")
     model = train_model(

@@ -241,10 +241,10 @@ def test_a_60_fps_character_makes_a_50_fps_gif_by_default(tmp_path):
     Player resamples) and says so; asking for 60 explicitly is refused (above)."""
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.data.sample.generate import build_sample
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     ds = build_sample(tmp_path / "ds", clips="walk", resolution="low", fps=60.0)
     model = train_model(ds, tmp_path / "model", codec_name="pca",

@@ -19,10 +19,10 @@ def idle_walk(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Character with motions `idle` (root still) and `walk` (root moves 1 unit/s along x)."""
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
-    from dynsurf.codec.train import train_model
     from dynsurf.data.dataset import Dataset
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
+    from dynsurf.model.train import train_model
 
     root = tmp_path_factory.mktemp("idle_walk")
     base, faces = grid_mesh()

@@ -102,7 +102,7 @@ class FitInfo(TypedDict, total=False):
     ratio_floor_met: bool  # ratio_fit >= min_ratio
     kept: str  # "both", "max_error" or "min_ratio": which target held when not both could
     corrective: bool  # whether the option allowed the sparse corrective
-    corrective_frames: int  # frames with stored residuals (dynsurf_corrective.py)
+    corrective_frames: int  # frames with stored residuals (codec/corrective.py)
     corrective_entries: int  # vertex residuals stored
     corrective_bytes: int
 

@@ -10,9 +10,9 @@ from dynsurf.errors import DynsurfError, InputError
 
 #: name -> "module:Class"
 CODECS: dict[str, str] = {
-    "dynsurf": "dynsurf.codec.dynsurf:DynsurfCodec",
-    "paper": "dynsurf.codec.paper:PaperVAECodec",
-    "ae": "dynsurf.codec.ae:AECodec",
+    "dynsurf": "dynsurf.codec.skin.codec:DynsurfCodec",
+    "paper": "dynsurf.codec.dense.paper:PaperVAECodec",
+    "ae": "dynsurf.codec.dense.ae:AECodec",
     "pca": "dynsurf.codec.pca:PCACodec",
 }
 

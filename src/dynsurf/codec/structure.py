@@ -18,7 +18,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from dynsurf.codec.bone_blend import Pivots, bone_pivots, mix_bones
-from dynsurf.codec.dynsurf_corrective import Corrective
+from dynsurf.codec.corrective import Corrective
 from dynsurf.errors import DynsurfError
 
 #: registry names of the codecs whose decoder has an exportable structure
@@ -63,7 +63,7 @@ class SkinStructure:
     pivots: the bones' blend `Pivots` (parent bone and pivot per bone,
             `codec/bone_blend.py`), what `mix` needs; None = computed from rest/index/weight
     corrective: the stored residuals of the few vertex-frames the skin leaves above the
-            codec's max-error target, keyed by latent (`codec/dynsurf_corrective.py`), added
+            codec's max-error target, keyed by latent (`codec/corrective.py`), added
             after skinning; None = a pure skin. An exporter that writes only the skin
             reproduces `decode` except at those vertex-frames."""
 

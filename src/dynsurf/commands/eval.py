@@ -94,9 +94,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Evaluate a model against a dataset (figures schema: docs/codecs.md)."""
         from dynsurf.atomic import atomic_write_json
-        from dynsurf.codec.evaluate import evaluate
-        from dynsurf.codec.store import load_model
         from dynsurf.data.dataset import Dataset
+        from dynsurf.model.evaluate import evaluate
+        from dynsurf.model.store import load_model
 
         check_number("--hausdorff-frames", hausdorff_frames, low=0)
         to_stdout = json_path is not None and str(json_path) == "-"
@@ -107,7 +107,7 @@ def register(app: typer.Typer) -> None:
             prepare_output(json_path, overwrite=True, kind=file_kind("JSON file"))
         if report is not None:
             from dynsurf.atomic import prepare_output
-            from dynsurf.codec.report import REPORT_KIND
+            from dynsurf.model.report import REPORT_KIND
 
             prepare_output(report, overwrite=True, kind=REPORT_KIND)  # before evaluating
         m = load_model(model)
@@ -127,7 +127,7 @@ def register(app: typer.Typer) -> None:
             atomic_write_json(json_path, r)
             info(f"wrote {json_path}")
         if report is not None:
-            from dynsurf.codec.report import write_report
+            from dynsurf.model.report import write_report
 
             write_report(m, ds, r, report, sweep_json=sweep_json)
             (_to_stderr if to_stdout else info)(f"wrote {report / 'report.md'}")

@@ -15,7 +15,7 @@ from dynsurf.identity import KINDS, ArtifactKind, identify
 # artifact kind (dynsurf.identity) -> "module:function" returning the info dict
 DESCRIBERS: dict[ArtifactKind, str] = {
     "dataset": "dynsurf.data.dataset:describe",
-    "model": "dynsurf.codec.store:describe",
+    "model": "dynsurf.model.store:describe",
     "graph": "dynsurf.graph.store:describe",
     "character": "dynsurf.bundle:describe",
     "rig": "dynsurf.rig.store:describe_rig",

@@ -40,10 +40,10 @@ def register(app: typer.Typer) -> None:
         """Fit a skeleton (joints, hierarchy, skin, per-frame poses) and a pose-to-surface
         corrective to a model's captured motions."""
         from dynsurf.atomic import prepare_output
-        from dynsurf.codec.store import load_model
         from dynsurf.data.dataset import Dataset
         from dynsurf.errors import InputError
         from dynsurf.identity import identify
+        from dynsurf.model.store import load_model
         from dynsurf.rig.build import fit_rig, true_skeleton_rig
         from dynsurf.rig.labels import read_joint_map
         from dynsurf.rig.store import KIND, describe_rig, save_rig

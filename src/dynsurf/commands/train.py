@@ -93,8 +93,8 @@ def register(app: typer.Typer) -> None:
         from dynsurf import metrics
         from dynsurf.cluster import check_runner_args, open_runner, usable_cores, where_tasks_run
         from dynsurf.codec.base import FitConfig, resume_checkpoint
-        from dynsurf.codec.train import default_checkpoint, stale_checkpoint, train_model
         from dynsurf.data.dataset import Dataset
+        from dynsurf.model.train import default_checkpoint, stale_checkpoint, train_model
 
         check_number("--latent", latent, low=1)
         check_number("--minutes", minutes, low=0, low_open=True)
@@ -161,7 +161,7 @@ def register(app: typer.Typer) -> None:
             )
         if secondary_rank():  # under torchrun rank 0 wrote the model and reports it
             return
-        from dynsurf.codec.store import describe
+        from dynsurf.model.store import describe
 
         d = describe(path)
         t = d["training"]

@@ -155,7 +155,7 @@ def open_input(path: str | Path) -> GraphInput:
     latents `(T, N, 3)` float32, a dataset's its centred vertices (memory-mapped)."""
     path = Path(path)
     if identify(path, ("model", "dataset")) == "model":
-        from dynsurf.codec.store import load_model
+        from dynsurf.model.store import load_model
 
         model = load_model(path)
         names = list(model.motion_names)

@@ -13,11 +13,11 @@ from typing import Any
 import numpy as np
 
 from dynsurf.codec.base import decode_chunked
-from dynsurf.codec.store import Model
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import InputError, InvalidValueError
 from dynsurf.identity import model_content_hash
 from dynsurf.metrics import bbox_diagonal, pct, vertex_errors
+from dynsurf.model.store import Model
 from dynsurf.rig.corrective import fit_corrective
 from dynsurf.rig.rig import Rig
 from dynsurf.rig.skeleton import Poses, Skeleton, SkinWeights

@@ -42,7 +42,7 @@ export function lerpLatent(za, zb, a, out = new Float32Array(za.length)) {
 }
 
 // ---------------------------------------------------------------- rotation-aware bone mix
-// Port of dynsurf.codec.bone_blend (float64, the same steps in the same order): the skin
+// Port of dynsurf.codec.skin.bone_blend (float64, the same steps in the same order): the skin
 // decoder's blend of the (at most four) captured frames a Player frame mixes.
 
 /** Rotations below about EPS radians between mixed frames blend their pivots linearly. */

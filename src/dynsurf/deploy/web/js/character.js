@@ -172,7 +172,7 @@ function makeDecoder(info, get, bin, N, d, latents) {
     for (let i = 0; i < index.length; i++) {
       if (index[i] >= K) throw new CharacterError(`${bin}: bone index ${index[i]} >= ${K} bones`);
     }
-    // the blend pivots (dynsurf.codec.bone_blend.Pivots): parents before children
+    // the blend pivots (dynsurf.codec.skin.bone_blend.Pivots): parents before children
     const centre = get("pivot_centre"), parent = get("pivot_parent"), order = get("pivot_order");
     const shape = get("pivot_shape");
     expectShape(bin, "pivot_centre", centre, K * 3);

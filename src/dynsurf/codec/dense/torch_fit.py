@@ -21,7 +21,7 @@ weights, epoch count, elapsed time and both RNG states, so E epochs + resume to 
 same weights as 2E straight (on the same device and thread count). A checkpoint refuses to
 resume a run whose `fingerprint` (shapes, seed, codec settings) differs.
 
-Under torchrun (`dynsurf.codec.ddp.process_group` is open) the module trains as
+Under torchrun (`dynsurf.codec.dense.ddp.process_group` is open) the module trains as
 DistributedDataParallel: each rank takes its `Share` of every global batch, so `loss_fn`
 must return the *mean* loss over the rows it is given (the loop weights it by the share's
 size), and any noise it draws must be drawn for the whole global batch (`share.total` rows,
@@ -51,7 +51,7 @@ from dynsurf.codec.base import (
     iter_chunks,
     resume_checkpoint,
 )
-from dynsurf.codec.ddp import Group, current_group, share
+from dynsurf.codec.dense.ddp import Group, current_group, share
 from dynsurf.errors import FormatError, InputError
 
 M = TypeVar("M", bound=nn.Module)

@@ -64,25 +64,10 @@ from dynsurf.codec.base import (
     training_frames,
 )
 from dynsurf.codec.bone_blend import Pivots, bone_pivots, mix_bones
-from dynsurf.codec.dynsurf_corrective import Corrective, build_corrective, corrective_bytes
-from dynsurf.codec.dynsurf_linear import (
-    StoredSkin,
-    dense_basis,
-    pca_from_moments,
-    pca_metric,
-    quantised_skin,
-    weighted_pca,
-)
-from dynsurf.codec.dynsurf_mapped import (
-    bone_moments_mapped,
-    residual_entries,
-    residual_entries_mapped,
-    scan_mapped,
-    skin_errors_mapped,
-    worst_errors_block,
-    worst_errors_mapped,
-)
-from dynsurf.codec.dynsurf_skin import (
+from dynsurf.codec.corrective import Corrective, build_corrective, corrective_bytes
+from dynsurf.codec.frames import FrameView
+from dynsurf.codec.mapped import reconstruction_errors_mapped
+from dynsurf.codec.skin.decompose import (
     BoneSolver,
     Skin,
     farthest_frames,
@@ -94,9 +79,24 @@ from dynsurf.codec.dynsurf_skin import (
     update_rest,
     update_weights,
 )
-from dynsurf.codec.frames import FrameView
-from dynsurf.codec.mapped import reconstruction_errors_mapped
-from dynsurf.codec.skin_kernel import SkinDecoder
+from dynsurf.codec.skin.kernel import SkinDecoder
+from dynsurf.codec.skin.linear import (
+    StoredSkin,
+    dense_basis,
+    pca_from_moments,
+    pca_metric,
+    quantised_skin,
+    weighted_pca,
+)
+from dynsurf.codec.skin.mapped import (
+    bone_moments_mapped,
+    residual_entries,
+    residual_entries_mapped,
+    scan_mapped,
+    skin_errors_mapped,
+    worst_errors_block,
+    worst_errors_mapped,
+)
 from dynsurf.codec.structure import SkinStructure
 from dynsurf.errors import FormatError, InputError
 from dynsurf.progress import warn

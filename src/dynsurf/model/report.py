@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dynsurf.atomic import atomic_dir, atomic_file, folder_kind
-from dynsurf.codec.store import Model
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import InputError
+from dynsurf.model.store import Model
 
 if TYPE_CHECKING:  # matplotlib is imported only when a report is drawn
     from matplotlib.axes import Axes

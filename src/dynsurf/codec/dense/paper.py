@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from dynsurf.codec.dense import DenseCodec
+from dynsurf.codec.dense.network import DenseCodec
 
 
 class PaperVAECodec(DenseCodec):

@@ -30,8 +30,8 @@ import numpy as np
 
 from dynsurf import metrics
 from dynsurf.codec.base import decode_chunked
-from dynsurf.codec.store import Model
 from dynsurf.data.dataset import Dataset
+from dynsurf.model.store import Model
 
 EVAL_SCHEMA = "dynsurf.eval"
 EVAL_VERSION = 1
@@ -50,7 +50,7 @@ def motion_latents(model: Model, name: str, vertices: np.ndarray) -> tuple[np.nd
     z = model.latents.get(name)
     if z is not None and len(z) == len(vertices):
         return z, "stored"
-    from dynsurf.codec.train import encode_motion
+    from dynsurf.model.train import encode_motion
 
     return encode_motion(model.codec, vertices), "encoded"
 

@@ -30,13 +30,13 @@ from dynsurf.codec.base import Codec, FitConfig, ProgressFn, encode_chunked, res
 from dynsurf.codec.frames import FrameSource, FrameView
 from dynsurf.codec.mapped import encode_mapped
 from dynsurf.codec.registry import CODECS, get_codec_class
-from dynsurf.codec.store import KIND as MODEL_KIND
-from dynsurf.codec.store import save_model
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import DynsurfError, InputError, OutputError
+from dynsurf.model.store import KIND as MODEL_KIND
+from dynsurf.model.store import save_model
 
 if TYPE_CHECKING:
-    from dynsurf.codec.ddp import Group, TorchrunEnv
+    from dynsurf.codec.dense.ddp import Group, TorchrunEnv
 
 ENCODE_BLOCK = 256  # frames encoded at a time, at most...
 ENCODE_FLOATS = 4_000_000  # ...and at most this many coordinates (16 MB of float32 frames)
@@ -183,11 +183,11 @@ def training_claim(out: Path) -> Iterator[None]:
 
 
 def _torchrun() -> TorchrunEnv | None:
-    """This process's torchrun group (`dynsurf.codec.ddp.torchrun_env`), None for one process;
+    """This process's torchrun group (`dynsurf.codec.dense.ddp.torchrun_env`), None for one process;
     torch is imported only under torchrun."""
     if "WORLD_SIZE" not in os.environ:
         return None
-    from dynsurf.codec.ddp import torchrun_env
+    from dynsurf.codec.dense.ddp import torchrun_env
 
     return torchrun_env()
 
@@ -195,7 +195,7 @@ def _torchrun() -> TorchrunEnv | None:
 def _process_group(env: TorchrunEnv | None, device: str) -> AbstractContextManager[Group | None]:
     if env is None:
         return nullcontext()
-    from dynsurf.codec.ddp import process_group
+    from dynsurf.codec.dense.ddp import process_group
 
     return process_group(env, device)
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from dynsurf.codec.dynsurf_skin import Skin, solve_bones, update_rest
+from dynsurf.codec.skin.decompose import Skin, solve_bones, update_rest
 
 _WEIGHT_LEVELS = 255
 _REST_LEVELS = 65535

@@ -40,7 +40,7 @@ from dynsurf.codec.base import (
     parse_options,
     training_frames,
 )
-from dynsurf.codec.torch_fit import Share, fit_torch_model
+from dynsurf.codec.dense.torch_fit import Share, fit_torch_model
 from dynsurf.errors import FormatError, InputError
 
 SCALE_MARGIN = 1.1
@@ -124,7 +124,7 @@ class DenseCodec(Codec):
 
     name: ClassVar[str] = "dense"
     variational: ClassVar[bool] = True
-    data_parallel: ClassVar[bool] = True  # DDP under torchrun (torch_fit, codec/ddp.py)
+    data_parallel: ClassVar[bool] = True  # DDP under torchrun (torch_fit, codec/dense/ddp.py)
 
     def __init__(self, net: DenseAutoencoder, mean: np.ndarray, scale: float,
                  options: Mapping[str, OptionValue]):

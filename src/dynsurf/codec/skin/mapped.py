@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from dynsurf.cluster import TaskRunner
-from dynsurf.codec.dynsurf_linear import Moments, bone_features, combine_moments, moments_of
-from dynsurf.codec.dynsurf_skin import BoneSolver
 from dynsurf.codec.frames import FrameView
 from dynsurf.codec.mapped import chunk_ranges, in_order
+from dynsurf.codec.skin.decompose import BoneSolver
+from dynsurf.codec.skin.linear import Moments, bone_features, combine_moments, moments_of
 from dynsurf.errors import InputError
 
 
