@@ -28,6 +28,15 @@ from typing import Any, Literal
 import numpy as np
 
 from dynsurf.errors import DynsurfError, InvalidValueError
+from dynsurf.synth import ui_rules
+from dynsurf.synth.ui_rules import (
+    CIRCLE_DRAWN_POINTS,
+    CIRCLE_RADIUS,
+    LAP_FRACTION,
+    LAP_POINTS,
+    READOUT_PERIOD_S,
+    FollowCamera,
+)
 from dynsurf.view.viewer_scene import (
     Ground,
     circle_arc,
@@ -49,9 +58,8 @@ def _xyz(v: np.ndarray) -> tuple[float, float, float]:
     return float(v[0]), float(v[1]), float(v[2])
 
 
-READOUT_PERIOD_S = 0.25  # how often the text readouts are refreshed
-CIRCLE_RADIUS = 2.0  # of the "walk in circles" path, in character heights
-CAMERA_LAG_S = 0.15  # how far behind the character the following view trails
+# the UI rules shared with the web page (readout period, circles, the follow camera, the path
+# motion) live in synth/ui_rules.py
 # the hemisphere light that stands in for an environment map (see Viewer._set_lighting)
 SKY_COLOUR = (255, 255, 255)
 GROUND_COLOUR = (150, 150, 150)
@@ -282,8 +290,9 @@ class Viewer:
 
     @property
     def path_motion(self) -> str:
-        """The motion paths are walked in: walk if there is one, else the current motion."""
-        return "walk" if "walk" in self.source.motions else self.current_motion
+        """The motion paths are walked in (`ui_rules.path_motion`): walk if there is one, else
+        the current motion."""
+        return ui_rules.path_motion(self.source.motions, self.current_motion)
 
     @property
     def clicked_points(self) -> np.ndarray:
@@ -367,6 +376,7 @@ class Viewer:
         )
         self._path_handle: Any = None
         self._offset = anchor = self._horizontal_centre(first)
+        self._camera = FollowCamera(self._offset, g.size)
         self.world.position = _xyz(-self._offset)
         self.mesh = scene.add_mesh_simple(
             "/world/character",
@@ -505,18 +515,18 @@ class Viewer:
         centre = start - np.array([radius, 0.0])
         self._circle = (centre, radius)
         self._next_lap()
-        self._draw_path(circle_path(centre, radius))
+        self._draw_path(circle_path(centre, radius, CIRCLE_DRAWN_POINTS))
         self.circle_button.label = "Stop circling"
 
     def _next_lap(self) -> None:
-        # A lap is 90% of the circle: a path that ends where it starts would count as done
-        # before the first step.
+        # A lap is LAP_FRACTION of the circle: a path that ends where it starts would count
+        # as done before the first step.
         assert self._circle is not None
         centre, radius = self._circle
         here = self.ground.to_ground(self._horizontal_centre(self.last_frame)) - centre
         start = float(np.arctan2(here[1], here[0]))
-        arc = circle_arc(centre, radius, start, 0.9 * 2.0 * np.pi)
-        actions = [(0.5, "jump")] if "jump" in self.source.motions else []
+        arc = circle_arc(centre, radius, start, LAP_FRACTION * 2.0 * np.pi, LAP_POINTS)
+        actions = ui_rules.lap_actions(self.source.motions)
         with self._lock:
             self.source.follow(arc, actions, self.path_motion)  # type: ignore[attr-defined]
 
@@ -624,13 +634,18 @@ class Viewer:
             if colour != self._last_colour:
                 self.mesh.color = colour
                 self._last_colour = colour
-            self._follow_camera(frame)
+            self._follow_camera(anchor)
 
-    def _follow_camera(self, frame: SourceFrame) -> None:
-        """Ease the view's centre towards the character (time constant CAMERA_LAG_S)."""
-        target = self._horizontal_centre(frame) if self.follow_camera else np.zeros(3)
-        a = 1.0 - np.exp(-1.0 / (self.display_fps * CAMERA_LAG_S))
-        self._offset = self._offset + a * (target - self._offset)
+    def _follow_camera(self, anchor: np.ndarray) -> None:
+        """Move the view's centre by the follow rule (`ui_rules.FollowCamera`, as the web
+        page's): eased towards where the character at `anchor` (3,) will be one time constant
+        ahead; with following off, eased back to the world's origin."""
+        dt = 1.0 / self.display_fps
+        if self.follow_camera:
+            self._offset = self._camera.update(anchor, dt)
+        else:
+            self._camera.track(anchor, dt)
+            self._offset = self._camera.ease_to(np.zeros(3), dt)
         self.world.position = _xyz(-self._offset)
 
     def _update_readouts(self, now: float) -> None:

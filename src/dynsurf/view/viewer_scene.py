@@ -12,6 +12,7 @@ import numpy as np
 from dynsurf.data.axes import up_index
 from dynsurf.palette import UNKNOWN_COLOUR, MotionLabel, frame_colour, motion_colour
 from dynsurf.synth.root_motion import from_ground, to_ground
+from dynsurf.synth.ui_rules import CIRCLE_DRAWN_POINTS, LAP_POINTS
 
 _AXES = "xyz"
 UpDirection = Literal["+x", "+y", "+z"]
@@ -110,14 +111,15 @@ class Ground:
         return o + t * d
 
 
-def circle_path(centre: np.ndarray, radius: float, points: int = 65) -> np.ndarray:
+def circle_path(centre: np.ndarray, radius: float,
+                points: int = CIRCLE_DRAWN_POINTS) -> np.ndarray:
     """A closed circle `(points, 2)` (first point repeated last) around `centre` `(2,)`, for
     drawing."""
     return circle_arc(centre, radius, 0.0, 2.0 * np.pi, points)
 
 
 def circle_arc(
-    centre: np.ndarray, radius: float, start: float, sweep: float, points: int = 30
+    centre: np.ndarray, radius: float, start: float, sweep: float, points: int = LAP_POINTS
 ) -> np.ndarray:
     """Points `(points, 2)` of a counter-clockwise arc around `centre` `(2,)` from angle
     `start` over `sweep` rad."""
