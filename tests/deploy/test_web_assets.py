@@ -234,3 +234,77 @@ def test_javascript_refuses_bad_sizes(module_page: tuple[Any, Path]) -> None:
             catch (e) { return `${e.name}: ${e.message}`; }
         }""", f"sizes{i}/")
         assert msg is not None and msg.startswith(f"CharacterError: sizes{i}/character"), msg
+
+
+def test_ui_rules_are_written_from_python(written: tuple[Path, Path]) -> None:
+    """The page copied the viewer's UI rules and drifted (its follow lag 0.5 s, the viewer's
+    0.15 s; its ?fps bound 240, the Player's 1000): the assets now carry them."""
+    from dynsurf.deploy.web_assets import WEB_VERSION
+    from dynsurf.synth import ui_rules
+    from dynsurf.synth.player import MAX_FPS
+
+    manifest, _ = _arrays(written[1])
+    assert manifest["version"] == WEB_VERSION == 3
+    assert manifest["ui"] == ui_rules.ui_rules_json()
+    assert manifest["ui"]["camera"]["lag_s"] == ui_rules.CAMERA_LAG_S
+    assert manifest["ui"]["fps"]["max"] == MAX_FPS
+
+
+#: the page's own modules (not vendor/)
+_WEB_JS = sorted((Path(__file__).resolve().parents[2] / "src/dynsurf/deploy/web/js").glob("*.js"))
+
+
+def test_no_javascript_constant_copies_a_ui_rule() -> None:
+    """app.js had `CAMERA_LAG_S = 0.5 // as the Python viewer's`, CIRCLE_RADIUS, the lap's 0.9
+    and the ?fps bound; player.js MAX_FPS: every one of them is read from the assets now."""
+    import re
+
+    from dynsurf.synth import ui_rules
+
+    names = sorted({n for n in vars(ui_rules) if n.isupper()} | {"MAX_FPS"})
+    assert "CAMERA_LAG_S" in names and "LAP_FRACTION" in names
+    assert _WEB_JS, "no web modules found"
+    declared = re.compile(r"\b(?:const|let|var)\s+(" + "|".join(names) + r")\b")
+    copies = [f"{p.name}: {m.group(0)}" for p in _WEB_JS for m in declared.finditer(p.read_text())]
+    assert copies == []
+    lap = re.compile(r"0\.9\s*\*\s*2|\"fps\",\s*\d+,\s*\d+,\s*\d+")  # the old lap, ?fps bound
+    assert [p.name for p in _WEB_JS if lap.search(p.read_text())] == []
+
+
+def test_javascript_reads_the_ui_rules_and_refuses_a_file_without_them(
+        module_page: tuple[Any, Path]) -> None:
+    page, site = module_page
+    manifest = json.loads((site / "character" / "character.json").read_text())
+    payload = (site / "character" / "character.bin").read_bytes()
+    ui = manifest["ui"]
+
+    def load(name: str, doc: dict[str, Any], then: str = "ch.ui") -> Any:
+        d = site / name
+        d.mkdir(exist_ok=True)
+        (d / "character.bin").write_bytes(payload)
+        (d / "character.json").write_text(json.dumps(doc))
+        return page.evaluate("""async ([dir, then]) => {
+            const M = window.dynsurfModules;
+            try { const ch = await M.character.loadCharacter(dir); return eval(then); }
+            catch (e) { return `${e.name}: ${e.message}`; }
+        }""", [f"{name}/", then])
+
+    got = load("ui-ok", manifest)
+    assert got["camera"] == {"lagS": ui["camera"]["lag_s"],
+                             "velocitySmoothingS": ui["camera"]["velocity_smoothing_s"],
+                             "jumpSpeed": ui["camera"]["jump_speed"]}
+    assert got["circle"]["lapFraction"] == ui["circle"]["lap_fraction"]
+    assert got["circle"]["action"] == ui["circle"]["action"]
+    assert got["pathMotion"] == ui["path_motion"] and got["fps"] == ui["fps"]
+    # the JavaScript Player's fps bound is the assets' (Python's Player.MAX_FPS)
+    narrow = {**manifest, "ui": {**ui, "fps": {**ui["fps"], "max": 500}}}
+    msg = load("ui-fps", narrow, 'M.script.runScript(ch, "walk 1s", 600).length')
+    assert str(msg).startswith("PlayerError: player fps must be in (0, 500]"), msg
+    # a character without the rules, or an older file, is refused with one clear message
+    msg = load("ui-none", {k: v for k, v in manifest.items() if k != "ui"})
+    assert msg.startswith('CharacterError: ui-none/character.json: no "ui" rules'), msg
+    assert "rewrite the site with dynsurf web" in msg
+    msg = load("ui-bad", {**manifest, "ui": {**ui, "camera": {"lag_s": -1}}})
+    assert msg.startswith('CharacterError: ui-bad/character.json: malformed "ui" rules'), msg
+    msg = load("ui-v2", {**manifest, "version": 2})
+    assert "not a dynsurf.web-character v3 file" in msg and "version 2" in msg, msg

@@ -152,3 +152,31 @@ def test_status_reads_a_self_loop_as_the_motion(open_ui_page: Any) -> None:
     assert len(heights) == 1, f"the panel's height changed: {sorted(heights)}"
     assert len(lines) == 1 and lines.pop() < 24
     assert p.errors == []
+
+
+def test_a_site_without_ui_rules_says_so(browser: Any, dynsurf_character: Path,
+                                         tmp_path: Path) -> None:
+    """The page reads its UI rules (follow camera, circles, path motion, fps range) from
+    character.json; a character written without them stops the page with one line saying
+    what is missing and how to fix it, instead of running on copied constants."""
+    import json
+
+    from dynsurf.deploy.site import write_site
+    from tests.deploy.conftest import serve_directory
+
+    old = tmp_path / "old-site"
+    write_site(dynsurf_character, old)
+    doc = json.loads((old / "character" / "character.json").read_text())
+    del doc["ui"]
+    (old / "character" / "character.json").write_text(json.dumps(doc))
+    with serve_directory(old) as url:
+        page = browser.new_page()
+        try:
+            page.goto(url)
+            why = page.evaluate("window.dynsurf.ready.then(() => 'ready', (e) => e.message)")
+            assert 'no "ui" rules' in why and "rewrite the site with dynsurf web" in why, why
+            text = page.locator("#error").inner_text()
+            assert text.startswith('dynsurf: character/character.json: no "ui" rules'), text
+            assert not page.locator("#panel").is_visible()
+        finally:
+            page.close()

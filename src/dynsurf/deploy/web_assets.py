@@ -3,10 +3,11 @@
 The page plays the character from what the bundle itself ships, in compact binary form, and
 rebuilds the decoder from `decoder_structure(codec)` (never the codec's files):
 
-    character.json   format "dynsurf.web-character" v2: motions (name, frames, first node,
+    character.json   format "dynsurf.web-character" v3: motions (name, frames, first node,
                      colour as in `dynsurf play`), fps, up axis, units, sizes, the bounding-box
-                     diagonal, the decoder kind and sizes, the Player's per-motion figures, and
-                     for every array in character.bin its dtype, shape, byte offset and length
+                     diagonal, the decoder kind and sizes, the Player's per-motion figures, the
+                     UI rules (`ui`, below), and for every array in character.bin its dtype,
+                     shape, byte offset and length
     character.bin    little-endian arrays, each 8-byte aligned:
                      latents (total, d) float32 (the bundle's latents, bit for bit)
                      roots (total, 3) float32 (the bundle's root trajectories)
@@ -33,6 +34,10 @@ reference and members (motion, loop cycle [start, end), speed units/s, turn deg/
 graph.json stores them, plus `rest_motion`: the motion the Python Player's `stop()` ends in
 (docs/steering.md "Stop"; null if none), computed here because it needs decoded frames.
 
+`ui` in character.json: the page's UI rules (follow camera, walk in circles, path motion,
+readout period, output fps range), `synth/ui_rules.ui_rules_json()`: the constants `dynsurf
+play`'s viewer uses, so the page copies none of them (it refuses a file without them).
+
 Every array's dtype is the narrowest that holds it exactly (checked, not assumed). The JS reader
 is `web/js/character.js` (`loadCharacter`)."""
 
@@ -53,12 +58,13 @@ from dynsurf.codec.structure import LinearStructure, SkinStructure, decoder_stru
 from dynsurf.deploy.gltf_container import index_dtype
 from dynsurf.errors import FormatError
 from dynsurf.graph.families import families_to_json
+from dynsurf.synth.ui_rules import ui_rules_json
 
 if TYPE_CHECKING:
     from dynsurf.bundle import Character
 
 WEB_FORMAT = "dynsurf.web-character"
-WEB_VERSION = 2  # 2: the skin ships its blend pivots (rotation-aware blends)
+WEB_VERSION = 3  # 2: the skin ships its blend pivots (rotation-aware blends); 3: `ui` rules
 MANIFEST = "character.json"
 PAYLOAD = "character.bin"
 _ALIGN = 8
@@ -238,6 +244,7 @@ def write_web_character(character: Character, directory: str | Path) -> dict[str
         "decoder": decoder,
         "graph": graph,
         **families,
+        "ui": ui_rules_json(),
         "payload": {"file": PAYLOAD, "bytes": len(payload),
                     "sha256": hashlib.sha256(payload).hexdigest()},
         "arrays": pack.table,

@@ -4,9 +4,10 @@
 
 import { LATENT_MIX, boneFactors, mixBones } from "./blend.js";
 import { readFamilies } from "./families.js";
+import { readUiRules } from "./ui_rules.js";
 
 export const WEB_FORMAT = "dynsurf.web-character";
-export const WEB_VERSION = 2;
+export const WEB_VERSION = 3;
 
 const TYPED = {
   float32: Float32Array,
@@ -84,6 +85,7 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
     throw new CharacterError(`${bin}: ${buffer.byteLength} bytes, ${file} says `
       + `${manifest.payload?.bytes} (truncated or modified)`);
   }
+  const ui = readUiRules(manifest, file, CharacterError);
   const get = (name) => readArray(manifest, buffer, name, bin);
   const motionsInfo = manifest.motions;
   if (!Array.isArray(motionsInfo) || !motionsInfo.length) {
@@ -156,6 +158,7 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
     graph,
     families, // motion families (families.js), [] without
     restMotion, // where Player.stop() ends (docs/steering.md "Stop"), null if none
+    ui, // the page's UI rules (ui_rules.js), as dynsurf.synth.ui_rules wrote them
   };
 }
 

@@ -20,8 +20,6 @@ const STEER_GAIN = 0.15;
 const MAX_TURN_RAD_PER_S = 120.0 * (Math.PI / 180.0);
 // a motion "travels" (can follow a path) above this speed, in character sizes per second
 const MIN_TRAVEL = 0.05;
-/** The highest output rate (Player.MAX_FPS in Python): a bound on the frames a script makes. */
-export const MAX_FPS = 1000.0;
 
 /** [n0, wa * w0, ...a, m0, wb * v0, ...b]: the mix of (wa * latent a + wb * latent b). */
 function scaledMix(a, wa, b, wb) {
@@ -52,9 +50,11 @@ export class Player {
     // as Python: null/undefined is the capture rate; 0 is not "the default", NaN would stop
     // the clock and Infinity (or a string) would make a script of unbounded length
     this.fps = fps === null || fps === undefined ? +character.fps : fps;
+    // the highest output rate is Python's Player.MAX_FPS, shipped in the assets' fps range
+    const maxFps = character.ui.fps.max;
     if (typeof this.fps !== "number" || !Number.isFinite(this.fps) || !(this.fps > 0)
-        || this.fps > MAX_FPS) {
-      throw new PlayerError(`player fps must be in (0, ${MAX_FPS}], got ${fps}`);
+        || this.fps > maxFps) {
+      throw new PlayerError(`player fps must be in (0, ${maxFps}], got ${fps}`);
     }
     this.sourceFps = +character.fps;
     this.upAxis = character.upAxis;

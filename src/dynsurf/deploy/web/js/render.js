@@ -49,10 +49,12 @@ export function placement(m, upAxis, yaw, position, offset) {
   const r = (i, j) => up[i] * up[j] + c * (h1[i] * h1[j] + h2[i] * h2[j])
     + s * (h2[i] * h1[j] - h1[i] * h2[j]);
   const p = offset ? [0, 1, 2].map((i) => position[i] + offset[i]) : position;
+  /* eslint-disable @stylistic/indent -- the matrix's rows, aligned */
   m.set(r(0, 0), r(0, 1), r(0, 2), p[0],
         r(1, 0), r(1, 1), r(1, 2), p[1],
         r(2, 0), r(2, 1), r(2, 2), p[2],
         0, 0, 0, 1);
+  /* eslint-enable @stylistic/indent */
   return m;
 }
 
