@@ -25,13 +25,21 @@ fi
 if [ ! -d .tools/node/node_modules/gltf-validator ] && command -v npm >/dev/null 2>&1; then
   npm install --silent --prefix .tools/node gltf-validator@2.0.0-dev.3.10 >/dev/null
 fi
+# The web page's JavaScript lint + format check (eslint.config.mjs, docs/web.md "Lint"): eslint
+# and @stylistic's rules, pinned, into the same .tools/node (reinstalled when the pins change).
+ESLINT_PINS="eslint@9.39.5 @eslint/js@9.39.5 @stylistic/eslint-plugin@4.4.1"
+if [ "$(cat .tools/node/eslint-pins 2>/dev/null)" != "$ESLINT_PINS" ] && command -v npm >/dev/null 2>&1; then
+  npm install --silent --save-exact --prefix .tools/node $ESLINT_PINS >/dev/null
+  echo "$ESLINT_PINS" > .tools/node/eslint-pins
+fi
 
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[sample,dev,cluster]'
 
 # The static checks, before any test: lint, types (mypy's config in pyproject.toml checks
-# src/dynsurf), the architecture's import contracts ([tool.importlinter] in pyproject.toml).
+# src/dynsurf), the architecture's import contracts ([tool.importlinter] in pyproject.toml),
+# the web page's JavaScript (eslint: lint + format, never vendor/).
 # Each failure ends the run with one line naming the check; both caches live in ignored dirs.
 check() {
   local name="$1"; shift
@@ -43,6 +51,7 @@ check() {
 check ruff .venv/bin/ruff check src tests benchmarks
 check mypy .venv/bin/mypy --cache-dir .mypy_cache
 check import-linter .venv/bin/lint-imports --no-logo --cache-dir .import_linter_cache
+check eslint .tools/node/node_modules/.bin/eslint --config eslint.config.mjs src/dynsurf/deploy/web/js
 
 set +e
 .venv/bin/python -m pytest -q "$@"
