@@ -60,6 +60,7 @@ def _xyz(v: np.ndarray) -> tuple[float, float, float]:
 
 # the UI rules shared with the web page (readout period, circles, the follow camera, the path
 # motion) live in synth/ui_rules.py
+
 # the hemisphere light that stands in for an environment map (see Viewer._set_lighting)
 SKY_COLOUR = (255, 255, 255)
 GROUND_COLOUR = (150, 150, 150)
