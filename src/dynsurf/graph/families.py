@@ -34,7 +34,23 @@ import numpy as np
 
 from dynsurf.errors import FormatError, UnknownNameError
 
-__all__ = ["Family", "families_from_json", "families_to_json"]
+__all__ = ["TURN_MEMBER_DEG_S", "Family", "families_from_json", "families_to_json",
+           "member_yaw"]
+
+#: a member turning faster than this (deg / s, either way) is a turning member: its frames are
+#: turned back by its captured heading before it is blended (`member_yaw`)
+TURN_MEMBER_DEG_S = 10.0
+
+
+def member_yaw(turn_deg_s: float, frame: float, start: int, fps: float) -> float:
+    """Heading (radians, counter-clockwise seen from above) a turning member has reached at
+    (fractional) local `frame` of its cycle starting at `start`: its mean yaw rate times the
+    time since the cycle's start, 0 for a straight member. The Player turns the member's
+    frames and velocities back by this, so every member faces alike when blended, and adds
+    the yaw the member advanced to the world yaw (docs/steering.md "Turning members")."""
+    if abs(turn_deg_s) < TURN_MEMBER_DEG_S:
+        return 0.0
+    return math.radians(turn_deg_s) * (frame - start) / fps
 
 
 @dataclass(frozen=True)
@@ -73,10 +89,23 @@ class Family:
     def turn(self, member: str) -> float:
         return self.turns[self.index(member)]
 
+    def turning(self, member: str) -> bool:
+        """Whether `member` is a turning member (|turn| >= TURN_MEMBER_DEG_S)."""
+        return abs(self.turn(member)) >= TURN_MEMBER_DEG_S
+
+    @property
+    def straight(self) -> tuple[str, ...]:
+        """The members that do not turn, by increasing speed (what speed weights bracket)."""
+        return tuple(m for m, t in zip(self.members, self.turns, strict=True)
+                     if abs(t) < TURN_MEMBER_DEG_S)
+
     @property
     def speed_range(self) -> tuple[float, float]:
-        """(slowest, fastest) member speed, units / s."""
-        return min(self.speeds), max(self.speeds)
+        """(slowest, fastest) straight member speed, units / s (turning members are blended
+        for the turn, not the speed; a family of turning members only: all members)."""
+        sp = [s for s, t in zip(self.speeds, self.turns, strict=True)
+              if abs(t) < TURN_MEMBER_DEG_S] or list(self.speeds)
+        return min(sp), max(sp)
 
     def frame_at(self, member: str, phi: float) -> tuple[int, int, float]:
         """The captured frames of `member` at phase `phi` (taken modulo 1): local frames

@@ -16,14 +16,14 @@ from dynsurf.data.axes import parse_up_axis, up_index
 from dynsurf.errors import InputError
 from dynsurf.graph.dtw import best_transitions
 from dynsurf.graph.edges import LOOP, STEP, EdgeArrays
-from dynsurf.graph.families import Family
+from dynsurf.graph.families import TURN_MEMBER_DEG_S, Family, member_yaw
 from dynsurf.graph.similarity import motion_features, raw_similarity, scale, select_vertices
 from dynsurf.manifest import valid_name
 
 __all__ = [
     "MATCH_FACTOR", "MIN_TRAVEL", "STEADY_CV", "FamilySource", "align_cycles",
     "check_family_names", "cycle_of_loop", "cycle_turn", "detect_families",
-    "parse_family_spec", "root_speed", "root_steadiness",
+    "parse_family_spec", "root_speed", "root_steadiness", "turn_back", "turning_cycle",
 ]
 
 #: a member must travel: mean speed above this many character sizes per second (the Player's
@@ -113,6 +113,66 @@ def cycle_of_loop(edges: EdgeArrays, loop_pair: Sequence[int], offset: int
     b_v = int(edges.b_v[hit[0]])
     start, end = v - b_v + 1 - offset, u - offset
     return (start, end) if end - start >= 2 and start >= 0 else None
+
+
+def _yaw_points(points: np.ndarray, angle: float, up_axis: str) -> np.ndarray:
+    """`(..., 3)` points turned by `angle` radians about the up axis (h1 towards h2)."""
+    i1, i2, sign = _HORIZONTAL[parse_up_axis(up_axis)]
+    p = np.array(points, np.float64)
+    a, b = p[..., i1].copy(), sign * p[..., i2]
+    c, s = math.cos(angle), math.sin(angle)
+    p[..., i1] = c * a - s * b
+    p[..., i2] = sign * (s * a + c * b)
+    return p
+
+
+def turn_back(frames: np.ndarray, cycle: tuple[int, int], turn_deg_s: float, fps: float,
+              up_axis: str) -> np.ndarray:
+    """The cycle's `(L, N, 3)` centred frames of a turning member turned back by the heading
+    it has reached at each frame (`member_yaw`): what the Player blends, all facing as the
+    cycle's first frame. A straight member's frames come back unchanged."""
+    start, end = cycle
+    out = np.asarray(frames[start:end], np.float64)
+    if member_yaw(turn_deg_s, start + 1, start, fps) == 0.0:
+        return out
+    return np.stack([_yaw_points(out[j], -member_yaw(turn_deg_s, start + j, start, fps),
+                                 up_axis) for j in range(len(out))])
+
+
+def turning_cycle(frames: np.ndarray, up_axis: str, raw_min: float, raw_max: float,
+                  min_length: int = 8) -> tuple[tuple[int, int], float] | None:
+    """The loop cycle [start, end) of a motion that turns as it goes, and its cost, from its
+    `(T, K, 3)` centred frames (a vertex subset): the frame pair (start, end) whose bodies
+    match best *after* the rotation about the up axis that maps one onto the other (a
+    turning clip never comes back to its captured heading, so the graph's loops, which
+    compare bodies unrotated, miss it). The cost is the graph's frame similarity (mean
+    position + velocity distance, normalised by `raw_min`, `raw_max`) between frame end and
+    the turned frame start. The cycle is at least `min_length` and half the motion long;
+    None when the motion is too short."""
+    x = np.asarray(frames, np.float64)
+    T = len(x)
+    if T < 3:
+        return None
+    v = np.concatenate([x[1:2] - x[:1], np.diff(x, axis=0)])  # (T, K, 3) backward differences
+    low = max(min_length, (T - 1) // 2)
+    best: tuple[float, int, int] | None = None
+    g = np.stack([_ground(f, up_axis) for f in x])  # (T, K, 2)
+    g = g - g.mean(axis=1, keepdims=True)
+    for start in range(T):
+        for end in range(start + low, T):
+            a, b = g[end], g[start]
+            ang = math.atan2(float((b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0]).sum()),
+                             float((b * a).sum()))
+            xs = _yaw_points(x[start], ang, up_axis)
+            vs = _yaw_points(v[start], ang, up_axis)
+            cost = float((np.linalg.norm(x[end] - xs, axis=1)
+                          + np.linalg.norm(v[end] - vs, axis=1)).mean())
+            if best is None or cost < best[0]:
+                best = (cost, start, end)
+    if best is None:
+        return None
+    norm = (best[0] - raw_min) / (raw_max - raw_min) if raw_max > raw_min else 0.0
+    return (best[1], best[2]), max(norm, 0.0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -258,6 +318,10 @@ def detect_families(
     travelling steadily (STEADY_CV), a motion joins a family when its cycle
     aligns to the family reference's with a mean DTW similarity at most MATCH_FACTOR times
     the median C_d / C_l of the graph's transitions; families of one motion are dropped.
+    Then each motion that turns (|turn| >= TURN_MEMBER_DEG_S) with a `turning_cycle` (a
+    graph loop cannot be found for it) and travels steadily joins the family whose reference
+    its turned-back cycle (`turn_back`) aligns to best, under the same threshold. The
+    reference is the slowest straight member.
     `edges` and `meta` are the built graph's (its loops, clips, alpha, similarity scale)."""
     offsets = dict(zip(src.motions, np.concatenate([[0], np.cumsum(src.frames)])[:-1].tolist(),
                        strict=True))
@@ -269,11 +333,34 @@ def detect_families(
     vidx = select_vertices(src.num_vertices, params.get("vertices"), int(params.get("seed", 0)))
     min_speed = MIN_TRAVEL * src.size()
 
-    def cycle(m: str) -> tuple[int, int] | None:
+    threshold = MATCH_FACTOR * _typical_transition(edges)
+    sub = None if len(vidx) == src.num_vertices else vidx
+
+    def looped(m: str) -> tuple[int, int] | None:
         c = clips.get(m, {})
         if not c.get("cyclic") or not c.get("loop"):
             return None
         return cycle_of_loop(edges, c["loop"], int(offsets[m]))
+
+    turning_cache: dict[str, tuple[tuple[int, int], float] | None] = {}
+
+    def turning(m: str) -> tuple[tuple[int, int], float] | None:
+        """A turning cycle of a motion the graph found no loop for, with its cost."""
+        if m not in turning_cache:
+            f = np.asarray(src.read(m))
+            turning_cache[m] = turning_cycle(f if sub is None else f[:, sub], src.up_axis,
+                                             raw_min, raw_max)
+        return turning_cache[m]
+
+    def turn_of(m: str, cyc: tuple[int, int]) -> float:
+        return cycle_turn(src.read(m), cyc, src.fps, src.up_axis)
+
+    def cycle(m: str) -> tuple[int, int] | None:
+        c = looped(m)
+        if c is not None:
+            return c
+        t = turning(m)
+        return t[0] if t is not None and abs(turn_of(m, t[0])) >= TURN_MEMBER_DEG_S else None
 
     def speed(m: str, cyc: tuple[int, int]) -> float:
         return root_speed(np.asarray(src.roots[m]), cyc, src.fps, src.up_axis)
@@ -281,15 +368,22 @@ def detect_families(
     feats_cache: dict[str, np.ndarray] = {}
 
     def feats(m: str, cyc: tuple[int, int]) -> np.ndarray:
+        """Features of the member's cycle, a turning member's turned back (`turn_back`)."""
         if m not in feats_cache:
-            f = motion_features([src.read(m)], None if len(vidx) == src.num_vertices else vidx)
-            feats_cache[m] = np.ascontiguousarray(f[:, cyc[0] : cyc[1]])
+            turn = turn_of(m, cyc)
+            if abs(turn) >= TURN_MEMBER_DEG_S:
+                back = turn_back(src.read(m), cyc, turn, src.fps, src.up_axis)
+                f = motion_features([back.astype(np.float32)], sub)
+            else:
+                f = motion_features([src.read(m)], sub)[:, cyc[0] : cyc[1]]
+            feats_cache[m] = np.ascontiguousarray(f)
         return feats_cache[m]
 
     def make(name: str, members: list[str], cycles: dict[str, tuple[int, int]],
              is_declared: bool) -> Family:
         members = sorted(members, key=lambda m: (speed(m, cycles[m]), m))
-        ref = members[0]
+        turns = {m: turn_of(m, cycles[m]) for m in members}
+        ref = next(m for m in members if abs(turns[m]) < TURN_MEMBER_DEG_S)
         phases, worst = [], 0.0
         for m in members:
             if m == ref:
@@ -302,8 +396,7 @@ def detect_families(
             worst = max(worst, cost)
         return Family(
             name, tuple(members), ref, tuple(cycles[m] for m in members), tuple(phases),
-            tuple(speed(m, cycles[m]) for m in members),
-            tuple(cycle_turn(src.read(m), cycles[m], src.fps, src.up_axis) for m in members),
+            tuple(speed(m, cycles[m]) for m in members), tuple(turns[m] for m in members),
             is_declared, worst)
 
     out: list[Family] = []
@@ -317,22 +410,34 @@ def detect_families(
                 cyc = cycle(m)
                 if cyc is None:
                     raise InputError(f"--family {name}: motion {m!r} is not cyclic (no loop "
-                                     "edge in the graph): a family member must loop")
+                                     "edge in the graph, and no turning cycle): a family "
+                                     "member must loop")
                 if speed(m, cyc) < min_speed:
                     raise InputError(
                         f"--family {name}: motion {m!r} does not travel ({speed(m, cyc):.3g} "
                         f"units/s; a member needs more than {min_speed:.3g}, {MIN_TRAVEL} "
                         "character sizes per second)")
                 cycles[m] = cyc
+            if all(abs(turn_of(m, cycles[m])) >= TURN_MEMBER_DEG_S for m in members):
+                raise InputError(f"--family {name}: every member turns (over "
+                                 f"{TURN_MEMBER_DEG_S:g} deg/s): a family needs a straight "
+                                 "member to blend the turning ones with")
             out.append(make(name, list(members), cycles, True))
         return out
-    cands = {}
+    cands, turners = {}, {}
     for m in src.motions:
-        cyc = cycle(m)
-        if (cyc is not None and speed(m, cyc) >= min_speed
+        cyc = looped(m)
+        if cyc is None:
+            t = turning(m)
+            if t is None or t[1] > threshold or abs(turn_of(m, t[0])) < TURN_MEMBER_DEG_S:
+                continue
+            cyc = t[0]
+        if (speed(m, cyc) >= min_speed
                 and root_steadiness(np.asarray(src.roots[m]), cyc, src.up_axis) <= STEADY_CV):
-            cands[m] = cyc
-    threshold = MATCH_FACTOR * _typical_transition(edges)
+            if abs(turn_of(m, cyc)) >= TURN_MEMBER_DEG_S:
+                turners[m] = cyc
+            else:
+                cands[m] = cyc
     order = sorted(cands, key=lambda m: (speed(m, cands[m]), m))
     used: set[str] = set()
     for ref in order:
@@ -350,6 +455,16 @@ def detect_families(
             used.update(group)
             name = "locomotion" if not out else f"locomotion{len(out) + 1}"
             out.append(make(name, group, {m: cands[m] for m in group}, False))
+    # turning motions join the family whose reference their turned-back cycle matches best
+    for m in sorted(turners):
+        costs = [align_cycles(feats(f.reference, f.cycle(f.reference)), feats(m, turners[m]),
+                              raw_min, raw_max, alpha)[1] for f in out]
+        if costs and min(costs) <= threshold:
+            i = int(np.argmin(costs))
+            f = out[i]
+            cycs = dict(zip(f.members, f.cycles, strict=True))
+            cycs[m] = turners[m]
+            out[i] = make(f.name, [*f.members, m], cycs, False)
     return out
 
 

@@ -78,6 +78,10 @@ class PlayerFrame:
     mix_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
     #: the motion family being steered (docs/steering.md), "" outside one
     family: str = ""
+    #: (M,) radians each mixed frame is turned by about the up axis before it is mixed (a
+    #: turning family member's frames, turned back to face as the others; empty: all 0):
+    #: `vertices` mix `decode_mix` of each group of equal yaw, turned by it
+    mix_yaws: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -96,6 +100,7 @@ class _Key:
     source_node: int
     mix: tuple[tuple[int, float], ...]  # (captured node, weight) pairs whose blend this is
     family: str = ""
+    yaws: tuple[float, ...] = ()  # per mix entry, radians its frame is turned by (() = all 0)
 
 
 @dataclass
@@ -334,7 +339,7 @@ class Player:
         lo, hi = fam.speed_range
         self._note_range(fam, -1 if speed < lo else (1 if speed > hi else 0))
         if self.current_motion not in fam.members:
-            nearest = min(fam.members, key=lambda m: abs(fam.speed(m) - speed))
+            nearest = min(fam.straight or fam.members, key=lambda m: abs(fam.speed(m) - speed))
             self._target_node = None
             self._target = nearest
 
@@ -352,7 +357,7 @@ class Player:
             self._stopping = True
             self._exit = False
             self._target = self._target_node = None
-            self._fam.set_member(0)
+            self._fam.set_member(self._fam.slowest)
             return
         self._steer_req = None
         rest = self.rest_motion()
@@ -414,7 +419,7 @@ class Player:
             fam = self._fam.family
             self._exit = True
             self._fam.set_member(fam.index(motion) if motion in fam.members
-                                 else self._fam.dominant)
+                                 else self._fam.dominant_straight)
 
     def _enter_family(self) -> bool:
         """Start the family state if the newest key plays a member inside its cycle."""
@@ -425,11 +430,13 @@ class Player:
         if m not in fam.members:
             return False
         fs = FamilySteer(fam, self._offsets, self._vel, self._height, self._heading_of,
-                         self.source_fps)
+                         self.source_fps, self.up_axis)
         local = self._node - self._offsets[m]
         if not fs.in_cycle(m, local):
             return False
-        fs.start(m, local)
+        # a turning member's frames are turned back inside the family: the world yaw takes
+        # over the heading it had reached (0 for a straight member)
+        self._root.turn(fs.start(m, local))
         self._note_range(fam, fs.set_speed(req[0]))
         self._fam = fs
         self._target = self._target_node = None
@@ -445,9 +452,10 @@ class Player:
         fs = self._fam
         assert fs is not None
         if self._exit and fs.settled_on(int(np.argmax(fs.target))):
+            self._root.turn(-fs.exit_yaw())  # the member plays on in capture coordinates
             self._fam, self._exit, self._in_motion = None, False, 0
             return None
-        if self._stopping and fs.settled_on(0):
+        if self._stopping and fs.settled_on(fs.slowest):
             rest = self.rest_motion()
             if rest is not None:
                 self._fam, self._stopping, self._in_motion = None, False, 0
@@ -456,7 +464,12 @@ class Player:
         if self._steer_req is not None:
             err = wrap_angle(self._steer_req[1] - (self._root.yaw + fs.theta()))
             limit = _MAX_TURN_RAD_PER_S / self.source_fps
-            self._root.turn(float(np.clip(_STEER_GAIN * err, -limit, limit)))
+            dyaw = float(np.clip(_STEER_GAIN * err, -limit, limit))
+            # the turn rate asked of the family's turning members (deg/s); the yaw turns by
+            # dyaw in all: what the members' blend turns plus the root path's curvature
+            if not (self._stopping or self._exit):
+                fs.set_turn(math.degrees(dyaw) * self.source_fps)
+            self._root.turn(dyaw)
         k = fs.key()
         self._root.advance(k.velocity, k.height)
         self._node = k.node
@@ -465,6 +478,7 @@ class Player:
         z = (weights[:, None] * self._z[nodes].astype(np.float64)).sum(axis=0)
         key = self._make_key(z, k.node, "play", 0.0, k.member, k.member, "step", mix=k.mix)
         key.family = fs.family.name
+        key.yaws = k.yaws if any(k.yaws) else ()
         return key
 
     def step(self) -> PlayerFrame:
@@ -481,6 +495,7 @@ class Player:
             label = a
             weight = a.weight
             mix = a.mix
+            yaws = a.yaws
         else:
             if self._next is None:
                 self._next = self._generate_key()
@@ -488,6 +503,8 @@ class Player:
             z = (1.0 - frac) * a.z + frac * b.z
             mix = tuple((n, (1.0 - frac) * w) for n, w in a.mix) + tuple(
                 (n, frac * w) for n, w in b.mix)
+            yaws = ((a.yaws or (0.0,) * len(a.mix)) + (b.yaws or (0.0,) * len(b.mix))
+                    if a.yaws or b.yaws else ())
             pos = (1.0 - frac) * a.position + frac * b.position
             yaw = a.yaw + frac * wrap_angle(b.yaw - a.yaw)
             label = a if frac < 0.5 else b
@@ -497,7 +514,7 @@ class Player:
                 weight = 0.0  # labelled by a play key: a play frame has no blend weight
         nodes = np.array([n for n, _ in mix], np.int64)
         weights = np.array([w for _, w in mix], np.float64)
-        centred = self.character.codec.decode_mix(self._z[nodes], weights)
+        centred = self._decode_mix(nodes, weights, yaws)
         root = RootState(self.up_axis, pos, yaw)
         return PlayerFrame(
             vertices=root.place(centred),
@@ -516,7 +533,32 @@ class Player:
             mix_nodes=nodes,
             mix_weights=weights,
             family=label.family,
+            mix_yaws=np.array(yaws, np.float64),
         )
+
+    def _decode_mix(self, nodes: np.ndarray, weights: np.ndarray, yaws: tuple[float, ...]
+                    ) -> np.ndarray:
+        """`(N, 3)` centred vertices of the mix of captured frames `nodes` `(M,)` at `weights`
+        `(M,)`: the codec's `decode_mix`; with `yaws` (a turning family member's frames, turned
+        back), each group of entries of equal yaw (in order of first appearance) is decoded
+        with its weights renormalised, turned by its yaw, and the groups are mixed by their
+        total weights."""
+        if not any(yaws):
+            return self.character.codec.decode_mix(self._z[nodes], weights)
+        y = np.asarray(yaws, np.float64)
+        out: np.ndarray | None = None
+        for g in dict.fromkeys(y.tolist()):
+            sel = y == g
+            wg = float(weights[sel].sum())
+            if wg <= 0:
+                continue
+            part = self.character.codec.decode_mix(self._z[nodes[sel]], weights[sel] / wg)
+            part = np.asarray(part, np.float64).reshape(-1, 3)
+            if g != 0.0:
+                part = part @ yaw_matrix(g, self.up_axis).T
+            out = wg * part if out is None else out + wg * part
+        assert out is not None
+        return out.astype(np.float32)
 
     @property
     def size(self) -> float:

@@ -6,7 +6,12 @@ Per key: the weights move towards their target at a bounded rate (`WEIGHT_SECOND
 full range: no pop), the shared phase advances by one blended frame, every member with weight
 contributes its two captured frames at that phase (`Family.frame_at`), and the root moves by
 the members' captured velocities, each scaled by the rate its member is played at, so one
-blended cycle covers the blended stride (planted feet stay put)."""
+blended cycle covers the blended stride (planted feet stay put).
+
+Turning members (|turn| >= TURN_MEMBER_DEG_S) are blended over (speed, turn rate): their
+frames and velocities are turned back by the heading they have reached (`member_yaw`), so all
+members face alike, and the yaw they advance is reported (`FamilyKey.turn`) for the Player's
+world yaw; `parametric_weights` picks the weights for a requested (speed, turn rate)."""
 
 from __future__ import annotations
 
@@ -16,15 +21,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynsurf.graph.families import Family
+from dynsurf.graph.families import TURN_MEMBER_DEG_S, Family, member_yaw
+from dynsurf.synth.root_motion import to_ground, yaw_matrix
 
-__all__ = ["TURN_MEMBER_DEG_S", "WEIGHT_SECONDS", "FamilyKey", "FamilySteer", "blend_speed",
-           "move_weights", "speed_weights"]
+__all__ = ["SPEED_SLACK", "TURN_DEADBAND_DEG_S", "TURN_MEMBER_DEG_S", "WEIGHT_SECONDS",
+           "FamilyKey", "FamilySteer", "blend_speed", "move_weights", "parametric_weights",
+           "speed_weights"]
 
 #: the member weights cross their full range (one-hot to one-hot) in at least this long
 WEIGHT_SECONDS = 0.5
-#: a member turning faster than this (deg / s, either way) is a turning member
-TURN_MEMBER_DEG_S = 10.0
+#: turn-rate requests below this (deg / s, either way) blend no turning member: going straight
+#: the turning members' weights are exactly 0 (the request's magnitude is reduced by it, so
+#: the weights still grow continuously from 0)
+TURN_DEADBAND_DEG_S = 2.0
+#: a turning member may take weight although its speed differs from the request's by up to
+#: this fraction of the request (the sample's walk_left is 0.5 % faster than the walk)
+SPEED_SLACK = 0.02
 
 
 def speed_weights(speeds: np.ndarray, lengths: np.ndarray, speed: float
@@ -47,6 +59,56 @@ def speed_weights(speeds: np.ndarray, lengths: np.ndarray, speed: float
     a = lo / (lo + hi) if lo + hi > 0 else 0.0
     w[j], w[j + 1] = 1.0 - a, a
     return w, side
+
+
+def parametric_weights(speeds: np.ndarray, turns: np.ndarray, lengths: np.ndarray,
+                       speed: float, turn: float) -> tuple[np.ndarray, int]:
+    """Member weights `(k,)` (sum 1) for a requested `speed` (units/s) and turn rate `turn`
+    (deg/s, counter-clockwise +), and the speed's side of the straight members' range (as
+    `speed_weights`). `speeds`, `turns`, `lengths` `(k,)`: the members' parameters, sorted by
+    speed. A 2-D parametric blend (Casas et al. 2012): the turning member c on the request's
+    side whose speed is nearest gets the share u_c = min(1, r / turn_c) of the cycle time (r
+    the request less `TURN_DEADBAND_DEG_S`), capped so that the straight members can make up
+    the speed within `SPEED_SLACK`; the straight members bracketing the remaining speed
+    v' = (v - u_c s_c) / (1 - u_c) share the rest linearly, u; weights are u / L normalised,
+    so the blend's mean speed is v and its mean turn rate r wherever the members reach them.
+    Without turning members on that side, or inside the dead band, this is `speed_weights`
+    over the straight members (turning weights 0)."""
+    s = np.asarray(speeds, np.float64)
+    tr = np.asarray(turns, np.float64)
+    L = np.asarray(lengths, np.float64)
+    straight = np.nonzero(np.abs(tr) < TURN_MEMBER_DEG_S)[0]
+    ws, side = speed_weights(s[straight], L[straight], speed)
+    w = np.zeros(len(s))
+    w[straight] = ws
+    r = math.copysign(max(0.0, abs(float(turn)) - TURN_DEADBAND_DEG_S), float(turn))
+    cand = [i for i in range(len(s)) if abs(tr[i]) >= TURN_MEMBER_DEG_S and tr[i] * r > 0]
+    if r == 0.0 or not cand:
+        return w, side
+    ss = s[straight]
+    lo, hi = float(ss[0]), float(ss[-1])
+    v = min(max(float(speed), lo), hi)
+    c = min(cand, key=lambda i: (abs(float(s[i]) - v), i))
+    sc = float(s[c])
+    uc = min(1.0, r / float(tr[c]))
+    tol = SPEED_SLACK * v
+    if sc > lo:
+        uc = min(uc, (v - lo + tol) / (sc - lo))
+    if sc < hi:
+        uc = min(uc, (hi - v + tol) / (hi - sc))
+    u = np.zeros(len(s))
+    u[c] = uc
+    if uc < 1.0:
+        rest = min(max((v - uc * sc) / (1.0 - uc), lo), hi)
+        j = int(np.searchsorted(ss, rest, side="right")) - 1
+        if len(ss) == 1 or j >= len(ss) - 1:
+            u[straight[-1]] += 1.0 - uc
+        else:
+            a = (rest - ss[j]) / (ss[j + 1] - ss[j])
+            u[straight[j]] += (1.0 - uc) * (1.0 - a)
+            u[straight[j + 1]] += (1.0 - uc) * a
+    w = u / L
+    return w / w.sum(), side
 
 
 def blend_speed(speeds: np.ndarray, lengths: np.ndarray, weights: np.ndarray) -> float:
@@ -76,25 +138,55 @@ class FamilyKey:
     height: float  # root height (up coordinate)
     member: str  # the member with the largest weight
     node: int  # that member's frame a (global node)
+    yaws: tuple[float, ...] = ()  # per mix entry, radians to turn its decoded frame by
+    turn: float = 0.0  # yaw (radians) the turning members advanced in this key, weighted
 
 
 class FamilySteer:
     """Blending state of one family (docs/steering.md "Runtime state inside a family")."""
 
     def __init__(self, family: Family, offsets: Mapping[str, int], velocities: np.ndarray,
-                 heights: np.ndarray, headings: Mapping[str, float], fps: float):
+                 heights: np.ndarray, headings: Mapping[str, float], fps: float,
+                 up_axis: str = "y"):
         self.family = family
+        self.fps = float(fps)
+        self.up_axis = up_axis
         self._off = np.array([int(offsets[m]) for m in family.members], np.int64)
         self._vel = velocities  # (N, 3) per-node captured velocity (the Player's)
         self._height = heights  # (N,)
         self._theta = np.array([float(headings[m]) for m in family.members])  # (k,) radians
         self.lengths = np.array([e - s for s, e in family.cycles], np.float64)  # (k,)
         self.speeds = np.asarray(family.speeds, np.float64)  # (k,)
+        self.turns = np.asarray(family.turns, np.float64)  # (k,) deg / s
+        self.turning = np.abs(self.turns) >= TURN_MEMBER_DEG_S  # (k,) bool
+        #: the slowest member that does not turn: where stop() and a leave without a member
+        #: settle
+        self.slowest = int(np.nonzero(~self.turning)[0][0]) if (~self.turning).any() else 0
         self.rate = 1.0 / (WEIGHT_SECONDS * float(fps))
         k = len(family.members)
         self.phi = 0.0
         self.w = np.zeros(k)
         self.target = np.zeros(k)
+        self.speed_req = 0.0
+        self.turn_req = 0.0
+        for i in np.nonzero(self.turning)[0]:
+            self._theta[i] = self._turned_heading(int(i))
+
+    def yaw_at(self, index: int, frame: float) -> float:
+        """Heading (radians) member `index` has reached at local `frame` (`member_yaw`)."""
+        return member_yaw(float(self.turns[index]), frame, self.family.cycles[index][0],
+                          self.fps)
+
+    def _turned_heading(self, index: int) -> float:
+        """Travel heading (capture coordinates, radians) of a turning member's cycle with its
+        velocities turned back as the key turns them: the direction it travels in when
+        blended."""
+        s, e = self.family.cycles[index]
+        d = np.zeros(3)
+        for f in range(s, e):
+            d += yaw_matrix(-self.yaw_at(index, f), self.up_axis) @ self._vel[self._off[index] + f]
+        g = to_ground(d, self.up_axis)
+        return math.atan2(float(g[1]), float(g[0]))
 
     def copy(self) -> FamilySteer:
         out = FamilySteer.__new__(FamilySteer)
@@ -107,18 +199,37 @@ class FamilySteer:
         s, e = self.family.cycle(member)
         return s <= int(frame) < e
 
-    def start(self, member: str, frame: int) -> None:
-        """Begin at `member`'s local `frame`: its phase, all weight on it."""
+    def start(self, member: str, frame: int) -> float:
+        """Begin at `member`'s local `frame`: its phase, all weight on it. Returns the heading
+        (radians) the member has reached there, by which the world yaw must turn so that the
+        turned-back frame shows as before (0 for a straight member)."""
         i = self.family.index(member)
         self.phi = self.family.phase_at(member, frame)
         self.w = np.zeros(len(self.w))
         self.w[i] = 1.0
         self.target = self.w.copy()
+        s, e = self.family.cycles[i]
+        return self.yaw_at(i, s + (int(frame) - s) % (e - s))
 
     def set_speed(self, speed: float) -> int:
-        """Target weights for `speed`; -1 / 0 / +1: below / inside / above the range."""
-        self.target, side = speed_weights(self.speeds, self.lengths, speed)
+        """Target weights for `speed` (and the last turn rate); -1 / 0 / +1: below / inside /
+        above the range."""
+        self.speed_req = float(speed)
+        if not self.turning.any():
+            self.target, side = speed_weights(self.speeds, self.lengths, speed)
+            return side
+        self.target, side = parametric_weights(self.speeds, self.turns, self.lengths,
+                                               self.speed_req, self.turn_req)
         return side
+
+    def set_turn(self, turn: float) -> None:
+        """Target weights for the last speed and turn rate `turn` (deg/s, counter-clockwise
+        +): what the Player's heading controller asks for each key. No-op without turning
+        members."""
+        if self.turning.any():
+            self.turn_req = float(turn)
+            self.target, _ = parametric_weights(self.speeds, self.turns, self.lengths,
+                                                self.speed_req, self.turn_req)
 
     def set_member(self, index: int) -> None:
         """Target all weight on member `index` (leaving, stopping)."""
@@ -128,6 +239,18 @@ class FamilySteer:
     @property
     def dominant(self) -> int:
         return int(np.argmax(self.w))
+
+    @property
+    def dominant_straight(self) -> int:
+        """The member that does not turn with the largest weight (the slowest if none has)."""
+        w = np.where(self.turning, -1.0, self.w)
+        return int(np.argmax(w)) if float(w.max()) > 0 else self.slowest
+
+    def exit_yaw(self) -> float:
+        """Heading (radians) the dominant member has reached at its frame a: what the world
+        yaw gives back when the Player leaves the family on it (0 for a straight member)."""
+        d = self.dominant
+        return self.yaw_at(d, self.family.frame_at(self.family.members[d], self.phi)[0])
 
     def settled_on(self, index: int) -> bool:
         """All weight on member `index`."""
@@ -162,17 +285,29 @@ class FamilySteer:
         before = {i: a + t for i, a, _, t, _ in here}
         self.phi = (self.phi + dphi) % 1.0
         mix: list[tuple[int, float]] = []
+        yaws: list[float] = []
         vel = np.zeros(3)
+        turn = 0.0
         for i, a, b, t, _ in self.frames():
             wi = float(self.w[i])
             na, nb = int(self._off[i] + a), int(self._off[i] + b)
             mix.append((na, wi * (1.0 - t)))
+            ya, yb = -self.yaw_at(i, a), -self.yaw_at(i, b)
+            yaws.append(ya)
             if t > 0:
                 mix.append((nb, wi * t))
+                yaws.append(yb)
             # member i's captured displacement over the frames it actually advanced
             adv = (a + t - before[i]) % self.lengths[i]
-            vel += wi * adv * ((1.0 - t) * self._vel[na] + t * self._vel[nb])
+            if self.turning[i]:
+                va = yaw_matrix(ya, self.up_axis) @ self._vel[na]
+                vb = yaw_matrix(yb, self.up_axis) @ self._vel[nb]
+                vel += wi * adv * ((1.0 - t) * va + t * vb)
+                turn += wi * adv * math.radians(float(self.turns[i])) / self.fps
+            else:
+                vel += wi * adv * ((1.0 - t) * self._vel[na] + t * self._vel[nb])
         height = float(sum(w * self._height[n] for n, w in mix))
         d = self.dominant
         a = self.family.frame_at(self.family.members[d], self.phi)[0]
-        return FamilyKey(tuple(mix), vel, height, self.family.members[d], int(self._off[d] + a))
+        return FamilyKey(tuple(mix), vel, height, self.family.members[d], int(self._off[d] + a),
+                         tuple(yaws), turn)

@@ -10,11 +10,21 @@ Here a clip becomes a `Motion`: local rotation matrices of every joint of the sk
 `skeleton.JOINTS` order, resampled to the dataset frame rate; a cyclic ("wrap") clip has its
 small end-to-start mismatch spread over the cycle and its duplicated end frame dropped, so
 that playing it in a loop is seamless.
+
+Turning clips (`TURNING`: ``walk_left``, ``walk_right``, ``run_left``, ``run_right``) are derived
+from the straight ``walk`` and ``run`` at the skeleton level, before a body is posed: a constant
+yaw rate on the root orientation, the root path integrated along the turning heading, and the
+lean into the turn that a steady turn needs (roll about the direction of travel by
+atan(v * omega / g)). They hold one gait cycle plus its closing frame (the first frame again,
+turned by one cycle's yaw and moved by one stride), so the cycle can be found without a loop
+in capture coordinates (graph/family_detect.py `turning_cycle`). They are opt-in (named in
+`clips`), not part of "all": see docs/steering.md for how natural they are.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +60,17 @@ def motions_dir() -> Path:
     return Path(pybullet_data.getDataPath()) / "data" / "motions"
 
 
+#: derived turning clips: name -> (straight clip, turn direction: +1 left, -1 right)
+TURNING: dict[str, tuple[str, int]] = {
+    "walk_left": ("walk", 1), "walk_right": ("walk", -1),
+    "run_left": ("run", 1), "run_right": ("run", -1),
+}
+#: yaw rate of the turning clips, degrees per second (a walking turn of radius ~1.4 m)
+TURN_DEG_S = 45.0
+#: gravity (m/s^2) for the lean into a turn
+GRAVITY = 9.81
+
+
 def available_clips() -> list[str]:
     """Names of the humanoid clips that ship with pybullet (``walk``, ``run``, ...)."""
     files = motions_dir().glob("humanoid3d_*.txt")
@@ -62,10 +83,11 @@ def clip_path(name: str) -> Path:
 
 def resolve_clip_names(spec: str | list[str]) -> list[str]:
     """`--clips` value ("all" or comma-separated names) -> validated list, in the given order."""
-    valid = available_clips()
+    shipped = available_clips()
+    valid = shipped + [n for n in TURNING if TURNING[n][0] in shipped]
     if isinstance(spec, str):
         parts = [s.strip() for s in spec.split(",") if s.strip()]
-        names = valid if spec.strip() == "all" else parts
+        names = shipped if spec.strip() == "all" else parts
     else:
         names = list(spec)
     if not names:
@@ -74,7 +96,7 @@ def resolve_clip_names(spec: str | list[str]) -> list[str]:
     if unknown:
         raise InputError(
             f"unknown clip(s) {', '.join(map(repr, unknown))}; valid clips: {', '.join(valid)}"
-            " (or 'all')"
+            " (or 'all': the shipped ones)"
         )
     if len(set(names)) != len(names):
         raise InputError(f"clip listed twice in {', '.join(names)}")
@@ -93,6 +115,9 @@ class Motion:
     rotations: np.ndarray  # (T, len(CHANNELS), 3, 3) local rotations, root's in world axes
     source_fps: float
     loop_correction_deg: float = 0.0  # largest rotation spread over the cycle to close it
+    cycle_travel: np.ndarray | None = None  # (3,) root displacement over one cycle (wrap clips)
+    turn_deg_s: float = 0.0  # yaw rate a derived turning clip was given (deg/s, left +)
+    lean_deg: float = 0.0  # its lean into the turn (degrees)
 
     def __len__(self) -> int:
         return int(self.root_pos.shape[0])
@@ -185,20 +210,26 @@ def _close_loop(raw: RawClip) -> tuple[list[Rotation], np.ndarray, float]:
 
 
 def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
-    """Read a clip and resample it to `fps` (slerp for rotations, linear for positions)."""
+    """Read a clip and resample it to `fps` (slerp for rotations, linear for positions); a
+    `TURNING` name is derived from its straight clip (`turning_motion`)."""
     if fps <= 0:
         raise InputError(f"fps must be positive, got {fps}")
+    if path is None and name in TURNING:
+        base, side = TURNING[name]
+        return turning_motion(load_motion(base, fps), name, side * TURN_DEG_S)
     raw = read_clip(name, path)
     duration = float(raw.times[-1])
     source_fps = (len(raw.times) - 1) / duration
     if raw.loop == "wrap":
         rots, pos, worst = _close_loop(raw)
+        travel = pos[-1] - pos[0]
         # an integer number of frames per cycle; the frame at the cycle's end (a duplicate of
         # frame 0) is left out
         n = max(2, int(round(duration * fps)))
         t = np.arange(n) * (duration / n)
     else:
         rots, pos, worst = raw.rotations, raw.root_pos, 0.0
+        travel = None
         n = int(np.floor(duration * fps + 1e-3)) + 1  # dt is rounded in the files
         t = np.arange(n) / fps
     t = np.clip(t, 0.0, duration)
@@ -215,4 +246,37 @@ def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
         rotations=out,
         source_fps=source_fps,
         loop_correction_deg=worst,
+        cycle_travel=travel,
     )
+
+
+def turning_motion(straight: Motion, name: str, turn_deg_s: float) -> Motion:
+    """A steady turn made from a cyclic straight `Motion` (module docstring): frame k's root
+    orientation is yawed by psi_k = omega k / fps about the up axis (+Y) and rolled into the
+    turn by atan(v omega / g) about the straight clip's direction of travel (v its mean
+    speed); its root path integrates the straight steps turned by the heading at each step's
+    middle. T + 1 frames (T the straight cycle): the last repeats frame 0 one cycle on."""
+    if straight.loop != "wrap" or straight.cycle_travel is None:
+        raise InputError(f"turning clip {name!r}: {straight.name!r} is not cyclic")
+    T, fps = len(straight), straight.fps
+    idx = np.arange(T + 1) % T
+    root = straight.root_pos[idx].copy()
+    root[T] = straight.root_pos[0] + straight.cycle_travel  # (T + 1, 3) straight, one cycle on
+    omega = np.radians(turn_deg_s)  # rad/s, counter-clockwise seen from above (+Y)
+    travel = np.asarray(straight.cycle_travel, np.float64)
+    v = float(np.hypot(travel[0], travel[2])) * fps / T  # mean ground speed, m/s
+    lean = -math.atan(v * omega / GRAVITY)  # about +X: negative tilts +Y towards -Z (left)
+    forward = np.array([travel[0], 0.0, travel[2]]) / max(float(np.hypot(travel[0], travel[2])),
+                                                          1e-12)
+    psi = omega * np.arange(T + 1) / fps
+    tilt = Rotation.from_rotvec(lean * forward)
+    yaw = Rotation.from_rotvec(np.outer(psi, [0.0, 1.0, 0.0]))
+    rot = straight.rotations[idx].copy()
+    rot[:, 0] = (yaw * tilt * Rotation.from_matrix(rot[:, 0])).as_matrix()
+    steps = np.diff(root, axis=0)  # (T, 3)
+    mid = Rotation.from_rotvec(np.outer(psi[:-1] + omega / (2 * fps), [0.0, 1.0, 0.0]))
+    path = np.concatenate([root[:1], root[:1] + np.cumsum(mid.apply(steps), axis=0)])
+    return Motion(name=name, source=straight.source, loop="none", fps=fps, root_pos=path,
+                  rotations=rot, source_fps=straight.source_fps,
+                  loop_correction_deg=straight.loop_correction_deg,
+                  turn_deg_s=float(turn_deg_s), lean_deg=float(np.degrees(lean)))

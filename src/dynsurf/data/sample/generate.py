@@ -180,6 +180,8 @@ def build_sample(
                         "loop": m.loop,
                         "source_fps": round(m.source_fps, 3),
                         "loop_correction_deg": round(m.loop_correction_deg, 2),
+                        **({"turn_deg_s": m.turn_deg_s, "lean_deg": round(m.lean_deg, 2)}
+                           if m.turn_deg_s else {}),
                         "body": body_info[bi]["name"],
                         "phenotype": rest.phenotype,
                         "leg_scale": round(rt.scale, 4),
