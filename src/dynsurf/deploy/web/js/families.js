@@ -3,6 +3,9 @@
 // character.json `families` + the payload's `family_phase`, checked like the Python loader
 // (families_from_json): a malformed record is one CharacterError naming the file.
 
+/** A member turning faster than this (deg / s, either way) is a turning member. */
+export const TURN_MEMBER_DEG_S = 10.0;
+
 /** A family record: the Python Family's fields and its frameAt / phaseAt. */
 export class Family {
   constructor(name, members, reference, cycles, phases, speeds, turns) {
@@ -25,9 +28,16 @@ export class Family {
     return this.speeds[this.index(member)];
   }
 
-  /** [slowest, fastest] member speed, units / s. */
+  /** The members that do not turn (|turn| < TURN_MEMBER_DEG_S), slowest first. */
+  get straight() {
+    return this.members.filter((m, i) => Math.abs(this.turns[i]) < TURN_MEMBER_DEG_S);
+  }
+
+  /** [slowest, fastest] straight member speed, units / s (Family.speed_range). */
   get speedRange() {
-    return [Math.min(...this.speeds), Math.max(...this.speeds)];
+    let sp = this.speeds.filter((s, i) => Math.abs(this.turns[i]) < TURN_MEMBER_DEG_S);
+    if (!sp.length) sp = this.speeds;
+    return [Math.min(...sp), Math.max(...sp)];
   }
 
   /** [frameA, frameB, t]: the member's local captured frames at phase phi (mod 1) and the

@@ -286,8 +286,9 @@ export class Player {
     const [lo, hi] = fam.speedRange;
     this._noteRange(fam, speed < lo ? -1 : (speed > hi ? 1 : 0));
     if (!fam.members.includes(this.currentMotion)) {
-      let nearest = fam.members[0];
-      for (const m of fam.members) {
+      const cands = fam.straight.length ? fam.straight : fam.members;
+      let nearest = cands[0];
+      for (const m of cands) {
         if (Math.abs(fam.speed(m) - speed) < Math.abs(fam.speed(nearest) - speed)) nearest = m;
       }
       this._targetNode = null;
@@ -313,7 +314,7 @@ export class Player {
       this._stopping = true;
       this._exit = false;
       this._target = this._targetNode = null;
-      this._fam.setMember(0);
+      this._fam.setMember(this._fam.slowest);
       return;
     }
     this._steerReq = null;
@@ -338,7 +339,8 @@ export class Player {
     if (this._fam !== null) {
       const fam = this._fam.family;
       this._exit = true;
-      this._fam.setMember(fam.members.includes(motion) ? fam.index(motion) : this._fam.dominant);
+      this._fam.setMember(fam.members.includes(motion) ? fam.index(motion)
+        : this._fam.dominantStraight);
     }
   }
 
@@ -369,7 +371,7 @@ export class Player {
       this._inMotion = 0;
       return null;
     }
-    if (this._stopping && fs.settledOn(0)) {
+    if (this._stopping && fs.settledOn(fs.slowest)) {
       const rest = this.restMotion();
       if (rest !== null) {
         this._fam = null;

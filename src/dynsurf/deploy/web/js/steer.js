@@ -5,12 +5,11 @@
 // phase, and the root moves by the members' captured velocities scaled by the rate each is
 // played at. Float64 throughout, in the Python operation order, so keys equal the Python ones.
 
-import { pyMod } from "./families.js";
+import { TURN_MEMBER_DEG_S, pyMod } from "./families.js";
 
 /** The member weights cross their full range (one-hot to one-hot) in at least this long. */
 export const WEIGHT_SECONDS = 0.5;
-/** A member turning faster than this (deg / s, either way) is a turning member. */
-export const TURN_MEMBER_DEG_S = 10.0;
+export { TURN_MEMBER_DEG_S };
 
 /** [weights (k,), side]: the weights whose blend travels at `speed` and -1 / 0 / +1 for a
  *  request below / inside / above the range (clamped), as synth/steer.speed_weights. */
@@ -61,6 +60,13 @@ export class FamilySteer {
     this.lengths = family.cycles.map(([s, e]) => e - s);
     this.speeds = [...family.speeds];
     this.rate = 1.0 / (WEIGHT_SECONDS * fps);
+    // turning members are not blended here yet (the Python Player turns them back and
+    // blends them over speed and turn rate, docs/steering.md): their weight stays 0, the
+    // world yaw does all the turning
+    this._straight = [];
+    family.turns.forEach((t, i) => { if (Math.abs(t) < TURN_MEMBER_DEG_S) this._straight.push(i); });
+    if (!this._straight.length) this._straight = family.members.map((m, i) => i);
+    this.slowest = this._straight[0];
     const k = family.members.length;
     this.phi = 0.0;
     this.w = new Float64Array(k);
@@ -92,7 +98,11 @@ export class FamilySteer {
 
   /** Target weights for `speed`; returns -1 / 0 / +1: below / inside / above the range. */
   setSpeed(speed) {
-    const [w, side] = speedWeights(this.speeds, this.lengths, speed);
+    const st = this._straight;
+    const [ws, side] = speedWeights(st.map((i) => this.speeds[i]), st.map((i) => this.lengths[i]),
+      speed);
+    const w = new Float64Array(this.w.length);
+    st.forEach((i, j) => { w[i] = ws[j]; });
     this.target = w;
     return side;
   }
@@ -106,6 +116,13 @@ export class FamilySteer {
   /** The member with the largest weight (the first on a tie, as np.argmax). */
   get dominant() {
     return argmax(this.w);
+  }
+
+  /** The straight member with the largest weight (the slowest if none has). */
+  get dominantStraight() {
+    let best = -1;
+    for (const i of this._straight) if (best < 0 || this.w[i] > this.w[best]) best = i;
+    return this.w[best] > 0 ? best : this.slowest;
   }
 
   settledOn(index) {
