@@ -5,6 +5,10 @@
  *  being sum_i w_i z[node_i] (before float32 rounding). The skin decoder's bones(z) uses it to
  *  combine cached per-node bones (bones are linear in z) instead of the full d x 12K product. */
 export const LATENT_MIX = new WeakMap();
+/** A Player frame's latent -> the yaw (radians) of each LATENT_MIX entry, when a turning family
+ *  member's frames are turned back (PlayerFrame.mix_yaws): the frame is then the mix of each
+ *  group of equal yaw decoded and turned by it (character.js decodeCentred). Absent: all 0. */
+export const LATENT_YAWS = new WeakMap();
 
 /** C1 ease 3x^2 - 2x^3 on [0, 1] (same operation order as NumPy). */
 export function smoothstep(x) {

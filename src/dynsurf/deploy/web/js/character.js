@@ -2,8 +2,9 @@
 // loadCharacter(baseUrl) -> Character (see docs/web.md, "player"); decodeCentred(character, z)
 // decodes one latent on the CPU with the same maths as the GPU shader.
 
-import { LATENT_MIX, boneFactors, mixBones } from "./blend.js";
+import { LATENT_MIX, LATENT_YAWS, boneFactors, mixBones } from "./blend.js";
 import { readFamilies } from "./families.js";
+import { yawMatrix } from "./root_motion.js";
 
 export const WEB_FORMAT = "dynsurf.web-character";
 export const WEB_VERSION = 2;
@@ -125,7 +126,7 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
   for (let i = 0; i < faces.length; i++) {
     if (faces[i] >= N) throw new CharacterError(`${bin}: face index ${faces[i]} >= ${N} vertices`);
   }
-  const decoder = makeDecoder(manifest.decoder, get, bin, N, d, latents);
+  const decoder = makeDecoder(manifest.decoder, get, bin, N, d, latents, manifest.up_axis);
   const graph = makeGraph(manifest.graph, get, bin, motions, total);
   const { families, restMotion } = readFamilies(manifest,
     manifest.arrays?.family_phase ? get("family_phase") : null, frames, file, CharacterError);
@@ -159,7 +160,30 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
   };
 }
 
-function makeDecoder(info, get, bin, N, d, latents) {
+/** The groups of a frame's mix whose frames turn by one yaw (PlayerFrame.mix_yaws), in order of
+ *  first appearance: [{yaw, weight: the group's total, mix: its entries renormalised}]. */
+function yawGroups(mix, yaws) {
+  const groups = new Map();
+  for (let i = 0; i < mix.length; i += 2) {
+    const y = yaws[i / 2] === 0 ? 0 : yaws[i / 2]; // -0 and 0 are one group, as in Python
+    let g = groups.get(y);
+    if (g === undefined) {
+      g = { yaw: y, weight: 0.0, mix: [] };
+      groups.set(y, g);
+    }
+    g.weight += mix[i + 1];
+    g.mix.push(mix[i], mix[i + 1]);
+  }
+  const out = [];
+  for (const g of groups.values()) {
+    if (!(g.weight > 0)) continue;
+    for (let i = 1; i < g.mix.length; i += 2) g.mix[i] /= g.weight;
+    out.push(g);
+  }
+  return out;
+}
+
+function makeDecoder(info, get, bin, N, d, latents, upAxis) {
   if (info?.kind === "skin") {
     const K = info.num_bones, J = info.influences;
     const rest = get("rest"), index = get("index"), weightU8 = get("weight");
@@ -245,6 +269,31 @@ function makeDecoder(info, get, bin, N, d, latents) {
        *  one frame's bones are its cached linear part plus x0; several are blended like the
        *  Python codec's decode_mix (rotations on SO(3) down the bone tree, `mixBones`). */
       bones(z, out = new Float32Array(K12)) {
+        const yaws = LATENT_YAWS.get(z);
+        if (yaws !== undefined) {
+          // each group of equal yaw mixed on its own and turned by its yaw; the groups' bones
+          // mixed linearly, which skins to the mix of the groups' turned vertices (skinning is
+          // linear in the bones), as the Python Player mixes them
+          const sum = new Float64Array(K12), part = new Float32Array(K12);
+          for (const g of yawGroups(LATENT_MIX.get(z), yaws)) {
+            const zg = new Float32Array(d);
+            LATENT_MIX.set(zg, g.mix);
+            this.bones(zg, part);
+            const R = yawMatrix(g.yaw, upAxis);
+            for (let k = 0; k < K12; k += 12) {
+              for (let r = 0; r < 3; r++) {
+                for (let c = 0; c < 4; c++) {
+                  const v = g.yaw === 0 ? part[k + 4 * r + c]
+                    : R[3 * r] * part[k + c] + R[3 * r + 1] * part[k + 4 + c]
+                      + R[3 * r + 2] * part[k + 8 + c];
+                  sum[k + 4 * r + c] += g.weight * v;
+                }
+              }
+            }
+          }
+          for (let k = 0; k < K12; k++) out[k] = sum[k];
+          return out;
+        }
         const mix = LATENT_MIX.get(z);
         if (mix !== undefined && mix.length > 2) {
           const factors = [], weights = [];
@@ -343,6 +392,28 @@ export async function loadCharacter(baseUrl = "character/") {
 export function decodeCentred(character, z, out = new Float32Array(character.numVertices * 3)) {
   const dec = character.decoder;
   const N = character.numVertices;
+  if (dec.kind === "linear" && LATENT_YAWS.has(z)) {
+    // each group of equal yaw decoded from its renormalised latent mix and turned by its yaw
+    const d = character.latentDim, acc = new Float64Array(N * 3);
+    const part = new Float32Array(N * 3);
+    for (const g of yawGroups(LATENT_MIX.get(z), LATENT_YAWS.get(z))) {
+      const zg = new Float64Array(d);
+      for (let i = 0; i < g.mix.length; i += 2) {
+        const n = g.mix[i], w = g.mix[i + 1];
+        for (let j = 0; j < d; j++) zg[j] += w * character.latents[n * d + j];
+      }
+      decodeCentred(character, Float32Array.from(zg), part);
+      const R = yawMatrix(g.yaw, character.upAxis);
+      for (let i = 0; i < N * 3; i += 3) {
+        const x = part[i], y = part[i + 1], q = part[i + 2];
+        acc[i] += g.weight * (R[0] * x + R[1] * y + R[2] * q);
+        acc[i + 1] += g.weight * (R[3] * x + R[4] * y + R[5] * q);
+        acc[i + 2] += g.weight * (R[6] * x + R[7] * y + R[8] * q);
+      }
+    }
+    out.set(acc);
+    return out;
+  }
   if (dec.kind === "linear") {
     const d = character.latentDim, { mean, basis } = dec;
     const n3 = N * 3;

@@ -6,6 +6,13 @@
 /** A member turning faster than this (deg / s, either way) is a turning member. */
 export const TURN_MEMBER_DEG_S = 10.0;
 
+/** Heading (radians) a turning member has reached at (fractional) local `frame` of its cycle
+ *  starting at `start` (graph/families.member_yaw): 0 for a straight member. */
+export function memberYaw(turnDegS, frame, start, fps) {
+  if (Math.abs(turnDegS) < TURN_MEMBER_DEG_S) return 0.0;
+  return turnDegS * (Math.PI / 180.0) * (frame - start) / fps;
+}
+
 /** A family record: the Python Family's fields and its frameAt / phaseAt. */
 export class Family {
   constructor(name, members, reference, cycles, phases, speeds, turns) {
@@ -26,6 +33,11 @@ export class Family {
 
   speed(member) {
     return this.speeds[this.index(member)];
+  }
+
+  /** Whether `member` is a turning member (|turn| >= TURN_MEMBER_DEG_S). */
+  turning(member) {
+    return Math.abs(this.turns[this.index(member)]) >= TURN_MEMBER_DEG_S;
   }
 
   /** The members that do not turn (|turn| < TURN_MEMBER_DEG_S), slowest first. */

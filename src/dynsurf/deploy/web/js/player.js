@@ -9,7 +9,7 @@
 // it mixes (LATENT_MIX, = PlayerFrame.mix_nodes/mix_weights): the skin decoder blends their
 // bones like the Python codec's decode_mix (blend.js mixBones), not the lerped latent.
 
-import { LATENT_MIX, lerpLatent, planEdge } from "./blend.js";
+import { LATENT_MIX, LATENT_YAWS, lerpLatent, planEdge } from "./blend.js";
 import { MotionGraph } from "./graph.js";
 import { PathFollower, Polyline } from "./path_follow.js";
 import { RootState, upIndex, wrapAngle } from "./root_motion.js";
@@ -352,10 +352,11 @@ export class Player {
     const headings = Object.create(null);
     for (const k of this._motions) headings[k] = this._heading[k] ?? 0.0;
     const fs = new FamilySteer(fam, this._offsets, this._vel, this._height, headings,
-      this.sourceFps);
+      this.sourceFps, this.upAxis);
     const local = this._node - this._offsets[m];
     if (!fs.inCycle(m, local)) return false;
-    fs.start(m, local);
+    // a turning member's frames are turned back inside the family: the world yaw takes over
+    this._root.turn(fs.start(m, local));
     this._noteRange(fam, fs.setSpeed(req[0]));
     this._fam = fs;
     this._target = this._targetNode = null;
@@ -366,6 +367,7 @@ export class Player {
   _familyKey() {
     const fs = this._fam;
     if (this._exit && fs.settledOn(argmaxOf(fs.target))) {
+      this._root.turn(-fs.exitYaw()); // the member plays on in capture coordinates
       this._fam = null;
       this._exit = false;
       this._inMotion = 0;
@@ -386,7 +388,10 @@ export class Player {
     if (this._steerReq !== null) {
       const err = wrapAngle(this._steerReq[1] - (this._root.yaw + fs.theta()));
       const limit = MAX_TURN_RAD_PER_S / this.sourceFps;
-      this._root.turn(Math.min(Math.max(STEER_GAIN * err, -limit), limit));
+      const dyaw = Math.min(Math.max(STEER_GAIN * err, -limit), limit);
+      // the turn rate asked of the turning members (deg/s); the yaw turns by dyaw in all
+      if (!(this._stopping || this._exit)) fs.setTurn(dyaw * (180.0 / Math.PI) * this.sourceFps);
+      this._root.turn(dyaw);
     }
     const k = fs.key();
     this._root.advance(k.velocity, k.height);
@@ -399,6 +404,7 @@ export class Player {
     }
     const key = this._makeKey(z, k.node, "play", 0.0, k.member, k.member, "step", null, k.mix);
     key.family = fs.family.name;
+    key.yaws = k.yaws.some((y) => y !== 0) ? k.yaws : null;
     return key;
   }
 
@@ -410,10 +416,11 @@ export class Player {
     while (tau >= this._keyTime + 1 - 1e-9) this._advanceKey();
     const frac = tau - this._keyTime;
     const a = this._prev;
-    let z, pos, yaw, label, weight, mix;
+    let z, pos, yaw, label, weight, mix, yaws = null;
     if (frac <= 1e-9) {
       z = a.z;
       mix = a.mix;
+      yaws = a.yaws ?? null;
       pos = a.position;
       yaw = a.yaw;
       label = a;
@@ -423,6 +430,10 @@ export class Player {
       const b = this._next;
       z = lerpLatent(a.z, b.z, frac);
       mix = scaledMix(a.mix, 1.0 - frac, b.mix, frac);
+      if (a.yaws || b.yaws) {
+        yaws = [...(a.yaws ?? new Array(a.mix.length / 2).fill(0.0)),
+          ...(b.yaws ?? new Array(b.mix.length / 2).fill(0.0))];
+      }
       pos = [0, 1, 2].map((i) => (1.0 - frac) * a.position[i] + frac * b.position[i]);
       yaw = a.yaw + frac * wrapAngle(b.yaw - a.yaw);
       label = frac < 0.5 ? a : b;
@@ -432,6 +443,7 @@ export class Player {
     }
     const latent = Float32Array.from(z);
     LATENT_MIX.set(latent, mix);
+    if (yaws !== null) LATENT_YAWS.set(latent, yaws);
     return {
       motion: label.state === "blend" ? label.targetMotion : label.sourceMotion,
       state: label.state,
@@ -474,7 +486,7 @@ export class Player {
       z: Float32Array.from(z), node, state, weight, sourceMotion: src, targetMotion: tgt,
       position: Float64Array.from(this._root.position), yaw: this._root.yaw, edgeKind: kind,
       sourceNode: sourceNode === null ? node : sourceNode, mix: mix || [node, 1.0],
-      family: "",
+      family: "", yaws: null,
     };
   }
 

@@ -17,6 +17,8 @@
 
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
+import { LATENT_YAWS } from "./blend.js";
+import { decodeCentred } from "./character.js";
 
 const AXES = "xyz";
 // (h1 index, h2 index, h2 sign) per up axis: dynsurf.synth.root_motion._HORIZONTAL
@@ -429,7 +431,27 @@ export class CharacterMesh {
     if (this.kind === "skin") {
       dec.bones(frame.latent, this.bones);
       this.texture.needsUpdate = true;
+    } else if (LATENT_YAWS.has(frame.latent)) {
+      // a turning family member's frames turned back (docs/steering.md): no single latent
+      // makes this mix, so it is decoded on the CPU into this mesh's own positions
+      if (!this._cpuGeometry) {
+        const shared = this.mesh.geometry, g = new THREE.BufferGeometry();
+        g.setIndex(shared.index);
+        g.setAttribute("position", new THREE.BufferAttribute(
+          new Float32Array(this.character.numVertices * 3), 3));
+        g.morphAttributes.position = shared.morphAttributes.position;
+        g.morphTargetsRelative = true;
+        this._sharedGeometry = shared;
+        this._cpuGeometry = g;
+      }
+      const pos = this._cpuGeometry.getAttribute("position");
+      decodeCentred(this.character, frame.latent, pos.array);
+      pos.needsUpdate = true;
+      this._cpuGeometry.computeVertexNormals();
+      this.mesh.geometry = this._cpuGeometry;
+      this.mesh.morphTargetInfluences.fill(0);
     } else {
+      if (this._sharedGeometry) this.mesh.geometry = this._sharedGeometry;
       const w = this.mesh.morphTargetInfluences;
       const z = frame.latent;
       for (let k = 0; k < w.length; k++) w[k] = z[k];
