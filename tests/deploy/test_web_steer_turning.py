@@ -23,9 +23,10 @@ from tests.deploy.test_web_steer import _JS_CALLS, _python
 
 pytestmark = pytest.mark.slow
 
-TURNING_CLIPS = "walk,run,walk_left,walk_right"
+TURNING_CLIPS = "walk,run,walk_left,walk_right,stand"
 
 #: turn left at walking speed, then right faster, leave on the turning member, come back, stop
+#: (into the sample's `stand` clip, through the graph)
 CALLS: list[tuple[str, Any]] = [
     ("reset", "walk"), ("step", 10), ("steer", (1.3, 100.0)), ("step", 70),
     ("steer", (2.2, -40.0)), ("step", 60), ("steer", (1.2, 200.0)), ("step", 25),
@@ -97,7 +98,7 @@ def test_turning_calls_match_python(js_page: Any, character: Character, fps: flo
     assert {"walk_left", "walk_right"} <= set(fam.members)
     py, notes = _python(character, CALLS, fps)
     assert _turned(py) > 20  # the turning members really were blended (turned back)
-    assert {f.motion for f in py} >= {"walk", "walk_left"}
+    assert {f.motion for f in py} >= {"walk", "walk_left", "stand"}
     res = json.loads(js_page.evaluate(_JS_CALLS, [CALLS, fps, 1]))
     assert [f["family"] for f in res["frames"]] == [f.family for f in py]
     assert_same_frames(py, json.dumps(res["frames"]), float(js_page.evaluate("window.ch.diagonal")))

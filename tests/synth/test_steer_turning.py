@@ -1,7 +1,8 @@
 """Turning members (docs/steering.md "Turning members"): the sample's derived turning clips,
 their detection into the locomotion family with their turn rates, the (speed, turn rate)
 weights, and a Player that turns by blending them (zero weight going straight), without a
-pop, while families without turning members behave exactly as before."""
+pop, while families without turning members behave exactly as before. And stopping: with the
+sample's derived `stand` clip, stop() ends standing still without a pop."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dynsurf.data.sample.clips import GRAVITY, TURN_DEG_S, load_motion
+from dynsurf.data.sample.clips import GRAVITY, STAND_SECONDS, TURN_DEG_S, load_motion
 from dynsurf.graph.families import TURN_MEMBER_DEG_S
 from dynsurf.synth.player import Player
 from dynsurf.synth.root_motion import to_ground, wrap_angle, yaw_matrix
@@ -23,7 +24,7 @@ from dynsurf.synth.steer import (
     speed_weights,
 )
 
-TURNING_CLIPS = "walk,run,walk_left,walk_right"
+TURNING_CLIPS = "walk,run,walk_left,walk_right,stand"
 
 
 @pytest.fixture(scope="module")
@@ -110,6 +111,13 @@ def test_parametric_weights_blend_turning_members_only_for_a_turn():
     assert w[1] == pytest.approx(1.0)
 
 
+def test_the_stand_clip_holds_a_captured_stance_still():
+    jump, stand = load_motion("jump", 30.0), load_motion("stand", 30.0)
+    assert len(stand) == round(STAND_SECONDS * 30.0) and stand.loop == "wrap"
+    np.testing.assert_array_equal(stand.rotations, np.repeat(jump.rotations[:1], len(stand), 0))
+    assert np.ptp(stand.root_pos, axis=0).max() == 0.0
+
+
 # ------------------------------------------------------------------ on the turning sample
 
 slow = pytest.mark.slow
@@ -118,7 +126,7 @@ slow = pytest.mark.slow
 @slow
 def test_family_detection_takes_the_turning_clips_with_their_turn_rates(ch):
     fam = ch.graph.families[0]
-    assert set(fam.members) == set(TURNING_CLIPS.split(","))
+    assert set(fam.members) == {"walk", "run", "walk_left", "walk_right"}
     assert fam.reference == "walk" and fam.straight == ("walk", "run")
     assert fam.turn("walk_left") == pytest.approx(TURN_DEG_S, abs=1.0)
     assert fam.turn("walk_right") == pytest.approx(-TURN_DEG_S, abs=1.0)
@@ -226,3 +234,27 @@ def test_families_without_turning_members_give_the_same_keys_with_turn_requests(
     for a, b in zip(run(None), run(90.0), strict=True):
         assert a.mix == b.mix and a.turn == b.turn == 0.0 and not any(b.yaws)
         np.testing.assert_array_equal(a.velocity, b.velocity)
+
+
+@slow
+def test_stop_ends_standing_still_through_the_graph_without_a_pop(ch):
+    p = Player(ch, motion="walk")
+    assert p.rest_motion() == "stand"
+    h = p.heading
+    p.steer(2.0, h + 45.0)
+    before = [p.step() for _ in range(int(2 * p.fps))]
+    p.stop()
+    after = [p.step() for _ in range(int(3 * p.fps))]
+    pos = to_ground(np.array([f.position for f in after]), ch.up_axis)
+    sp = np.linalg.norm(np.diff(pos, axis=0), axis=1) * p.fps  # (T - 1,) units/s
+    stopped = int(1.5 * p.fps)
+    assert (sp[stopped:] < 1e-6).all() and after[-1].motion == "stand" and not p.steering
+    assert {f.motion for f in after} <= {"walk", "run", "walk_left", "walk_right", "stand"}
+
+    def accel(frames):
+        v = np.array([f.vertices for f in frames], np.float64)
+        return float(np.linalg.norm(np.diff(v, n=2, axis=0), axis=2).max())
+
+    captured = max(accel([q.step() for _ in range(60)])
+                   for q in (Player(ch, motion="walk"), Player(ch, motion="run")))
+    assert accel(before[-2:] + after) <= 1.5 * captured

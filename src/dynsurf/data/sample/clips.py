@@ -11,6 +11,9 @@ Here a clip becomes a `Motion`: local rotation matrices of every joint of the sk
 small end-to-start mismatch spread over the cycle and its duplicated end frame dropped, so
 that playing it in a loop is seamless.
 
+A standing clip (`STANDING`: ``stand``) holds the pose of a captured stance (the jump's first
+frame, both feet planted) still for `STAND_SECONDS`: what `stop()` ends in.
+
 Turning clips (`TURNING`: ``walk_left``, ``walk_right``, ``run_left``, ``run_right``) are derived
 from the straight ``walk`` and ``run`` at the skeleton level, before a body is posed: a constant
 yaw rate on the root orientation, the root path integrated along the turning heading, and the
@@ -65,6 +68,10 @@ TURNING: dict[str, tuple[str, int]] = {
     "walk_left": ("walk", 1), "walk_right": ("walk", -1),
     "run_left": ("run", 1), "run_right": ("run", -1),
 }
+#: derived standing clips: name -> (clip, frame whose pose is held)
+STANDING: dict[str, tuple[str, int]] = {"stand": ("jump", 0)}
+#: length of a standing clip, seconds
+STAND_SECONDS = 1.0
 #: yaw rate of the turning clips, degrees per second (a walking turn of radius ~1.4 m)
 TURN_DEG_S = 45.0
 #: gravity (m/s^2) for the lean into a turn
@@ -84,7 +91,8 @@ def clip_path(name: str) -> Path:
 def resolve_clip_names(spec: str | list[str]) -> list[str]:
     """`--clips` value ("all" or comma-separated names) -> validated list, in the given order."""
     shipped = available_clips()
-    valid = shipped + [n for n in TURNING if TURNING[n][0] in shipped]
+    valid = shipped + [n for n, (base, _) in [*TURNING.items(), *STANDING.items()]
+                       if base in shipped]
     if isinstance(spec, str):
         parts = [s.strip() for s in spec.split(",") if s.strip()]
         names = shipped if spec.strip() == "all" else parts
@@ -217,6 +225,9 @@ def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
     if path is None and name in TURNING:
         base, side = TURNING[name]
         return turning_motion(load_motion(base, fps), name, side * TURN_DEG_S)
+    if path is None and name in STANDING:
+        base, frame = STANDING[name]
+        return standing_motion(load_motion(base, fps), name, frame, STAND_SECONDS)
     raw = read_clip(name, path)
     duration = float(raw.times[-1])
     source_fps = (len(raw.times) - 1) / duration
@@ -280,3 +291,14 @@ def turning_motion(straight: Motion, name: str, turn_deg_s: float) -> Motion:
                   rotations=rot, source_fps=straight.source_fps,
                   loop_correction_deg=straight.loop_correction_deg,
                   turn_deg_s=float(turn_deg_s), lean_deg=float(np.degrees(lean)))
+
+
+def standing_motion(source: Motion, name: str, frame: int, seconds: float) -> Motion:
+    """A clip that stands still in `source`'s pose at `frame` (a stance with both feet
+    planted: the jump's first frame), held for `seconds`, cyclic: the motion `stop()` ends in
+    (docs/steering.md "Stop"). The pose is captured; holding it still is the derivation."""
+    n = max(2, int(round(seconds * source.fps)))
+    return Motion(name=name, source=source.source, loop="wrap", fps=source.fps,
+                  root_pos=np.repeat(source.root_pos[frame : frame + 1], n, axis=0),
+                  rotations=np.repeat(source.rotations[frame : frame + 1], n, axis=0),
+                  source_fps=source.source_fps, cycle_travel=np.zeros(3))
