@@ -12,8 +12,10 @@ CACHE = ROOT / "benchmarks" / "results" / "cache"
 
 
 def sample_character(resolution: str = "low", codec: str = "pca", latent: int = 32,
-                     minutes: float | None = None, rebuild: bool = False) -> Path:
-    """Path of the cached character `sample-<resolution>-<codec>-<latent>`, built if absent."""
+                     minutes: float | None = None, rebuild: bool = False,
+                     clips: str | None = None) -> Path:
+    """Path of the cached character `sample-<resolution>-<codec>-<latent>` (with `-<clips>`
+    for other clips than the sample's default), built if absent."""
     from dynsurf.bundle import build_bundle
     from dynsurf.codec.base import FitConfig
     from dynsurf.codec.train import train_model
@@ -22,15 +24,17 @@ def sample_character(resolution: str = "low", codec: str = "pca", latent: int = 
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
 
-    tag = f"sample-{resolution}-{codec}-{latent}"
+    tag = f"sample-{resolution}-{codec}-{latent}" + (f"-{clips.replace(',', '+')}" if clips else "")
     char = CACHE / f"{tag}.character"
     if char.exists() and not rebuild:
         return char
     CACHE.mkdir(parents=True, exist_ok=True)
-    ds_path = CACHE / f"sample-{resolution}.dataset"
+    ds_path = CACHE / (f"sample-{resolution}.dataset" if not clips
+                       else f"sample-{resolution}-{clips.replace(',', '+')}.dataset")
     t0 = time.perf_counter()
     if not ds_path.exists() or rebuild:
-        build_sample(ds_path, resolution=resolution, overwrite=True)
+        build_sample(ds_path, resolution=resolution, overwrite=True,
+                     **({"clips": clips} if clips else {}))
     model = CACHE / f"{tag}.model"
     cfg = FitConfig(latent_dim=latent, minutes=minutes, seed=0)
     train_model(Dataset.open(ds_path), model, codec_name=codec, config=cfg, overwrite=True)

@@ -1,10 +1,16 @@
 """Steering figures (docs/steering.md): speed tracking and settle time over a speed schedule,
 heading settle, foot skating against the capture, smoothness (vertex acceleration) and the
 per-frame cost of a steered step, on the sample character (low resolution, PCA codec by
-default). The runs go through the library call behind `dynsurf render --script`
-(`synth.drivers.script_frames` on a parsed script). Prints a table and writes JSON.
+default). Then turning by blending turning members and stopping, on the sample with its
+derived clips (`TURNING_CLIPS`: walk_left, walk_right, stand): heading settle with blending
+against the curvature only (the plain sample), the turning members' weights and their share of
+the turn, foot slide against the captured straight and turning clips, and stop() (time to
+stand still, root speed after, any pop). The runs go through the library call behind `dynsurf
+render --script` (`synth.drivers.script_frames` on a parsed script). Prints a table and
+writes JSON.
 
-    python benchmarks/steer.py [--character BUNDLE] [--out benchmarks/results/steer.json]"""
+    python benchmarks/steer.py [--character BUNDLE] [--turning-character BUNDLE]
+                               [--out benchmarks/results/steer.json]"""
 
 from __future__ import annotations
 
@@ -25,6 +31,10 @@ SCHEDULE = (0.8, 1.6, 2.4, 1.0)
 HOLD = 4.0
 TOL = 0.05
 HEADING_TOL_DEG = 5.0
+#: the sample's clips for the turning and stopping figures
+TURNING_CLIPS = "walk,run,walk_left,walk_right,stand"
+#: a turning script: straight, left at a walk, right faster, left at a walk again
+TURN_SCRIPT = "steer 1.3 0 2s, steer 1.3 90 3s, steer 2.2 -30 3s, steer 1.2 150 3s"
 
 
 def ground(ch, pos: np.ndarray) -> np.ndarray:
@@ -89,6 +99,95 @@ def speed_tracking(ch) -> dict:
                      "steady_mean": float(steady.mean()), "steady_error": err,
                      "settle_s": settle})
     return {"rows": rows, "notes": list(p.steer_notes), "range": [lo, hi]}
+
+
+def member_weights(ch, frame) -> dict[str, float]:
+    """Motion -> total weight of its captured frames in `frame`'s mix."""
+    off = ch.frame_offsets()
+    out: dict[str, float] = {}
+    for n, w in zip(frame.mix_nodes, frame.mix_weights, strict=True):
+        m = next(m for m in ch.motions if off[m] <= n < off[m] + ch.frames(m))
+        out[m] = out.get(m, 0.0) + float(w)
+    return out
+
+
+def turning(ch, plain) -> dict:
+    """Turning by blending turning members on `ch` (the sample with turning clips) against the
+    curvature only on `plain` (the sample without): heading settle, weights, the blend's
+    share of the turn, foot slide, vertex acceleration."""
+    from dynsurf.synth.drivers import script_frames
+    from dynsurf.synth.player import Player
+    from dynsurf.synth.script import parse_script
+
+    fam = ch.graph.families[0]
+    turners = [m for m in fam.members if fam.turning(m)]
+    out: dict = {"members": {m: {"speed": fam.speed(m), "turn_deg_s": fam.turn(m)}
+                             for m in fam.members},
+                 "heading_blend": heading_settle(ch), "heading_curvature": heading_settle(plain)}
+    # weights through a 90 degree request at 1.3 m/s, and going straight before it
+    p = Player(ch, motion=fam.straight[0])
+    p.steer(1.3, p.heading)
+    straight = [p.step() for _ in range(int(2 * p.fps))]
+    p.steer(1.3, p.heading + 90.0)
+    turn = [p.step() for _ in range(int(3 * p.fps))]
+    w_turn = np.array([sum(member_weights(ch, f).get(m, 0.0) for m in turners) for f in turn])
+    w_straight = [sum(member_weights(ch, f).get(m, 0.0) for m in turners) for f in straight]
+    # the blend's turn rate (sum of weight x member turn rate) against the yaw's
+    blend_rate = np.array([sum(w * fam.turn(m) for m, w in member_weights(ch, f).items()
+                               if m in turners) for f in turn])
+    yaw_rate = np.degrees(np.diff([f.yaw for f in [straight[-1], *turn]])) * p.fps
+    busy = np.abs(yaw_rate) > 1.0
+    out.update({"turning_weight_max": float(w_turn.max()),
+                "turning_weight_mean_first_s": float(w_turn[: int(p.fps)].mean()),
+                "turning_weight_straight_max": float(max(w_straight[int(p.fps):])),
+                "turning_weight_entering_max": float(max(w_straight[: int(p.fps)])),
+                "turning_weight_end": float(w_turn[-1]),
+                "blend_share_of_turn": float(np.abs(blend_rate[busy]).sum()
+                                             / np.abs(yaw_rate[busy]).sum())})
+    # foot slide and smoothness over a turning script, with blending and curvature only
+    size = Player(ch).size
+    feet = foot_vertices(ch)
+    for name, c in (("blend", ch), ("curvature", plain)):
+        q = Player(c, motion="walk")
+        fr = list(script_frames(q, parse_script(TURN_SCRIPT, c.motions)))
+        out[f"skate_{name}"] = skating(c, fr, foot_vertices(c), Player(c).size)
+        out[f"max_accel_{name}"] = max_accel(fr)
+    cap = {}
+    for m in [*fam.straight, *turners]:
+        q = Player(ch, motion=m)
+        n = int(8 * q.fps) if m in fam.straight else ch.frames(m) - 1  # a turning clip: once
+        cap[m] = skating(ch, [q.step() for _ in range(n)], feet, size)
+    out["captured_skate"] = cap
+    out["captured_straight_mean"] = float(np.mean([cap[m] for m in fam.straight]))
+    out["captured_turning_mean"] = float(np.mean([cap[m] for m in turners]))
+    out["script"] = TURN_SCRIPT
+    return out
+
+
+def stopping(ch) -> dict:
+    """stop() from 2 m/s (a walk-run blend) on `ch`: the rest motion, time until the root stops
+    (speed below 1 % of the request for good), the root speed after, the largest vertex
+    acceleration from the stop on against the captured clips'."""
+    from dynsurf.synth.player import Player
+    from dynsurf.synth.root_motion import to_ground
+
+    p = Player(ch, motion="walk")
+    rest = p.rest_motion()
+    p.steer(2.0, p.heading)
+    before = [p.step() for _ in range(int(3 * p.fps))]
+    p.stop()
+    after = [p.step() for _ in range(int(4 * p.fps))]
+    g = to_ground(np.array([f.position for f in [before[-1], *after]]), ch.up_axis)
+    sp = np.linalg.norm(np.diff(g, axis=0), axis=1) * p.fps  # (T,)
+    moving = np.nonzero(sp >= 0.02)[0]
+    t_stop = float((moving[-1] + 1) / p.fps) if len(moving) else 0.0
+    motions = [f.motion for f in after]
+    cap = max(max_accel([q.step() for _ in range(90)])
+              for q in (Player(ch, motion=m) for m in ch.graph.families[0].straight))
+    return {"rest_motion": rest, "time_to_stop_s": t_stop if t_stop < 4.0 else math.nan,
+            "speed_after_mean": float(sp[int(2 * p.fps):].mean()),
+            "ends_in": motions[-1], "via": list(dict.fromkeys(motions)),
+            "max_accel": max_accel(before[-2:] + after), "captured_max_accel": cap}
 
 
 def heading_settle(ch, speed: float = 1.3) -> dict:
@@ -230,6 +329,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_character_args(ap, "steer")
     ap.set_defaults(codec="pca", latent=32, resolution="low")
+    ap.add_argument("--turning-character", type=Path,
+                    help=f"bundle with turning members and a rest motion (default: the sample "
+                         f"with clips {TURNING_CLIPS})")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/steer.json"))
     args = ap.parse_args()
     from dynsurf.bundle import load_character
@@ -242,6 +344,14 @@ def main() -> None:
            "speeds": list(ch.graph.families[0].speeds),
            "speed": speed_tracking(ch), "heading": heading_settle(ch),
            "feet": capture_and_steered(ch), "cost": cost(ch)}
+    from _character import sample_character
+
+    tch = load_character(args.turning_character or sample_character(
+        args.resolution, args.codec, args.latent, minutes=args.minutes, clips=TURNING_CLIPS))
+    res["turning"] = turning(tch, ch)
+    res["stop"] = stopping(tch)
+    res["stop_plain"] = stopping(ch)
+    res["turning_cost"] = cost(tch)
     print(f"family {res['family']}: {res['members']} at "
           f"{', '.join(f'{s:.2f}' for s in res['speeds'])} units/s")
     print(f"{'request':>8} {'goal':>6} {'steady':>7} {'error':>7} {'settle s':>8}")
@@ -262,6 +372,33 @@ def main() -> None:
     c = res["cost"]
     print(f"per frame: steer {c['steer_ms_per_frame']:.2f} ms, plain play "
           f"{c['play_ms_per_frame']:.2f} ms (Python, decode included)")
+    t = res["turning"]
+    print("turning members:", ", ".join(f"{m} {v['speed']:.2f} units/s {v['turn_deg_s']:+.1f} "
+                                        "deg/s" for m, v in t["members"].items()))
+    hb, hc = t["heading_blend"], t["heading_curvature"]
+    print(f"heading 90 deg at 1.3: blending {hb['settle_controller_s']:.2f} s (controller), "
+          f"{hb['settle_path_s']:.2f} s (path); curvature only {hc['settle_controller_s']:.2f}"
+          f" s, {hc['settle_path_s']:.2f} s")
+    print(f"turning weight: max {t['turning_weight_max']:.2f}, mean over the turn's first "
+          f"second {t['turning_weight_mean_first_s']:.2f}, going straight "
+          f"{t['turning_weight_straight_max']:.2f} (in the first second after entering "
+          f"{t['turning_weight_entering_max']:.2f}), settled {t['turning_weight_end']:.2f}; the "
+          f"blend turns {100 * t['blend_share_of_turn']:.0f} % of the yaw while turning")
+    print(f"foot slide over '{t['script']}': blending {t['skate_blend']:.4f}, curvature only "
+          f"{t['skate_curvature']:.4f} units/s; captured straight "
+          f"{t['captured_straight_mean']:.4f}, captured turning {t['captured_turning_mean']:.4f}"
+          f" ({t['skate_blend'] / t['captured_straight_mean']:.2f}x the straight capture)")
+    print(f"max vertex acceleration: blending {t['max_accel_blend']:.4f}, curvature only "
+          f"{t['max_accel_curvature']:.4f} units/frame^2")
+    for name in ("stop", "stop_plain"):
+        s = res[name]
+        print(f"{name}: rest motion {s['rest_motion']}, root stops after "
+              f"{s['time_to_stop_s']:.2f} s, speed after {s['speed_after_mean']:.3f} units/s, "
+              f"via {' -> '.join(s['via'])}; max vertex acceleration {s['max_accel']:.4f} vs "
+              f"captured {s['captured_max_accel']:.4f}")
+    c = res["turning_cost"]
+    print(f"per frame with turning members: steer {c['steer_ms_per_frame']:.2f} ms, plain play "
+          f"{c['play_ms_per_frame']:.2f} ms")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=1))
     print("wrote", args.out)
