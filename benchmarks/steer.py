@@ -111,6 +111,28 @@ def member_weights(ch, frame) -> dict[str, float]:
     return out
 
 
+def turned_edge_deviation(ch, frames: list) -> float:
+    """Mean relative edge-length deviation (`dynsurf eval`'s blend measure) of the frames that
+    mix turned-back turning members: |l / l_ref - 1| over mesh edges, l_ref the same weighted
+    mix of the edge lengths of the captured frames they mix (edge lengths ignore the turn)."""
+    import importlib
+
+    try:  # the fitted-model pipeline moved from codec/ to model/
+        ev = importlib.import_module("dynsurf.model.evaluate")
+    except ModuleNotFoundError:
+        ev = importlib.import_module("dynsurf.codec.evaluate")
+    z = ch.all_latents()
+    edges = ev.mesh_edges(ch.faces, ch.codec.decode(np.asarray(z[:8], np.float32)))
+    dev = []
+    for f in frames:
+        if not np.any(f.mix_yaws):
+            continue
+        parts = ch.codec.decode(np.asarray(z[f.mix_nodes], np.float32))
+        ref = f.mix_weights @ ev.edge_lengths(parts, edges)
+        dev.append(float(np.abs(ev.edge_lengths(f.vertices, edges) / ref - 1.0).mean()))
+    return float(np.mean(dev)) if dev else math.nan
+
+
 def turning(ch, plain) -> dict:
     """Turning by blending turning members on `ch` (the sample with turning clips) against the
     curvature only on `plain` (the sample without): heading settle, weights, the blend's
@@ -152,6 +174,8 @@ def turning(ch, plain) -> dict:
         fr = list(script_frames(q, parse_script(TURN_SCRIPT, c.motions)))
         out[f"skate_{name}"] = skating(c, fr, foot_vertices(c), Player(c).size)
         out[f"max_accel_{name}"] = max_accel(fr)
+        if name == "blend":
+            out["turned_edge_deviation"] = turned_edge_deviation(c, fr)
     cap = {}
     for m in [*fam.straight, *turners]:
         q = Player(ch, motion=m)
@@ -389,7 +413,8 @@ def main() -> None:
           f"{t['captured_straight_mean']:.4f}, captured turning {t['captured_turning_mean']:.4f}"
           f" ({t['skate_blend'] / t['captured_straight_mean']:.2f}x the straight capture)")
     print(f"max vertex acceleration: blending {t['max_accel_blend']:.4f}, curvature only "
-          f"{t['max_accel_curvature']:.4f} units/frame^2")
+          f"{t['max_accel_curvature']:.4f} units/frame^2; edge-length deviation of the "
+          f"turned-back blends {100 * t['turned_edge_deviation']:.2f} %")
     for name in ("stop", "stop_plain"):
         s = res[name]
         print(f"{name}: rest motion {s['rest_motion']}, root stops after "
