@@ -111,6 +111,24 @@ def test_parametric_weights_blend_turning_members_only_for_a_turn():
     assert w[1] == pytest.approx(1.0)
 
 
+def test_turning_cycle_finds_the_period_of_a_body_that_turns_as_it_goes():
+    from dynsurf.graph.family_detect import turn_back, turning_cycle
+
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(40, 3))
+    wobble = rng.normal(size=(40, 3))
+    fps, period, omega = 30.0, 25, math.radians(40.0)  # 40 deg/s, a 25-frame "gait"
+    frames = np.stack([
+        (base + 0.3 * math.sin(2 * math.pi * t / period) * wobble)
+        @ yaw_matrix(omega * t / fps, "y").T for t in range(40)])
+    (start, end), cost = turning_cycle(frames, "y", 0.0, 1.0, fps)
+    assert end - start == period and cost < 1e-9
+    # turned back by the heading reached, the cycle's frames face alike: frame end matches start
+    back = turn_back(frames, (start, end + 1), 40.0, fps, "y")
+    np.testing.assert_allclose(back[-1], back[0], atol=1e-9)
+    assert turning_cycle(frames[:2], "y", 0.0, 1.0, fps) is None
+
+
 def test_the_stand_clip_holds_a_captured_stance_still():
     jump, stand = load_motion("jump", 30.0), load_motion("stand", 30.0)
     assert len(stand) == round(STAND_SECONDS * 30.0) and stand.loop == "wrap"

@@ -21,7 +21,8 @@ from dynsurf.graph.similarity import motion_features, raw_similarity, scale, sel
 from dynsurf.manifest import valid_name
 
 __all__ = [
-    "MATCH_FACTOR", "MIN_TRAVEL", "STEADY_CV", "FamilySource", "align_cycles",
+    "MATCH_FACTOR", "MIN_TRAVEL", "STEADY_CV", "TURN_CYCLE_SECONDS", "TURN_CYCLE_VERTICES",
+    "FamilySource", "align_cycles",
     "check_family_names", "cycle_of_loop", "cycle_turn", "detect_families",
     "parse_family_spec", "root_speed", "root_steadiness", "turn_back", "turning_cycle",
 ]
@@ -38,6 +39,10 @@ MATCH_FACTOR = 1.5
 #: 0.13 in the sample; a jump's burst 0.8, a dance 0.45): a blend of steady members at any
 #: weight then travels steadily at the mixed speed
 STEADY_CV = 0.3
+#: a turning cycle (`turning_cycle`) is at most this long and starts this early, seconds
+TURN_CYCLE_SECONDS = 4.0
+#: `turning_cycle` matches bodies on at most this many vertices
+TURN_CYCLE_VERTICES = 512
 #: DTW cells (reference frames x member frames x rotations) `align_cycles` solves at once
 _ALIGN_CELLS = 1 << 22
 #: horizontal axes (h1, h2) with h1 x h2 = up, as synth/root_motion.py: positive yaw turns h1
@@ -139,7 +144,7 @@ def turn_back(frames: np.ndarray, cycle: tuple[int, int], turn_deg_s: float, fps
                                  up_axis) for j in range(len(out))])
 
 
-def turning_cycle(frames: np.ndarray, up_axis: str, raw_min: float, raw_max: float,
+def turning_cycle(frames: np.ndarray, up_axis: str, raw_min: float, raw_max: float, fps: float,
                   min_length: int = 8) -> tuple[tuple[int, int], float] | None:
     """The loop cycle [start, end) of a motion that turns as it goes, and its cost, from its
     `(T, K, 3)` centred frames (a vertex subset): the frame pair (start, end) whose bodies
@@ -147,28 +152,37 @@ def turning_cycle(frames: np.ndarray, up_axis: str, raw_min: float, raw_max: flo
     turning clip never comes back to its captured heading, so the graph's loops, which
     compare bodies unrotated, miss it). The cost is the graph's frame similarity (mean
     position + velocity distance, normalised by `raw_min`, `raw_max`) between frame end and
-    the turned frame start. The cycle is at least `min_length` and half the motion long;
-    None when the motion is too short."""
+    the turned frame start. The cycle is at least `min_length` frames and half the motion
+    (or half of `TURN_CYCLE_SECONDS`) long, at most `TURN_CYCLE_SECONDS`, and starts in the
+    first `TURN_CYCLE_SECONDS`; the
+    match is measured on at most `TURN_CYCLE_VERTICES` vertices (evenly spread). None when
+    the motion is too short."""
     x = np.asarray(frames, np.float64)
+    if x.shape[1] > TURN_CYCLE_VERTICES:
+        x = x[:, np.linspace(0, x.shape[1] - 1, TURN_CYCLE_VERTICES).round().astype(np.int64)]
     T = len(x)
     if T < 3:
         return None
     v = np.concatenate([x[1:2] - x[:1], np.diff(x, axis=0)])  # (T, K, 3) backward differences
-    low = max(min_length, (T - 1) // 2)
-    best: tuple[float, int, int] | None = None
+    span = max(min_length, int(round(TURN_CYCLE_SECONDS * fps)))
+    low = max(min_length, min((T - 1) // 2, span // 2))
     g = np.stack([_ground(f, up_axis) for f in x])  # (T, K, 2)
     g = g - g.mean(axis=1, keepdims=True)
-    for start in range(T):
-        for end in range(start + low, T):
-            a, b = g[end], g[start]
-            ang = math.atan2(float((b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0]).sum()),
-                             float((b * a).sum()))
-            xs = _yaw_points(x[start], ang, up_axis)
-            vs = _yaw_points(v[start], ang, up_axis)
-            cost = float((np.linalg.norm(x[end] - xs, axis=1)
-                          + np.linalg.norm(v[end] - vs, axis=1)).mean())
-            if best is None or cost < best[0]:
-                best = (cost, start, end)
+    best: tuple[float, int, int] | None = None
+    for start in range(min(T, span)):
+        ends = np.arange(start + low, min(T, start + span + 1))
+        if not len(ends):
+            break
+        a, b = g[ends], g[start]  # (E, K, 2), (K, 2)
+        ang = np.arctan2((b[:, 0] * a[..., 1] - b[:, 1] * a[..., 0]).sum(axis=1),
+                         (b * a).sum(axis=(1, 2)))  # (E,) yaw mapping start onto each end
+        xs = np.stack([_yaw_points(x[start], float(t), up_axis) for t in ang])  # (E, K, 3)
+        vs = np.stack([_yaw_points(v[start], float(t), up_axis) for t in ang])
+        cost = (np.linalg.norm(x[ends] - xs, axis=2)
+                + np.linalg.norm(v[ends] - vs, axis=2)).mean(axis=1)  # (E,)
+        i = int(np.argmin(cost))
+        if best is None or float(cost[i]) < best[0]:
+            best = (float(cost[i]), start, int(ends[i]))
     if best is None:
         return None
     norm = (best[0] - raw_min) / (raw_max - raw_min) if raw_max > raw_min else 0.0
@@ -349,7 +363,7 @@ def detect_families(
         if m not in turning_cache:
             f = np.asarray(src.read(m))
             turning_cache[m] = turning_cycle(f if sub is None else f[:, sub], src.up_axis,
-                                             raw_min, raw_max)
+                                             raw_min, raw_max, src.fps)
         return turning_cache[m]
 
     def turn_of(m: str, cyc: tuple[int, int]) -> float:
@@ -428,6 +442,10 @@ def detect_families(
     for m in src.motions:
         cyc = looped(m)
         if cyc is None:
+            whole = (0, src.frames[src.motions.index(m)] - 1)
+            if (speed(m, whole) < min_speed or root_steadiness(
+                    np.asarray(src.roots[m]), whole, src.up_axis) > STEADY_CV):
+                continue  # a turning cycle must travel steadily: not worth searching
             t = turning(m)
             if t is None or t[1] > threshold or abs(turn_of(m, t[0])) < TURN_MEMBER_DEG_S:
                 continue
