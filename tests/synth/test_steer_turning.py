@@ -42,6 +42,7 @@ def turning_character(tmp_path_factory: pytest.TempPathFactory) -> Path:
         train_model = importlib.import_module("dynsurf.codec.train").train_model
     root = tmp_path_factory.mktemp("turning")
     ds = build_sample(root / "sample", clips=TURNING_CLIPS, resolution="low")
+    (root / "dataset.txt").write_text(str(ds))
     model = train_model(ds, root / "model", codec_name="pca",
                         config=FitConfig(latent_dim=32, seed=0))
     graph = save_graph(build_graph(open_input(model)).graph, root / "graph")
@@ -276,3 +277,21 @@ def test_stop_ends_standing_still_through_the_graph_without_a_pop(ch):
     captured = max(accel([q.step() for _ in range(60)])
                    for q in (Player(ch, motion="walk"), Player(ch, motion="run")))
     assert accel(before[-2:] + after) <= 1.5 * captured
+
+
+@slow
+def test_declared_families_take_turning_members_and_need_a_straight_one(turning_character, ch):
+    from dynsurf.data.dataset import Dataset
+    from dynsurf.errors import InputError
+    from dynsurf.graph.family_detect import FamilySource, detect_families
+
+    ds = Dataset.open((turning_character.parent / "dataset.txt").read_text())
+    src = FamilySource(list(ds.motion_names), [s.frames for s in ds.meta.motions], ds.fps,
+                       ds.meta.up_axis, lambda m: ds.motion(m).vertices,
+                       {m: ds.motion(m).root for m in ds.motion_names}, ds.num_vertices)
+    g = ch.graph
+    (fam,) = detect_families(src, g.edges, g.meta, {"turn": ["walk_left", "walk"]})
+    assert fam.declared and fam.members[0] == "walk" and fam.reference == "walk"
+    assert fam.turning("walk_left") and fam.straight == ("walk",)
+    with pytest.raises(InputError, match="every member turns"):
+        detect_families(src, g.edges, g.meta, {"turn": ["walk_left", "walk_right"]})
