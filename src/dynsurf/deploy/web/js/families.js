@@ -3,6 +3,16 @@
 // character.json `families` + the payload's `family_phase`, checked like the Python loader
 // (families_from_json): a malformed record is one CharacterError naming the file.
 
+/** A member turning faster than this (deg / s, either way) is a turning member. */
+export const TURN_MEMBER_DEG_S = 10.0;
+
+/** Heading (radians) a turning member has reached at (fractional) local `frame` of its cycle
+ *  starting at `start` (graph/families.member_yaw): 0 for a straight member. */
+export function memberYaw(turnDegS, frame, start, fps) {
+  if (Math.abs(turnDegS) < TURN_MEMBER_DEG_S) return 0.0;
+  return turnDegS * (Math.PI / 180.0) * (frame - start) / fps;
+}
+
 /** A family record: the Python Family's fields and its frameAt / phaseAt. */
 export class Family {
   constructor(name, members, reference, cycles, phases, speeds, turns) {
@@ -25,9 +35,21 @@ export class Family {
     return this.speeds[this.index(member)];
   }
 
-  /** [slowest, fastest] member speed, units / s. */
+  /** Whether `member` is a turning member (|turn| >= TURN_MEMBER_DEG_S). */
+  turning(member) {
+    return Math.abs(this.turns[this.index(member)]) >= TURN_MEMBER_DEG_S;
+  }
+
+  /** The members that do not turn (|turn| < TURN_MEMBER_DEG_S), slowest first. */
+  get straight() {
+    return this.members.filter((m, i) => Math.abs(this.turns[i]) < TURN_MEMBER_DEG_S);
+  }
+
+  /** [slowest, fastest] straight member speed, units / s (Family.speed_range). */
   get speedRange() {
-    return [Math.min(...this.speeds), Math.max(...this.speeds)];
+    let sp = this.speeds.filter((s, i) => Math.abs(this.turns[i]) < TURN_MEMBER_DEG_S);
+    if (!sp.length) sp = this.speeds;
+    return [Math.min(...sp), Math.max(...sp)];
   }
 
   /** [frameA, frameB, t]: the member's local captured frames at phase phi (mod 1) and the
