@@ -6,7 +6,6 @@ skinning codec (bones turned per group) and the PCA codec (groups decoded on the
 
 from __future__ import annotations
 
-import importlib
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -50,11 +49,7 @@ def turning_bundle(request: pytest.FixtureRequest, turning_sample: Path,
     from dynsurf.codec.base import FitConfig
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
-
-    try:  # the fitted-model pipeline moved from codec/ to model/
-        train_model = importlib.import_module("dynsurf.model.train").train_model
-    except ModuleNotFoundError:
-        train_model = importlib.import_module("dynsurf.codec.train").train_model
+    from dynsurf.model.train import train_model
     codec = request.param
     root = tmp_path_factory.mktemp(f"turn-{codec}")
     model = train_model(turning_sample, root / "model", codec_name=codec,

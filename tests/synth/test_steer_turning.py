@@ -6,7 +6,6 @@ sample's derived `stand` clip, stop() ends standing still without a pop."""
 
 from __future__ import annotations
 
-import importlib
 import math
 from pathlib import Path
 
@@ -35,11 +34,7 @@ def turning_character(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from dynsurf.data.sample.generate import build_sample
     from dynsurf.graph.build import build_graph, open_input
     from dynsurf.graph.store import save_graph
-
-    try:  # the fitted-model pipeline moved from codec/ to model/
-        train_model = importlib.import_module("dynsurf.model.train").train_model
-    except ModuleNotFoundError:
-        train_model = importlib.import_module("dynsurf.codec.train").train_model
+    from dynsurf.model.train import train_model
     root = tmp_path_factory.mktemp("turning")
     ds = build_sample(root / "sample", clips=TURNING_CLIPS, resolution="low")
     (root / "dataset.txt").write_text(str(ds))
