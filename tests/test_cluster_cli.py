@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from dynsurf.cli import app
 from dynsurf.cluster import ClusterError
-from dynsurf.commands.graph import default_work_dir, work_directory
+from dynsurf.graph.workdir import default_work_dir, work_directory
 from dynsurf.errors import InputError, OutputError
 
 REPO = Path(__file__).resolve().parents[1]

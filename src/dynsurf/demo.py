@@ -295,16 +295,17 @@ def _build(name: str, c: DemoConfig, path: Path, report: Reporter) -> None:
     elif name == "model":
         train_in_budget(out / "dataset", path, c, report)
     elif name == "graph":
-        from dynsurf.graph.build import GraphParams, build_graph, open_input
-        from dynsurf.graph.store import save_graph
+        from dynsurf.graph.make import make_graph
+        from dynsurf.graph.params import GraphParams
+        from dynsurf.graph.source import open_input
 
         def graphed(stage: str, done: int, total: int) -> None:
             report.stage_progress(done, max(total, 1), stage)
 
         src = open_input(out / "model")
         vertices = GRAPH_VERTICES if src.num_vertices > GRAPH_VERTICES else None
-        result = build_graph(src, GraphParams(vertices=vertices, seed=c.seed), graphed)
-        save_graph(result.graph, path, overwrite=True)
+        make_graph(src, path, GraphParams(vertices=vertices, seed=c.seed), overwrite=True,
+                   progress=graphed)
     elif name == "character":
         from dynsurf.bundle import build_bundle
 

@@ -2,59 +2,17 @@
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator
-from contextlib import contextmanager, suppress
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from dynsurf.commands._options import check_number
-from dynsurf.errors import OutputError
 from dynsurf.progress import Task, bars, info, quiet_option, warn
 
-MAX_BLEND_S = 60.0  # a blend window longer than a minute is not a transition
-
-
-def default_work_dir(output: Path) -> Path:
-    """Where a build on a running scheduler keeps its work files without `--work-dir`: a
-    hidden folder beside the output (`.GRAPH.work`), on the filesystem that the workers must
-    share with this machine anyway to read the dataset and write beside the graph."""
-    return output.parent / f".{output.name}.work"
-
-
-@contextmanager
-def work_directory(work_dir: Path | None, output: Path, *, remote: bool) -> Iterator[Path | None]:
-    """The folder the tiled build makes its own work folder in (and removes): `--work-dir`,
-    else `default_work_dir` for a scheduler's workers, else None (local workers and this
-    process share the system's temporary directory). A folder made here is removed
-    afterwards if it is empty (never anything inside it that is not ours)."""
-    from dynsurf.atomic import check_parent
-
-    if work_dir is None and not remote:
-        yield None
-        return
-    path = default_work_dir(output) if work_dir is None else work_dir
-    if Path(os.path.realpath(path)).is_relative_to(os.path.realpath(output)):
-        raise OutputError("the work directory cannot be inside the graph it builds: choose a "
-                          "path outside it", path=path)
-    made = False
-    if os.path.lexists(path):
-        if not path.is_dir():
-            raise OutputError("--work-dir must be a directory", path=path)
-    else:
-        check_parent(path)
-        if not path.parent.is_dir():
-            raise OutputError("the work directory's parent folder does not exist", path=path)
-        path.mkdir()
-        made = True
-    try:
-        yield path
-    finally:
-        if made:
-            with suppress(OSError):  # not empty: another build's files, left alone
-                path.rmdir()
-
+if TYPE_CHECKING:
+    from dynsurf.cluster import TaskRunner
+    from dynsurf.graph.source import GraphInput
 
 def register(app: typer.Typer) -> None:
     @app.command("graph")
@@ -115,20 +73,12 @@ def register(app: typer.Typer) -> None:
         quiet: bool = quiet_option(),
     ) -> None:
         """Build the motion graph: similarity, loops, DTW transitions, Dijkstra pruning."""
-        from dynsurf.atomic import check_parent, prepare_output
-        from dynsurf.cluster import check_runner_args, open_runner, where_tasks_run
-        from dynsurf.graph.build import GraphParams, build_graph, open_input
+        from dynsurf.cluster import where_tasks_run
         from dynsurf.graph.family_detect import parse_family_spec
-        from dynsurf.graph.graph_file import KIND
-        from dynsurf.graph.store import save_graph
+        from dynsurf.graph.make import make_graph
+        from dynsurf.graph.params import MAX_BLEND_S, GraphParams
+        from dynsurf.graph.store import problem_line
 
-        prepare_output(output, overwrite=overwrite, kind=KIND)  # before the build
-        if report is not None:
-            check_parent(report)
-            if Path(os.path.realpath(report)).is_relative_to(os.path.realpath(output)):
-                raise OutputError("cannot be written inside the graph it reports on (it "
-                                  f"would alter {output}): choose a path outside it",
-                                  path=report)
         params = GraphParams(alpha=alpha, blend_min=blend_min, blend_max=blend_max,
                              vertices=vertices, seed=seed, max_cost=max_cost,
                              cyclic_factor=cyclic_factor, tile=tile,
@@ -140,16 +90,7 @@ def register(app: typer.Typer) -> None:
         check_number("--cyclic-factor", cyclic_factor, low=0, low_open=True)
         check_number("--seed", seed, low=0)
         check_number("--tile", tile, low=0)
-        check_runner_args(workers, scheduler)
-        params.check()
-        src = open_input(source)
-        info(f"{src.kind} {src.name}: {len(src.motions)} motions, {sum(src.frames)} "
-                   f"frames, {src.num_vertices} vertices, {src.fps:g} fps")
-        with (work_directory(work_dir, output, remote=scheduler is not None) as work,
-              open_runner(workers=workers, scheduler=scheduler) as runner,
-              bars() as shown):
-            if runner.workers > 1 or scheduler is not None:
-                info(f"tasks run on {where_tasks_run(runner)}")
+        with bars() as shown:
             tasks: dict[str, Task] = {}
 
             def progress(stage: str, done: int, total: int) -> None:
@@ -157,30 +98,32 @@ def register(app: typer.Typer) -> None:
                     tasks[stage] = shown.add(stage, total=total)
                 tasks[stage].update(completed=done, total=total)
 
-            result = build_graph(src, params, progress, runner=runner, work_dir=work)
-        g = result.graph
-        save_graph(g, output, overwrite=overwrite)
-        st = result.stats
-        b, a = st["edges_before"], st["edges_after"]
-        cyc = [c["motion"] for c in st["clips"] if c["cyclic"]]
-        info(f"alpha {st['alpha']:.4g}, blend windows {st['b_min']}-{st['b_max']} frames, "
-                   f"{st['candidates']['evaluated']} candidate pairs evaluated")
-        info(f"edges per node {b['per_node']:.3f} -> {a['per_node']:.3f} after pruning "
-                   f"({b['transition']} -> {a['transition']} transitions, {a['loop']} loops)")
-        info(f"cyclic clips: {', '.join(cyc) if cyc else 'none'}")
+            def opened(src: GraphInput) -> None:
+                info(f"{src.kind} {src.name}: {len(src.motions)} motions, {sum(src.frames)} "
+                     f"frames, {src.num_vertices} vertices, {src.fps:g} fps")
+
+            def started(runner: TaskRunner) -> None:
+                if runner.workers > 1 or scheduler is not None:
+                    info(f"tasks run on {where_tasks_run(runner)}")
+
+            result = make_graph(source, output, params, overwrite=overwrite, report=report,
+                                work_dir=work_dir, workers=workers, scheduler=scheduler,
+                                progress=progress, on_input=opened, on_runner=started)
+        g, st = result.graph, result.stats
+        b, a = st.edges_before, st.edges_after
+        info(f"alpha {st.alpha:.4g}, blend windows {st.b_min}-{st.b_max} frames, "
+             f"{st.evaluated} candidate pairs evaluated")
+        info(f"edges per node {b.per_node:.3f} -> {a.per_node:.3f} after pruning "
+             f"({b.transition} -> {a.transition} transitions, {a.loop} loops)")
+        info(f"cyclic clips: {', '.join(st.cyclic) if st.cyclic else 'none'}")
         for f in g.families:
             info(f"family {f.name}{' (declared)' if f.declared else ''}: " + ", ".join(
                 f"{m} {s:.3g} units/s {t:+.3g} deg/s"
                 for m, s, t in zip(f.members, f.speeds, f.turns, strict=True)))
         if not g.families:
             info("motion families: none")
-        info(f"built in {st['timings']['total_s']:.1f} s -> {output}")
-        for p in g.meta["reachability"]["problems"]:
-            from dynsurf.graph.store import problem_line
-
-            warn(problem_line(p))
+        info(f"built in {st.total_s:.1f} s -> {output}")
+        for p in st.problems:
+            warn(problem_line(dict(p)))
         if report is not None:
-            from dynsurf.graph.report import write_report
-
-            files = write_report(result, report)
-            info(f"report: {', '.join(str(f) for f in files)}")
+            info(f"report: {', '.join(str(f) for f in result.report)}")

@@ -1,51 +1,40 @@
-"""`dynsurf graph`: similarity -> candidates -> DTW transitions -> loops -> pruning -> tables.
+"""The graph build's pipeline: similarity -> candidates -> DTW transitions -> loops ->
+pruning -> tables.
 
 Each stage is one function below (`measure_similarity`, `find_candidates`,
 `evaluate_transitions`, `clip_endings` + `collect_edges`, `prune`, `query_tables`), named as
-in docs/graph.md; `build_graph` runs them in order.
-
-The input is a Model (similarity measured on the decoder's output, as in the paper) or a
-Dataset (measured on the raw centred vertices)."""
+in docs/graph.md; `build_graph` runs them in order. Its other jobs live beside it: the input
+adapter (graph/source.py: a Model, measured on the decoder's output as in the paper, or a
+Dataset, on the raw centred vertices), the parameters (graph/params.py), the work directory
+of a tiled build (graph/workdir.py), the figures (graph/stats.py), and the stage from
+directory to directory, `make_graph` (graph/make.py)."""
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import hashlib
-import json
 import math
 import os
-import shutil
-import stat
-import tempfile
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import atomic_path, output_errors
+from dynsurf.atomic import atomic_path
 from dynsurf.cluster import SerialRunner, TaskRunner
-from dynsurf.codec.decoded_frames import DecodedFrames
 from dynsurf.errors import InputError, OutputError
 from dynsurf.graph.candidates import candidate_pairs, exhaustive_pairs
 from dynsurf.graph.dtw import best_transitions
-from dynsurf.graph.edges import LOOP, STEP, TRANSITION, EdgeArrays, EdgeKind, edge_cost
+from dynsurf.graph.edges import LOOP, STEP, TRANSITION, EdgeArrays, edge_cost
 from dynsurf.graph.families import Family
 from dynsurf.graph.family_detect import FamilySource, check_family_names, detect_families
 from dynsurf.graph.frame_index import FrameIndex
 from dynsurf.graph.loops import ClipEnding, choose_loop, hold_edges, loop_region
 from dynsurf.graph.motion_graph import MotionGraph
-from dynsurf.graph.prune import (
-    find_edges,
-    motion_reachability,
-    next_hop_tables,
-    prune,
-    strongly_connected,
-)
+from dynsurf.graph.params import GraphParams
+from dynsurf.graph.prune import find_edges, next_hop_tables, prune, strongly_connected
 from dynsurf.graph.similarity import (
     BlockSimilarity,
     DenseSimilarity,
@@ -57,6 +46,8 @@ from dynsurf.graph.similarity import (
     select_vertices,
     similarity_matrix,
 )
+from dynsurf.graph.source import GraphInput, open_input
+from dynsurf.graph.stats import EdgeCounts, GraphStats, cyclic_motions, reachability_report
 from dynsurf.graph.tiled import (
     FEATURES,
     THUMBNAIL,
@@ -68,122 +59,18 @@ from dynsurf.graph.tiled import (
     own_file,
     tiles_pass,
 )
-from dynsurf.identity import identify, model_content_hash
+from dynsurf.graph.workdir import fingerprint, work_area
+
+__all__ = [
+    "BuildResult", "Candidates", "Endings", "FamilySource", "FrameIndex", "FrontStages",
+    "GraphInput", "GraphParams", "Progress", "QueryTables", "Similarity", "Transitions",
+    "build_graph", "choose_alpha", "clip_endings", "collect_edges", "evaluate_transitions",
+    "find_candidates", "keep_transitions", "measure_similarity", "motion_families",
+    "motion_features_of", "open_input", "query_tables", "reachability_report",
+]
 
 #: progress callback: (stage, done, total)
 Progress = Callable[[str, int, int], None]
-
-
-@dataclass
-class GraphParams:
-    """Build parameters (recorded in graph.json)."""
-
-    alpha: float | None = None  # None: the median frame-to-frame similarity (see docs)
-    blend_min: float = 0.33  # seconds
-    blend_max: float = 2.0  # seconds
-    vertices: int | None = None  # measure on a random subset of this many vertices
-    seed: int = 0
-    cyclic_factor: float = 2.0
-    radius: int | None = None  # candidate neighbourhood in frames; None: max(2, b_min // 2)
-    row_stride: int | None = None  # best target per clip of every k-th frame (0: off);
-    # None: max(1, radius // 2)
-    max_cost: float | None = None  # drop transitions whose C_d / C_l exceeds this
-    exhaustive: bool = False  # DTW at every pair (small inputs only: for measuring)
-    tile: int | None = None  # frames per tile side of the tiled build; 0: in memory; None:
-    # in memory up to IN_MEMORY_FRAMES frames, else tiled with the largest tile under 1 GB
-    families: dict[str, list[str]] | None = None  # declared motion families (--family);
-    # None: found automatically (graph/families.py)
-
-    def candidate_rule(self, b_min: int) -> tuple[int, int]:
-        """(radius, row_stride) of the candidate rule for shortest windows of b_min frames."""
-        radius = self.radius if self.radius is not None else max(2, b_min // 2)
-        row_stride = (self.row_stride if self.row_stride is not None
-                      else max(1, radius // 2))
-        return radius, row_stride
-
-    def check(self) -> None:
-        if self.alpha is not None and not self.alpha > 0:
-            raise InputError(f"alpha must be positive, got {self.alpha}")
-        if not self.blend_min > 0:
-            raise InputError(f"minimum blend length must be positive, got {self.blend_min} s")
-        if self.blend_min > self.blend_max:
-            raise InputError(
-                f"minimum blend length ({self.blend_min} s) is larger than the maximum "
-                f"({self.blend_max} s)"
-            )
-        if self.vertices is not None and self.vertices < 1:
-            raise InputError(f"similarity vertex count must be at least 1, got {self.vertices}")
-        if self.cyclic_factor <= 0:
-            raise InputError(f"cyclic factor must be positive, got {self.cyclic_factor}")
-        if self.tile is not None and self.tile < 0:
-            raise InputError(f"tile must be 0 (in memory) or a positive frame count, got "
-                             f"{self.tile}")
-
-    def window_frames(self, fps: float) -> tuple[int, int]:
-        b_min = max(2, int(round(self.blend_min * fps)))
-        b_max = max(b_min, int(round(self.blend_max * fps)))
-        return b_min, b_max
-
-
-@dataclass
-class GraphInput:
-    """What a graph is built from: named motions of centred frames."""
-
-    kind: str  # "model" or "dataset"
-    path: Path
-    name: str
-    motions: list[str]
-    frames: list[int]
-    fps: float
-    num_vertices: int
-    topology_hash: str
-    content_hash: str
-    read: Callable[[str], np.ndarray]  # motion -> (T, N, 3) frames (may be memory-mapped)
-    extra: dict[str, Any] = field(default_factory=dict)
-    roots: Callable[[str], np.ndarray] | None = None  # motion -> (T, 3) root (None: unknown)
-    up_axis: str = "y"
-
-    def motion_vertices(self) -> Iterator[np.ndarray]:
-        """Each motion's centred vertices `(T, N, 3)` float32 in motion order, one at a time."""
-        for m in self.motions:
-            yield self.read(m)
-
-
-def open_input(path: str | Path) -> GraphInput:
-    """A Model directory (model.json) or a Dataset directory (dataset.json), opened once; its
-    kind and content hash come from `dynsurf.identity`. A model's frames are its decoded
-    latents `(T, N, 3)` float32, a dataset's its centred vertices (memory-mapped)."""
-    path = Path(path)
-    if identify(path, ("model", "dataset")) == "model":
-        from dynsurf.model.store import load_model
-
-        model = load_model(path)
-        names = list(model.motion_names)
-
-        def decode(m: str) -> np.ndarray:
-            # decoded block by block as the features read it, not whole (they list every
-            # motion at once); it stands in for the (T, N, 3) array in all the graph does
-            # with one: shape, len, slicing and np.asarray
-            return cast(np.ndarray, DecodedFrames(model.codec, model.latents[m]))
-
-        ds_meta = model.meta.get("dataset", {})
-        ds_name = ds_meta.get("name", path.name) if isinstance(ds_meta, dict) else str(ds_meta)
-        return GraphInput(
-            "model", path, path.name, names,
-            [int(model.latents[m].shape[0]) for m in names], model.fps, model.num_vertices,
-            model.topology_hash, model_content_hash(path), decode,
-            {"codec": model.codec_name, "dataset": ds_name},
-            lambda m: model.roots[m], model.up_axis,
-        )
-    from dynsurf.data.dataset import Dataset
-
-    ds = Dataset.open(path)
-    return GraphInput(
-        "dataset", path, ds.name, list(ds.motion_names),
-        [s.frames for s in ds.meta.motions], ds.fps, ds.num_vertices, ds.topology_hash,
-        ds.content_hash(), lambda m: ds.motion(m).vertices,
-        roots=lambda m: ds.motion(m).root, up_axis=ds.meta.up_axis,
-    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -432,13 +319,31 @@ def query_tables(edges: EdgeArrays, index: FrameIndex, defaults: dict[int, int])
 
 @dataclass
 class BuildResult:
+    """What `build_graph` gives: the graph, its figures (`figures`, typed) and what reports
+    and checks read besides (the similarity thumbnail, clip endings, unpruned edges)."""
+
     graph: MotionGraph
     similarity: np.ndarray  # thumbnail of S for reports: S[::k, ::k], at most 2048 a side
     endings: list[ClipEnding]
-    stats: dict[str, Any]  # the graph's metadata (graph.json)
+    stats: dict[str, Any]  # graph.json's build record (the file's fields, as written)
     unpruned: EdgeArrays  # every edge before pruning (for checks and measurements)
     similarity_stride: int = 1  # k above (1: `similarity` is the whole (F, F) matrix)
     tasks: list[dict[str, Any]] = field(default_factory=list)  # the tiled build's tasks
+    figures: GraphStats | None = None  # the build's figures (what `dynsurf graph` prints)
+
+
+@dataclass(frozen=True)
+class FrontStages:
+    """Stages 1-3 of either build (in memory or tiled): what the loop search and pruning
+    go on from, and what graph.json records of them."""
+
+    similarity: Similarity
+    alpha: float
+    candidates: Candidates
+    transitions: Transitions
+    thumbnail: np.ndarray  # (F/k, F/k) float32 S at every k-th frame, for reports
+    stride: int  # k
+    tiling: dict[str, Any]  # graph.json `tiling`
 
 
 def motion_families(source: GraphInput, g: MotionGraph,
@@ -506,22 +411,20 @@ def build_graph(
                            1 if runner is None else runner.workers)
     clock = _Stopwatch()
     tasks: list[dict[str, Any]] = []
-    fingerprint = _fingerprint(source, params, kernel, tile)
-    with _work_area(work_dir, tile > 0, fingerprint) as area:
+    with work_area(work_dir, tile > 0, fingerprint(source, params, kernel, tile)) as area:
         if area is None:
-            sim, alpha, cand, tr, thumb, stride, tiling = _in_memory_stages(
-                source, params, index, windows, report, clock)
+            front = _in_memory_stages(source, params, index, windows, report, clock)
         else:
             assert kernel is not None
-            sim, alpha, cand, tr, thumb, stride, tiling = _tiled_stages(
-                source, params, index, windows, kernel, tile, area[0], area[1],
-                runner or SerialRunner(), report, clock, tasks)
-        ends = clip_endings(sim.regions, index, tr.edges, alpha, windows, params.cyclic_factor,
-                            lambda d, n: report("loops", d, n))
+            front = _tiled_stages(source, params, index, windows, kernel, tile, area[0],
+                                  area[1], runner or SerialRunner(), report, clock, tasks)
+        alpha, tr = front.alpha, front.transitions
+        ends = clip_endings(front.similarity.regions, index, tr.edges, alpha, windows,
+                            params.cyclic_factor, lambda d, n: report("loops", d, n))
     all_edges, protect = collect_edges(index, alpha, tr.edges, ends)
     clock.lap("loops_s")
     F = index.num_frames
-    before = _edge_counts(all_edges, F)
+    before = EdgeCounts.of(all_edges, F)
     report("pruning", 0, F)
     pruned, _ = prune(all_edges, F, protect=protect,
                       progress=lambda d, n: report("pruning", d, n), runner=runner)
@@ -529,25 +432,29 @@ def build_graph(
     tables = query_tables(pruned, index, ends.defaults)
     clock.lap("tables_s")
 
-    meta = _graph_meta(source, params, alpha, windows, sim, cand, tr, ends, before,
-                       _edge_counts(pruned, F), tables.components, clock.total())
-    meta["tiling"] = tiling
+    after = EdgeCounts.of(pruned, F)
+    timings = clock.total()
+    meta = _graph_meta(source, params, windows, front, ends, before, after, tables.components,
+                       timings)
     g = MotionGraph(source.motions, source.frames, source.fps, pruned, tables.default_next,
                     tables.next_edge, tables.dist_to_motion, meta)
-    g.meta["reachability"] = reachability_report(g)
+    reach = reachability_report(g)
+    g.meta["reachability"] = reach
     g.families = motion_families(source, g, params.families)
-    return BuildResult(g, thumb, ends.clips, g.meta, all_edges, stride, tasks)
-
-
-#: stages 1-3: similarity, alpha, candidates, transitions, thumbnail of S and its stride,
-#: graph.json `tiling`
-_Stages = tuple[Similarity, float, Candidates, Transitions, np.ndarray, int, dict[str, Any]]
+    figures = GraphStats(
+        alpha=alpha, b_min=windows[0], b_max=windows[1], evaluated=tr.evaluated,
+        edges_before=before, edges_after=after,
+        cyclic=cyclic_motions(source.motions, [e.cyclic for e in ends.clips]),
+        total_s=timings["total_s"], problems=tuple(reach["problems"]),
+    )
+    return BuildResult(g, front.thumbnail, ends.clips, g.meta, all_edges, front.stride, tasks,
+                       figures)
 
 
 def _in_memory_stages(
     source: GraphInput, params: GraphParams, index: FrameIndex, windows: tuple[int, int],
     report: Progress, clock: _Stopwatch,
-) -> _Stages:
+) -> FrontStages:
     """Stages 1-3 with the whole (F, F) similarity in memory."""
     feats, vertices = motion_features_of(source, params)
     clock.lap("features_s")
@@ -564,15 +471,16 @@ def _in_memory_stages(
     clock.lap("dtw_s")
     k = _thumb_stride(index.num_frames)
     thumb = S if k == 1 else np.ascontiguousarray(S[::k, ::k])
-    return sim, alpha, cand, tr, thumb, k, {"mode": "memory", "tile": 0, "tasks": {},
-                                             "seconds": {}, "reused": 0}
+    return FrontStages(sim, alpha, cand, tr, thumb, k, {"mode": "memory", "tile": 0,
+                                                        "tasks": {}, "seconds": {},
+                                                        "reused": 0})
 
 
 def _tiled_stages(
     source: GraphInput, params: GraphParams, index: FrameIndex, windows: tuple[int, int],
     kernel: Kernel, tile: int, area: Path, store: TaskStore, runner: TaskRunner,
     report: Progress, clock: _Stopwatch, tasks: list[dict[str, Any]],
-) -> _Stages:
+) -> FrontStages:
     """Stages 1-3 over tiles (graph/tiled.py): the features memory-mapped in `area`, then
     the maxima pass and the tiles pass on `runner`, reusing what `store` has; appends the
     task records to `tasks`."""
@@ -622,7 +530,7 @@ def _tiled_stages(
     tiling = {"mode": "tiled", "tile": tile, "block": kernel.block,
               "tasks": {"maxima": len(mx.records), "tiles": len(tl.records)},
               "seconds": {"maxima": t_maxima, "tiles": t_tiles}, "reused": store.reused}
-    return sim, alpha, cand, tr, tl.thumbnail, plan.thumb_stride, tiling
+    return FrontStages(sim, alpha, cand, tr, tl.thumbnail, plan.thumb_stride, tiling)
 
 
 def _thumb_stride(F: int) -> int:
@@ -654,52 +562,6 @@ def _tiling(params: GraphParams, F: int, K: int, windows: tuple[int, int],
     return kernel, tile
 
 
-@contextmanager
-def _work_area(work_dir: str | Path | None, tiled: bool,
-               fingerprint: str) -> Iterator[tuple[Path, TaskStore] | None]:
-    """Where a tiled build keeps its files: None for the in-memory build. Without
-    `work_dir`, a fresh temporary directory, removed on the way out whatever happens (no
-    resume). With one, `work_dir/dynsurf-graph-<fingerprint>` (input, parameters, kernel),
-    where finished tasks are stored: kept when the build fails or is interrupted, so that a
-    rerun resumes, and removed -- our files only -- when it succeeds. The folder must be a
-    real folder of this user's (OutputError otherwise: it is never followed elsewhere); what
-    it holds is trusted only as `TaskStore` checks it."""
-    if not tiled:
-        yield None
-        return
-    if work_dir is None:
-        with output_errors(Path(tempfile.gettempdir())):
-            area = Path(tempfile.mkdtemp(prefix="dynsurf-graph-"))
-        try:
-            yield area, TaskStore(None)
-        finally:
-            shutil.rmtree(area, ignore_errors=True)
-        return
-    area = Path(work_dir) / f"dynsurf-graph-{fingerprint}"
-    with output_errors(area):
-        area.mkdir(parents=True, exist_ok=True)
-    st = os.lstat(area)
-    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
-        raise OutputError("is not a work folder of this user's (a symbolic link or another "
-                          "user's folder): nothing in it was read or removed; remove it or "
-                          "choose another --work-dir", path=area)
-    store = TaskStore(area)
-    yield area, store
-    store.remove_own()  # what this build wrote or proved its own: nothing else
-    with contextlib.suppress(OSError):  # something not ours is there: leave it
-        area.rmdir()
-
-
-def _fingerprint(source: GraphInput, params: GraphParams, kernel: Kernel | None,
-                 tile: int) -> str:
-    """16 hex digits naming a tiled build's work area: everything its task results depend
-    on (the input's content, the parameters, the kernel, the tile)."""
-    key = {"version": 1, "kind": source.kind, "content": source.content_hash,
-           "frames": source.frames, "params": asdict(params), "tile": tile,
-           "kernel": None if kernel is None else [kernel.compiled, kernel.block, kernel.K]}
-    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-
-
 def _check_lengths(source: GraphInput, params: GraphParams, b_min: int) -> None:
     for m, n_frames in zip(source.motions, source.frames, strict=True):
         if n_frames < b_min:
@@ -711,12 +573,12 @@ def _check_lengths(source: GraphInput, params: GraphParams, b_min: int) -> None:
 
 
 def _graph_meta(
-    source: GraphInput, params: GraphParams, alpha: float, windows: tuple[int, int],
-    sim: Similarity, cand: Candidates, tr: Transitions, ends: Endings,
-    before: dict[str, Any], after: dict[str, Any], components: int,
+    source: GraphInput, params: GraphParams, windows: tuple[int, int], front: FrontStages,
+    ends: Endings, before: EdgeCounts, after: EdgeCounts, components: int,
     timings: dict[str, float],
 ) -> dict[str, Any]:
     """The build's record in graph.json (docs/formats.md)."""
+    alpha, sim, cand, tr = front.alpha, front.similarity, front.candidates, front.transitions
     return {
         "alpha": alpha,
         "alpha_auto": params.alpha is None,
@@ -753,10 +615,11 @@ def _graph_meta(
              "step_similarity": e.step_similarity}
             for m, e in zip(source.motions, ends.clips, strict=True)
         ],
-        "edges_before": before,
-        "edges_after": after,
+        "edges_before": before.as_json(),
+        "edges_after": after.as_json(),
         "strongly_connected": components,
         "timings": timings,
+        "tiling": front.tiling,
     }
 
 
@@ -862,30 +725,3 @@ def _default_table(
         out[nodes] = find_edges(edges, F, nodes, dsts)
     assert (out >= 0).all(), "every node has a default continuation"
     return out
-
-
-def _edge_counts(edges: EdgeArrays, F: int) -> dict[str, Any]:
-    kinds = {k.label: int((edges.kind == k).sum()) for k in EdgeKind}
-    return {"total": len(edges), **kinds, "per_node": len(edges) / max(F, 1)}
-
-
-def reachability_report(g: MotionGraph) -> dict[str, Any]:
-    """Which motions cannot reach which, and why (for the CLI warning and `dynsurf info`)."""
-    node_motion = np.repeat(np.arange(len(g.motions)), g.frames)
-    reach = motion_reachability(g.dist_to_motion, node_motion)
-    np.fill_diagonal(reach, True)
-    cheapest = g.cheapest_transitions()
-    problems: list[dict[str, str | bool | list[str]]] = []
-    for b, mb in enumerate(g.motions):
-        unreached_from = [g.motions[a] for a in range(len(g.motions)) if not reach[a, b]]
-        if unreached_from:
-            into = np.isfinite(np.delete(cheapest[:, b], b)).any()
-            why = ("it has transitions in, but only from motions these cannot reach"
-                   if into else "no transition into it survived (none below the cost bound)")
-            problems.append({"motion": mb, "unreachable_from": unreached_from, "why": why})
-    for a, ma in enumerate(g.motions):
-        if not reach[a].all() and not np.isfinite(np.delete(cheapest[a], a)).any():
-            problems.append({"motion": ma, "stranded": True,
-                             "why": "no transition out of it survived (none below the cost "
-                                    "bound)"})
-    return {"all_reachable": bool(reach.all()), "problems": problems}
