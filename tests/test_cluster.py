@@ -290,7 +290,8 @@ def test_workers_of_another_dynsurf_version_are_refused(dask2: TaskRunner,
     from dynsurf.cluster import ClusterError, DaskRunner
 
     assert isinstance(dask2, DaskRunner)
-    monkeypatch.setattr("dynsurf.__version__", "0.0.0-this")  # the workers import the real one
+    # the workers import the real one
+    monkeypatch.setattr("dynsurf.version.__version__", "0.0.0-this")
     with pytest.raises(ClusterError, match=f"run dynsurf {__version__}, this is 0.0.0-this"), \
             open_runner(scheduler=dask2.address):
         pass

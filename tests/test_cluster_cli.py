@@ -16,8 +16,8 @@ from typer.testing import CliRunner
 
 from dynsurf.cli import app
 from dynsurf.cluster import ClusterError
-from dynsurf.graph.workdir import default_work_dir, work_directory
 from dynsurf.errors import InputError, OutputError
+from dynsurf.graph.workdir import default_work_dir, work_directory
 
 REPO = Path(__file__).resolve().parents[1]
 VERBS = [["graph", "@M", "-o", "@G"], ["train", "@D", "-o", "@M"]]

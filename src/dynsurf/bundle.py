@@ -29,7 +29,6 @@ from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
-from dynsurf import __version__
 from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
 from dynsurf.codec.base import Codec
 from dynsurf.codec.registry import CODECS
@@ -61,6 +60,7 @@ from dynsurf.rig.rig import Rig
 from dynsurf.rig.skeleton import Poses
 from dynsurf.rig.store import MANIFEST as RIG_MANIFEST
 from dynsurf.rig.store import load_rig, read_rig_manifest
+from dynsurf.version import __version__
 
 CHARACTER_FORMAT = "dynsurf.character"
 CHARACTER_VERSION = 1

@@ -19,10 +19,10 @@ from types import FrameType
 
 import typer
 
-from dynsurf import __version__
 from dynsurf.atomic import note_interrupt
 from dynsurf.errors import DynsurfError, OutputExistsError, PeerRankError, shorten_words
 from dynsurf.progress import error_line, secondary_rank
+from dynsurf.version import __version__
 
 # Verbs in the order of the pipeline; modules found in dynsurf.commands but not listed here
 # are appended alphabetically.

@@ -148,7 +148,7 @@ def _reporter(label: str, progress: TaskProgress | None,
 
 def _dynsurf_version() -> str:
     """Run on each worker: the dynsurf it imports (a worker without dynsurf fails here)."""
-    from dynsurf import __version__
+    from dynsurf.version import __version__
 
     return __version__
 
@@ -450,7 +450,7 @@ def _remote_runner(scheduler: str, *, timeout_s: float) -> DaskRunner:
         except ImportError as e:
             raise ClusterError(f"a worker of {scheduler} cannot import dynsurf ({e}): "
                                "install the same dynsurf on every worker") from None
-        from dynsurf import __version__
+        from dynsurf.version import __version__
 
         if versions - {__version__}:
             raise ClusterError(f"the workers of {scheduler} run dynsurf "

@@ -263,7 +263,7 @@ def _validate(name: str, path: Path) -> None:
 def stage_params(name: str, c: DemoConfig) -> dict[str, Any]:
     """The parameters a stage's output depends on (besides its inputs), with the version of
     dynsurf that built it (a new release rebuilds; edits to the code in between do not)."""
-    from dynsurf import __version__
+    from dynsurf.version import __version__
 
     return {"dynsurf": __version__, **_own_params(name, c)}
 
@@ -500,8 +500,8 @@ def run_demo(config: DemoConfig, report: Reporter | None = None) -> DemoResult:
 def write_demo_site(out: Path) -> tuple[Path | None, str]:
     """Write DIR/site/ (`dynsurf web`) from DIR/character unless it is already the site of
     that very character; returns (site or None, "written" / "up to date" / why not)."""
-    from dynsurf import __version__
     from dynsurf.deploy.site import read_site_marker, write_site
+    from dynsurf.version import __version__
 
     site = out / SITE_PATH
     note: dict[str, object] = {"demo_character": fingerprint(out / "character"),

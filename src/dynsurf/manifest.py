@@ -23,8 +23,8 @@ from typing import IO, Any
 
 import numpy as np
 
-from dynsurf import __version__
 from dynsurf.errors import FormatError
+from dynsurf.version import __version__
 
 #: a motion / motion name: it becomes a file or folder name, so no separators, no leading
 #: dot (hence no `..`), at most 200 characters

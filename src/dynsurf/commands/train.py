@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from dynsurf.commands._options import check_number
 from dynsurf.errors import InputError
-from dynsurf.progress import bars, info, quiet_option, secondary_rank
+from dynsurf.progress import bars, info, quiet_option
+
+if TYPE_CHECKING:
+    from dynsurf.cluster import TaskRunner
 
 
 def parse_options(pairs: list[str]) -> dict[str, Any]:
@@ -36,7 +38,7 @@ def parse_options(pairs: list[str]) -> dict[str, Any]:
 
 
 def register(app: typer.Typer) -> None:
-    from dynsurf.codec.registry import CODECS, DEFAULT_CODEC, get_codec_class
+    from dynsurf.codec.registry import CODECS, DEFAULT_CODEC
 
     @app.command("train")
     def train(
@@ -91,10 +93,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Train a codec on a dataset and write a model (codec + latents of every frame)."""
         from dynsurf import metrics
-        from dynsurf.cluster import check_runner_args, open_runner, usable_cores, where_tasks_run
-        from dynsurf.codec.base import FitConfig, resume_checkpoint
+        from dynsurf.cluster import where_tasks_run
+        from dynsurf.codec.base import FitConfig
         from dynsurf.data.dataset import Dataset
-        from dynsurf.model.train import default_checkpoint, stale_checkpoint, train_model
+        from dynsurf.model.train import TrainParams, train
 
         check_number("--latent", latent, low=1)
         check_number("--minutes", minutes, low=0, low_open=True)
@@ -105,46 +107,31 @@ def register(app: typer.Typer) -> None:
         check_number("--seed", seed, low=0)
         check_number("--batch-size", batch_size, low=1)
         check_number("--threads", threads, low=1)
-        if threads is not None and threads > max(2, usable_cores()):
-            raise InputError(f"--threads {threads}: this machine has {usable_cores()} core(s); "
-                             f"give --threads {max(2, usable_cores())} or fewer")
-        check_runner_args(workers, scheduler)
-        if ((workers is not None and workers > 1) or scheduler is not None) and \
-                get_codec_class(codec).data_parallel:
-            raise InputError(f"--workers and --scheduler spread the dynsurf codec's fit; the "
-                             f"{codec} codec trains on several processes or GPUs under torchrun "
-                             "instead: torchrun --standalone --nproc-per-node N -m dynsurf.cli "
-                             "train ... (docs/codecs.md)")
-        if threads is not None:
-            import torch
-
-            torch.set_num_threads(threads)
-        if device not in ("auto", "cpu", "cuda"):
-            raise InputError(f"--device must be auto, cpu or cuda, got {device!r}")
+        params = TrainParams(
+            codec=codec,
+            fit=FitConfig(latent_dim=latent, epochs=epochs, minutes=minutes, seed=seed,
+                          device=device, batch_size=batch_size, resume=resume,
+                          options=parse_options(opt)),
+            val_fraction=val_fraction, holdout=tuple(holdout), threads=threads,
+            workers=workers, scheduler=scheduler, keep_checkpoint=keep_checkpoint,
+        )
+        params.check()
         ds = Dataset.open(dataset)
         scale, unit = metrics.error_scale(ds.meta.units)
-        cfg = FitConfig(
-            latent_dim=latent, epochs=epochs, minutes=minutes, seed=seed, device=device,
-            batch_size=batch_size, checkpoint=default_checkpoint(output), resume=resume,
-            options=parse_options(opt),
-        )
-        if resume:
-            resume_checkpoint(cfg)
-        stale = stale_checkpoint(output, cfg)
-        if stale is not None and (overwrite or not output.exists()) and not secondary_rank():
-            typer.echo(f"note: discarding checkpoint {stale} from an earlier run; pass --resume "
-                       "to continue it", err=True)
 
         def fmt(e: float | None) -> str:
             return "-" if e is None else f"{e * scale:.2f} {unit}"
 
-        with (bars() as shown,
-              open_runner(workers=workers, scheduler=scheduler,
-                          on_tasks=shown.counter()) as runner):
-            if runner.workers > 1 or scheduler is not None:
-                info(f"tasks run on {where_tasks_run(runner)}")
-            cfg = dataclasses.replace(cfg, runner=runner)
+        def stale(path: Path) -> None:
+            typer.echo(f"note: discarding checkpoint {path} from an earlier run; pass --resume "
+                       "to continue it", err=True)
+
+        with bars() as shown:
             task = shown.add(f"{codec}: starting")
+
+            def started(runner: TaskRunner) -> None:
+                if runner.workers > 1 or scheduler is not None:
+                    info(f"tasks run on {where_tasks_run(runner)}")
 
             def progress(rec: dict[str, Any]) -> None:
                 total = rec.get("epochs")
@@ -154,33 +141,23 @@ def register(app: typer.Typer) -> None:
                     f"val {fmt(rec.get('val_error'))}  epoch",
                 )
 
-            path = train_model(
-                ds, output, codec_name=codec, config=cfg, val_fraction=val_fraction,
-                holdout=holdout, overwrite=overwrite, progress=progress,
-                keep_checkpoint=keep_checkpoint,
-            )
-        if secondary_rank():  # under torchrun rank 0 wrote the model and reports it
+            result = train(ds, output, params, overwrite=overwrite, progress=progress,
+                           on_tasks=shown.counter(), on_stale=stale, on_runner=started)
+        if result is None:  # under torchrun rank 0 wrote the model and reports it
             return
-        from dynsurf.model.store import describe
-
-        d = describe(path)
-        t = d["training"]
-        # codecs record a Ctrl-C as `stopped: interrupted` (older models: `interrupted`)
-        interrupted = t.get("stopped") == "interrupted" or bool(t.get("interrupted"))
+        r = result
         info(
-            f"wrote {path}: {d['codec']} latent {d['latent_dim']}, decoder "
-            f"{d['sizes'].get('decoder_bytes', 0) / 1e6:.2f} MB, latents "
-            f"{d['sizes'].get('latent_bytes', 0) / 1e6:.3f} MB, {t.get('epochs')} epochs in "
-            f"{float(t.get('elapsed_s') or 0):.1f} s, best val {fmt(t.get('best_val_error'))}"
-            + ("  (interrupted: the best weights so far)" if interrupted else "")
+            f"wrote {r.path}: {r.codec} latent {r.latent_dim}, decoder "
+            f"{r.decoder_bytes / 1e6:.2f} MB, latents {r.latent_bytes / 1e6:.3f} MB, "
+            f"{r.epochs} epochs in {r.elapsed_s:.1f} s, best val {fmt(r.best_val_error)}"
+            + ("  (interrupted: the best weights so far)" if r.interrupted else "")
         )
-        if interrupted:  # said even under --quiet: the run did not finish
-            ck = Path(cfg.checkpoint) if cfg.checkpoint is not None else None
-            if ck is not None and ck.is_file():
-                more = (f"its checkpoint {ck} is kept: run the same command with --resume to "
-                        "continue the training")
+        if r.interrupted:  # said even under --quiet: the run did not finish
+            if r.checkpoint is not None:
+                more = (f"its checkpoint {r.checkpoint} is kept: run the same command with "
+                        "--resume to continue the training")
             else:
                 more = "it left no checkpoint to resume from"
-            typer.echo(f"training interrupted: {path} holds the best model so far; {more}",
+            typer.echo(f"training interrupted: {r.path} holds the best model so far; {more}",
                        err=True)
             raise typer.Exit(130)

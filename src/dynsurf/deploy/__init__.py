@@ -2,9 +2,39 @@
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from dynsurf.errors import OutputError
+
+if TYPE_CHECKING:
+    from dynsurf.deploy.glb import GltfExport, export_gltf
+    from dynsurf.deploy.site import SiteSizes, write_site
+
+#: exported name -> the module that defines it (imported on first use)
+_HOME = {
+    "GltfExport": "dynsurf.deploy.glb",
+    "export_gltf": "dynsurf.deploy.glb",
+    "SiteSizes": "dynsurf.deploy.site",
+    "write_site": "dynsurf.deploy.site",
+}
+
+__all__ = ["GltfExport", "SiteSizes", "check_outside_bundle", "export_gltf", "write_site"]
+
+
+def __getattr__(name: str) -> Any:
+    """An exported name, from its module on first use (then cached here)."""
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
 
 
 def check_outside_bundle(output: str | Path, bundle: str | Path) -> None:

@@ -92,10 +92,10 @@ def write_site(character: str | Path, out: str | Path, *, overwrite: bool = Fals
     can), an existing `out` without `overwrite`, and with `overwrite` anything at `out` that
     is not a site this function wrote. `note` is recorded in the site's marker (the demo
     records which character the site was made from)."""
-    from dynsurf import __version__
     from dynsurf.bundle import load_character
     from dynsurf.codec.structure import decoder_structure
     from dynsurf.deploy.web_assets import write_web_character
+    from dynsurf.version import __version__
 
     character, out = Path(character), Path(out)
     check_outside_bundle(out, character)

@@ -1,5 +1,41 @@
 """The fitted model: a codec trained on a dataset, every frame's latent code, its evaluation.
 
 `train.py` fits and writes a model directory, `store.py` opens one, `evaluate.py` measures it
-against a dataset and `report.py` writes the Markdown report of that measurement.
-"""
+against a dataset and `report.py` writes the Markdown report of that measurement."""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from dynsurf.model.evaluate import evaluate
+    from dynsurf.model.store import Model, load_model
+    from dynsurf.model.train import TrainParams, TrainResult, train, train_model
+
+#: exported name -> the module that defines it (imported on first use)
+_HOME = {
+    "TrainParams": "dynsurf.model.train",
+    "TrainResult": "dynsurf.model.train",
+    "train": "dynsurf.model.train",
+    "train_model": "dynsurf.model.train",
+    "Model": "dynsurf.model.store",
+    "load_model": "dynsurf.model.store",
+    "evaluate": "dynsurf.model.evaluate",
+}
+
+__all__ = ["Model", "TrainParams", "TrainResult", "evaluate", "load_model", "train", "train_model"]
+
+
+def __getattr__(name: str) -> Any:
+    """An exported name, from its module on first use (then cached here)."""
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

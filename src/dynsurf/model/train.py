@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dynsurf.atomic import prepare_output
-from dynsurf.cluster import TaskRunner
+from dynsurf.cluster import TaskRunner, check_runner_args, open_runner, usable_cores
 from dynsurf.codec.base import Codec, FitConfig, ProgressFn, encode_chunked, resume_checkpoint
 from dynsurf.codec.frames import FrameSource, FrameView
 from dynsurf.codec.mapped import encode_mapped
@@ -33,7 +33,8 @@ from dynsurf.codec.registry import CODECS, get_codec_class
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import DynsurfError, InputError, OutputError
 from dynsurf.model.store import KIND as MODEL_KIND
-from dynsurf.model.store import save_model
+from dynsurf.model.store import describe, save_model
+from dynsurf.progress import secondary_rank
 
 if TYPE_CHECKING:
     from dynsurf.codec.dense.ddp import Group, TorchrunEnv
@@ -340,3 +341,117 @@ def stale_checkpoint(out: str | Path, config: FitConfig) -> Path | None:
     path = Path(config.checkpoint) if config.checkpoint is not None else default_checkpoint(
         Path(out))
     return path if not config.resume and path.is_file() else None
+
+
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class TrainParams:
+    """The training stage's settings beside the fit's own (`fit`: latent size, budget,
+    seed, device, options): the codec, the split, where the tasks run and how many torch
+    threads, and whether the checkpoint outlives the model. `check` holds the stage's
+    policy: a known device, no more threads than the machine has, and no Dask runner for a
+    codec that trains data-parallel under torchrun instead."""
+
+    codec: str
+    fit: FitConfig = field(default_factory=FitConfig)
+    val_fraction: float = 0.2
+    holdout: tuple[str, ...] = ()
+    threads: int | None = None  # torch's CPU threads (None: torch's choice)
+    workers: int | None = None  # a local Dask cluster of this many processes
+    scheduler: str | None = None  # or a running scheduler
+    keep_checkpoint: bool = False
+
+    def check(self) -> None:
+        """One InputError for the first setting that cannot run here."""
+        if self.threads is not None and self.threads > max(2, usable_cores()):
+            raise InputError(f"--threads {self.threads}: this machine has {usable_cores()} "
+                             f"core(s); give --threads {max(2, usable_cores())} or fewer")
+        check_runner_args(self.workers, self.scheduler)
+        spread = (self.workers is not None and self.workers > 1) or self.scheduler is not None
+        if spread and get_codec_class(self.codec).data_parallel:
+            raise InputError(f"--workers and --scheduler spread the dynsurf codec's fit; the "
+                             f"{self.codec} codec trains on several processes or GPUs under "
+                             "torchrun instead: torchrun --standalone --nproc-per-node N -m "
+                             "dynsurf.cli train ... (docs/codecs.md)")
+        if self.fit.device not in DEVICES:
+            raise InputError(f"--device must be auto, cpu or cuda, got {self.fit.device!r}")
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What `train` wrote and measured, read back from model.json: the figures `dynsurf
+    train` prints (errors in the dataset's units, as recorded: metres for captures in
+    metres), and whether the run was interrupted (then `checkpoint` is the file a resumed
+    run continues from, or None when it left none)."""
+
+    path: Path
+    codec: str
+    latent_dim: int
+    decoder_bytes: int
+    latent_bytes: int
+    epochs: int | None
+    elapsed_s: float
+    best_val_error: float | None
+    interrupted: bool
+    checkpoint: Path | None
+
+    @classmethod
+    def of(cls, path: Path, checkpoint: Path | None) -> TrainResult:
+        """The result recorded in the model directory `path` (`checkpoint`: the run's)."""
+        d = describe(path)
+        t = d["training"]
+        sizes = d["sizes"]
+        # codecs record a Ctrl-C as `stopped: interrupted` (older models: `interrupted`)
+        interrupted = t.get("stopped") == "interrupted" or bool(t.get("interrupted"))
+        kept = checkpoint if checkpoint is not None and checkpoint.is_file() else None
+        return cls(path, str(d["codec"]), int(d["latent_dim"]),
+                   int(sizes.get("decoder_bytes", 0)), int(sizes.get("latent_bytes", 0)),
+                   t.get("epochs"), float(t.get("elapsed_s") or 0), t.get("best_val_error"),
+                   interrupted, kept)
+
+
+def train(
+    dataset: Dataset | str | Path,
+    out: str | Path,
+    params: TrainParams,
+    *,
+    overwrite: bool = False,
+    progress: ProgressFn | None = None,
+    on_tasks: Callable[[str, int, int], None] | None = None,
+    on_stale: Callable[[Path], None] | None = None,
+    on_runner: Callable[[TaskRunner], None] | None = None,
+) -> TrainResult | None:
+    """The training stage as one call (`dynsurf train`, the library's front door): the
+    settings checked (`TrainParams.check`), torch's threads set, a resume's checkpoint
+    found, the tasks' runner opened, then `train_model`. `on_stale(path)` hears of an
+    earlier run's checkpoint this run discards, `on_runner(runner)` of the runner once up,
+    `on_tasks` its maps' progress. None on a secondary torchrun rank (rank 0 writes the
+    model and reports it)."""
+    params.check()
+    out = Path(out)
+    if params.threads is not None:
+        import torch
+
+        torch.set_num_threads(params.threads)
+    ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
+    cfg = replace(params.fit, checkpoint=params.fit.checkpoint or default_checkpoint(out))
+    if cfg.resume:
+        resume_checkpoint(cfg)
+    stale = stale_checkpoint(out, cfg)
+    if (stale is not None and (overwrite or not out.exists()) and not secondary_rank()
+            and on_stale is not None):
+        on_stale(stale)
+    with open_runner(workers=params.workers, scheduler=params.scheduler,
+                     on_tasks=on_tasks) as runner:
+        if on_runner is not None:
+            on_runner(runner)
+        cfg = replace(cfg, runner=runner)
+        path = train_model(ds, out, codec_name=params.codec, config=cfg,
+                           val_fraction=params.val_fraction, holdout=list(params.holdout),
+                           overwrite=overwrite, progress=progress,
+                           keep_checkpoint=params.keep_checkpoint)
+    if secondary_rank():
+        return None
+    return TrainResult.of(path, cfg.checkpoint)

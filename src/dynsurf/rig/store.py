@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf import __version__
 from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json
 from dynsurf.errors import DynsurfError, FormatError
 from dynsurf.manifest import (
@@ -63,6 +62,7 @@ from dynsurf.rig.skeleton import (
     Skeleton,
     SkinWeights,
 )
+from dynsurf.version import __version__
 
 RIG_FORMAT = "dynsurf.rig"
 RIG_VERSION = 1
