@@ -297,6 +297,41 @@ def build_bundle(
     return write_bundle(model, graph, graph_path, out, overwrite=overwrite, rig_path=rig)
 
 
+@dataclass(frozen=True)
+class BundleResult:
+    """What `make_bundle` wrote, as `dynsurf bundle` prints it: the motions, their frames
+    and the bundle's bytes by part (`rig_bytes` 0 without a rig; `encoder_bytes` the encoder
+    file a codec also needs to load, 0 for one that needs none)."""
+
+    path: Path
+    motions: tuple[str, ...]
+    frames: int
+    total_bytes: int
+    decoder_bytes: int
+    latent_bytes: int
+    graph_bytes: int
+    faces_bytes: int
+    root_bytes: int
+    rig_bytes: int
+    encoder_bytes: int
+
+    @classmethod
+    def of(cls, path: Path) -> BundleResult:
+        """The figures of the bundle at `path`, read through its one check (`describe`)."""
+        d = describe(path)
+        s = {k: int(v or 0) for k, v in d["sizes"].items()}
+        return cls(path, tuple(m["name"] for m in d["motions"]), int(d["frames"]),
+                   s["total_bytes"], s["decoder_bytes"], s["latent_bytes"], s["graph_bytes"],
+                   s["faces_bytes"], s["root_bytes"], s["rig_bytes"], s["encoder_bytes"])
+
+
+def make_bundle(model: str | Path, graph: str | Path, out: str | Path, *,
+                rig: str | Path | None = None, overwrite: bool = False) -> BundleResult:
+    """The bundle stage as one call (`dynsurf bundle`): `build_bundle`, then the written
+    bundle's figures."""
+    return BundleResult.of(build_bundle(model, graph, out, overwrite=overwrite, rig=rig))
+
+
 def write_bundle(model: Model, graph: MotionGraph, graph_path: str | Path, out: str | Path, *,
                  overwrite: bool = False, rig_path: str | Path | None = None) -> Path:
     """Write a Character bundle from a loaded `model` and the `graph` loaded from the graph

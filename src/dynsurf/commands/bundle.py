@@ -22,18 +22,16 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Bundle decoder, latents, faces, root paths, graph (and a rig) into one character
         directory."""
-        from dynsurf.bundle import build_bundle, describe
+        from dynsurf.bundle import make_bundle
 
-        path = build_bundle(model, graph, output, overwrite=overwrite, rig=rig)
-        d = describe(path)
-        s = d["sizes"]
+        r = make_bundle(model, graph, output, overwrite=overwrite, rig=rig)
         mb = 1e6
         info(
-            f"wrote {path}: {len(d['motions'])} motions, {d['frames']} frames, "
-            f"{s['total_bytes'] / mb:.2f} MB (decoder {s['decoder_bytes'] / mb:.2f}, latents "
-            f"{s['latent_bytes'] / mb:.3f}, graph {s['graph_bytes'] / mb:.3f}, faces "
-            f"{s['faces_bytes'] / mb:.3f}, roots {s['root_bytes'] / mb:.3f} MB"
-            + (f", rig {s['rig_bytes'] / mb:.3f} MB" if s.get("rig_bytes") else "") + ")"
-            + (f"; the codec also needs its encoder file to load ({s['encoder_bytes'] / mb:.2f}"
-               " MB, not counted as decoder)" if s.get("encoder_bytes") else "")
+            f"wrote {r.path}: {len(r.motions)} motions, {r.frames} frames, "
+            f"{r.total_bytes / mb:.2f} MB (decoder {r.decoder_bytes / mb:.2f}, latents "
+            f"{r.latent_bytes / mb:.3f}, graph {r.graph_bytes / mb:.3f}, faces "
+            f"{r.faces_bytes / mb:.3f}, roots {r.root_bytes / mb:.3f} MB"
+            + (f", rig {r.rig_bytes / mb:.3f} MB" if r.rig_bytes else "") + ")"
+            + (f"; the codec also needs its encoder file to load ({r.encoder_bytes / mb:.2f}"
+               " MB, not counted as decoder)" if r.encoder_bytes else "")
         )

@@ -20,34 +20,21 @@ def _dataset_formats() -> str:
 
 def _export_character(character: Path, output: Path, fmt: str | None, representation: str,
                       targets: str, overwrite: bool, rig: bool = False) -> None:
-    from dynsurf.bundle import load_character
-    from dynsurf.deploy.glb import export_gltf, gltf_format
+    from dynsurf.deploy.export import export_character
+    from dynsurf.deploy.glb import GltfExport
 
-    gltf_format(output, fmt)  # refuse a wrong suffix before loading anything
-    if targets not in ("float32", "int16", "int8"):
-        raise InputError(f"--targets must be float32, int16 or int8, got {targets!r}")
-    if rig:
-        if representation != "auto":
-            raise InputError("--rig exports the character's skeleton; --representation "
-                             "applies to the export without --rig")
-        from dynsurf.deploy.glb_rig import export_character_rig
-
-        out = export_character_rig(load_character(character), output, fmt=fmt,
-                                   targets=targets,  # type: ignore[arg-type]
-                                   overwrite=overwrite)
-        info(f"wrote {', '.join(str(p) for p in out.paths)} ({out.bytes:,} bytes; rig of "
+    out = export_character(character, output, fmt=fmt, representation=representation,
+                           targets=targets, rig=rig, overwrite=overwrite)
+    paths = ", ".join(str(p) for p in out.paths)
+    if not isinstance(out, GltfExport):
+        info(f"wrote {paths} ({out.bytes:,} bytes; rig of "
              f"{len(out.joints)} joints, {out.morph_targets} corrective target(s); "
              f"{len(out.animations)} animation(s): {', '.join(out.animations)})")
         return
-    if representation not in ("auto", "skin", "morph"):
-        raise InputError(f"--representation must be auto, skin or morph, got {representation!r}")
-    char = load_character(character)
-    res = export_gltf(char, output, fmt=fmt, representation=representation,  # type: ignore[arg-type]
-                      targets=targets, overwrite=overwrite)  # type: ignore[arg-type]
-    kind = res.representation + (f", {res.targets} targets" if res.representation == "morph"
+    kind = out.representation + (f", {out.targets} targets" if out.representation == "morph"
                                  else "")
-    info(f"wrote {', '.join(str(p) for p in res.paths)} ({res.bytes:,} bytes; {kind}; "
-         f"{len(res.animations)} animation(s): {', '.join(res.animations)})")
+    info(f"wrote {paths} ({out.bytes:,} bytes; {kind}; "
+         f"{len(out.animations)} animation(s): {', '.join(out.animations)})")
 
 
 def register(app: typer.Typer) -> None:

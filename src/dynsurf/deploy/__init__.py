@@ -9,18 +9,23 @@ from typing import TYPE_CHECKING, Any
 from dynsurf.errors import OutputError
 
 if TYPE_CHECKING:
+    from dynsurf.deploy.export import export_character
     from dynsurf.deploy.glb import GltfExport, export_gltf
     from dynsurf.deploy.site import SiteSizes, write_site
 
 #: exported name -> the module that defines it (imported on first use)
 _HOME = {
+    "export_character": "dynsurf.deploy.export",
     "GltfExport": "dynsurf.deploy.glb",
     "export_gltf": "dynsurf.deploy.glb",
     "SiteSizes": "dynsurf.deploy.site",
     "write_site": "dynsurf.deploy.site",
 }
 
-__all__ = ["GltfExport", "SiteSizes", "check_outside_bundle", "export_gltf", "write_site"]
+__all__ = [
+    "GltfExport", "SiteSizes", "check_outside_bundle", "export_character", "export_gltf",
+    "write_site",
+]
 
 
 def __getattr__(name: str) -> Any:

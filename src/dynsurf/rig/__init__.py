@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from dynsurf.rig.build import fit_rig
     from dynsurf.rig.drive import add_driven_motion, drive_motion
+    from dynsurf.rig.make import RigParams, RigResult, make_rig
     from dynsurf.rig.motion_files import read_motion
     from dynsurf.rig.rig import Rig
     from dynsurf.rig.store import load_rig, save_rig
@@ -16,6 +17,9 @@ if TYPE_CHECKING:
 _HOME = {
     "Rig": "dynsurf.rig.rig",
     "fit_rig": "dynsurf.rig.build",
+    "RigParams": "dynsurf.rig.make",
+    "RigResult": "dynsurf.rig.make",
+    "make_rig": "dynsurf.rig.make",
     "load_rig": "dynsurf.rig.store",
     "save_rig": "dynsurf.rig.store",
     "add_driven_motion": "dynsurf.rig.drive",
@@ -24,8 +28,8 @@ _HOME = {
 }
 
 __all__ = [
-    "Rig", "add_driven_motion", "drive_motion", "fit_rig", "load_rig", "read_motion",
-    "save_rig",
+    "Rig", "RigParams", "RigResult", "add_driven_motion", "drive_motion", "fit_rig", "load_rig",
+    "make_rig", "read_motion", "save_rig",
 ]
 
 
