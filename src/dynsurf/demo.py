@@ -24,17 +24,14 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from dynsurf.atomic import atomic_write_json
 from dynsurf.codec.structure import NotExportableError
 from dynsurf.errors import FormatError, InputError
-
-if TYPE_CHECKING:
-    from dynsurf.synth.player import PlayerFrame
 
 FORMAT_NAME = "dynsurf.demo"
 FORMAT_VERSION = 1
@@ -399,23 +396,28 @@ def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
 def render_demo_video(
     character: Path, path: Path, script: str, size: tuple[int, int], report: Reporter
 ) -> int:
-    """Render the scripted animation to `path` (mp4); returns the number of frames."""
+    """Render the scripted animation to `path` (mp4) through `render_character`, the call
+    behind `dynsurf render`; returns the number of frames."""
     from dynsurf.bundle import load_character
-    from dynsurf.synth.drivers import script_frames
-    from dynsurf.synth.player import Player
     from dynsurf.synth.script import parse_script
-    from dynsurf.view.offline import render_video
+    from dynsurf.view.render_job import RenderOptions, ScriptRun, render_character
 
     ch = load_character(character)
-    actions = parse_script(script, ch.motions)
 
-    def run() -> Iterator[PlayerFrame]:
-        return script_frames(Player(ch, motion=actions[0].motion), actions)
+    def staged(stage: str, total: int | None = None) -> Callable[[int], None]:
+        if stage != "render":  # the first pass (the camera's survey) shows no bar
+            return lambda n: None
+        done = [0]
 
-    def rendered(done: int, total: int) -> None:
-        report.stage_progress(done, total, "rendering")
+        def rendered(n: int) -> None:
+            done[0] += n
+            report.stage_progress(done[0], total or 1, "rendering")
 
-    return render_video(ch, run, float(ch.fps), path, size, overwrite=True, progress=rendered)
+        return rendered
+
+    result = render_character(ch, ScriptRun(parse_script(script, ch.motions)),
+                              RenderOptions(output=path, size=size, overwrite=True), staged)
+    return result.frames
 
 
 STAGE_TITLES = {
