@@ -1,4 +1,5 @@
-"""Looking at a character: the browser viewer and the headless renderer (stills, videos)."""
+"""Looking at a character: the browser viewer, the headless renderer (stills, videos) and
+the drive of a rigged character by a motion file."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from dynsurf.view.drive_job import DriveOptions, DriveResult, drive_to_files
     from dynsurf.view.render_job import (
         PathRun,
         RenderOptions,
@@ -16,6 +18,9 @@ if TYPE_CHECKING:
 
 #: exported name -> the module that defines it (imported on first use)
 _HOME = {
+    "DriveOptions": "dynsurf.view.drive_job",
+    "DriveResult": "dynsurf.view.drive_job",
+    "drive_to_files": "dynsurf.view.drive_job",
     "PathRun": "dynsurf.view.render_job",
     "RenderOptions": "dynsurf.view.render_job",
     "RenderResult": "dynsurf.view.render_job",
@@ -23,7 +28,10 @@ _HOME = {
     "render_character": "dynsurf.view.render_job",
 }
 
-__all__ = ["PathRun", "RenderOptions", "RenderResult", "ScriptRun", "render_character"]
+__all__ = [
+    "DriveOptions", "DriveResult", "PathRun", "RenderOptions", "RenderResult", "ScriptRun",
+    "drive_to_files", "render_character",
+]
 
 
 def __getattr__(name: str) -> Any:
