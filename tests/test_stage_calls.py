@@ -90,3 +90,26 @@ def test_make_bundle_and_export_character(made: GraphResult, low_res_sample: Pat
     out = export_character(b.path, tmp_path / "c.glb")
     assert isinstance(out, GltfExport) and out.paths == [tmp_path / "c.glb"]
     assert out.representation == "morph" and out.bytes == (tmp_path / "c.glb").stat().st_size
+
+
+def test_rig_and_drive_options_are_checked_before_any_work(made: GraphResult,
+                                                           tmp_path: Path) -> None:
+    from dynsurf.errors import FormatError
+    from dynsurf.rig.make import RigParams, make_rig
+    from dynsurf.view.drive_job import DriveOptions, drive_to_files
+
+    with pytest.raises(InputError, match="--skeleton must be fitted or true"):
+        RigParams(skeleton="guessed").check()
+    with pytest.raises(InputError, match="--dataset goes with --skeleton true"):
+        RigParams(dataset=tmp_path).check()
+    with pytest.raises(FormatError):  # a graph is no model: refused before any fit
+        make_rig(made.path, tmp_path / "rig")
+    assert not (tmp_path / "rig").exists()
+    missing = tmp_path / "no-such-character"
+    with pytest.raises(InputError, match="nothing to do"):
+        drive_to_files(missing, tmp_path / "kick.bvh", DriveOptions())
+    with pytest.raises(InputError, match="--name needs --add-to"):
+        drive_to_files(missing, tmp_path / "kick.bvh",
+                       DriveOptions(output=tmp_path / "o.mp4", name="kick"))
+    with pytest.raises(InputError, match="no dataset at"):
+        drive_to_files(missing, tmp_path / "kick.bvh", DriveOptions(add_to=tmp_path))
