@@ -32,6 +32,7 @@ from typing import Any
 from dynsurf.atomic import atomic_write_json
 from dynsurf.codec.structure import NotExportableError
 from dynsurf.errors import FormatError, InputError
+from dynsurf.version import __version__
 
 FORMAT_NAME = "dynsurf.demo"
 FORMAT_VERSION = 1
@@ -260,8 +261,6 @@ def _validate(name: str, path: Path) -> None:
 def stage_params(name: str, c: DemoConfig) -> dict[str, Any]:
     """The parameters a stage's output depends on (besides its inputs), with the version of
     dynsurf that built it (a new release rebuilds; edits to the code in between do not)."""
-    from dynsurf.version import __version__
-
     return {"dynsurf": __version__, **_own_params(name, c)}
 
 
@@ -294,19 +293,17 @@ def _build(name: str, c: DemoConfig, path: Path, report: Reporter) -> None:
     elif name == "graph":
         from dynsurf.graph.make import make_graph
         from dynsurf.graph.params import GraphParams
-        from dynsurf.graph.source import open_input
 
         def graphed(stage: str, done: int, total: int) -> None:
             report.stage_progress(done, max(total, 1), stage)
 
-        src = open_input(out / "model")
-        vertices = GRAPH_VERTICES if src.num_vertices > GRAPH_VERTICES else None
-        make_graph(src, path, GraphParams(vertices=vertices, seed=c.seed), overwrite=True,
-                   progress=graphed)
+        # at most GRAPH_VERTICES: a smaller mesh is measured on all its vertices
+        make_graph(out / "model", path, GraphParams(vertices=GRAPH_VERTICES, seed=c.seed),
+                   overwrite=True, progress=graphed)
     elif name == "character":
-        from dynsurf.bundle import build_bundle
+        from dynsurf.bundle import make_bundle
 
-        build_bundle(out / "model", out / "graph", path, overwrite=True)
+        make_bundle(out / "model", out / "graph", path, overwrite=True)
     else:
         assert c.script is not None and c.video_size is not None
         render_demo_video(out / "character", path, c.script, c.video_size, report)
@@ -350,17 +347,16 @@ class StageBudget:
 
 def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
                     tail_sweeps: float = TAIL_SWEEPS) -> None:
-    """`train_model` with the demo's codec and seed, the whole stage (fit,
-    finalisation, encoding, writing) kept within `c.minutes` (`StageBudget`); the codec's own
-    deadline (`FitConfig.deadline`) is the end of the same budget, a backstop read inside a
-    sweep and the max-error scan too, so that past it only the bone PCA, encoding and writing
-    remain (docs/demo.md). A stop at the budget is recorded in model.json
-    as the codec records its own (`training.stopped: "minutes"`), with `budget_s` and
-    `stopped_by: "dynsurf demo"`; a real Ctrl-C stays an interruption."""
-    from dynsurf.atomic import atomic_write_json
+    """`train` (the call behind `dynsurf train`) with the demo's codec and seed, the whole
+    stage (fit, finalisation, encoding, writing) kept within `c.minutes` (`StageBudget`);
+    the codec's own deadline (`FitConfig.deadline`) is the end of the same budget, a
+    backstop read inside a sweep and the max-error scan too, so that past it only the bone
+    PCA, encoding and writing remain (docs/demo.md). A stop at the budget is recorded in
+    model.json as the codec records its own (`training.stopped: "minutes"`), with
+    `budget_s` and `stopped_by: "dynsurf demo"`; a real Ctrl-C stays an interruption."""
     from dynsurf.codec.base import FitConfig
     from dynsurf.model.store import read_model_json
-    from dynsurf.model.train import train_model
+    from dynsurf.model.train import TrainParams, train
 
     seconds = 60.0 * float(c.minutes or MINUTES)
     budget = StageBudget(seconds, tail_sweeps)
@@ -373,11 +369,9 @@ def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
         if rec.get("stage") != "final":
             budget.after_sweep()
 
-    train_model(
-        dataset, path, codec_name=str(c.codec),
-        config=FitConfig(minutes=c.minutes, seed=c.seed, deadline=deadline),
-        overwrite=True, progress=trained,
-    )
+    fit = FitConfig(minutes=c.minutes, seed=c.seed, deadline=deadline)
+    train(dataset, path, TrainParams(codec=str(c.codec), fit=fit), overwrite=True,
+          progress=trained)
     if budget.stopped:
         meta = read_model_json(path)
         training = dict(meta.get("training", {}))
@@ -503,7 +497,6 @@ def write_demo_site(out: Path) -> tuple[Path | None, str]:
     """Write DIR/site/ (`dynsurf web`) from DIR/character unless it is already the site of
     that very character; returns (site or None, "written" / "up to date" / why not)."""
     from dynsurf.deploy.site import read_site_marker, write_site
-    from dynsurf.version import __version__
 
     site = out / SITE_PATH
     note: dict[str, object] = {"demo_character": fingerprint(out / "character"),
