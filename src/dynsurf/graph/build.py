@@ -1,13 +1,16 @@
 """The graph build's pipeline: similarity -> candidates -> DTW transitions -> loops ->
-pruning -> tables.
+pruning -> tables, and nothing else.
 
-Each stage is one function below (`measure_similarity`, `find_candidates`,
-`evaluate_transitions`, `clip_endings` + `collect_edges`, `prune`, `query_tables`), named as
-in docs/graph.md; `build_graph` runs them in order. Its other jobs live beside it: the input
-adapter (graph/source.py: a Model, measured on the decoder's output as in the paper, or a
-Dataset, on the raw centred vertices), the parameters (graph/params.py), the work directory
-of a tiled build (graph/workdir.py), the figures (graph/stats.py), and the stage from
-directory to directory, `make_graph` (graph/make.py)."""
+Each stage is one function with typed input and output, named as in docs/graph.md, in the
+module of its part: graph/front.py (stages 1-3: `measure_similarity`, `choose_alpha`,
+`find_candidates`, `evaluate_transitions`), graph/endings.py (stage 4: `clip_endings`,
+`collect_edges`), graph/prune.py (`prune`) and graph/tables.py (stage 5: `query_tables`).
+`build_graph` runs them in order, in memory or over tiles (graph/tiled.py), with progress
+and timings, and writes the build's record. The build's other jobs live beside it: the
+input adapter (graph/source.py: a Model, measured on the decoder's output as in the paper,
+or a Dataset, on the raw centred vertices), the parameters (graph/params.py), the work
+directory of a tiled build (graph/workdir.py), the figures (graph/stats.py), and the stage
+from directory to directory, `make_graph` (graph/make.py)."""
 
 from __future__ import annotations
 
@@ -25,29 +28,31 @@ import numpy as np
 from dynsurf.atomic import atomic_path
 from dynsurf.cluster import SerialRunner, TaskRunner
 from dynsurf.errors import InputError, OutputError
-from dynsurf.graph.candidates import candidate_pairs, exhaustive_pairs
-from dynsurf.graph.dtw import best_transitions
-from dynsurf.graph.edges import LOOP, STEP, TRANSITION, EdgeArrays, edge_cost
+from dynsurf.graph.edges import EdgeArrays
+from dynsurf.graph.endings import Endings, clip_endings, collect_edges
 from dynsurf.graph.families import Family
 from dynsurf.graph.family_detect import FamilySource, check_family_names, detect_families
 from dynsurf.graph.frame_index import FrameIndex
-from dynsurf.graph.loops import ClipEnding, choose_loop, hold_edges, loop_region
+from dynsurf.graph.front import (
+    Candidates,
+    Similarity,
+    Transitions,
+    candidates_of,
+    choose_alpha,
+    evaluate_transitions,
+    find_candidates,
+    keep_transitions,
+    measure_similarity,
+    motion_features_of,
+)
+from dynsurf.graph.loops import ClipEnding
 from dynsurf.graph.motion_graph import MotionGraph
 from dynsurf.graph.params import GraphParams
-from dynsurf.graph.prune import find_edges, next_hop_tables, prune, strongly_connected
-from dynsurf.graph.similarity import (
-    BlockSimilarity,
-    DenseSimilarity,
-    Kernel,
-    SimilarityRegions,
-    as_regions,
-    motion_features,
-    scale,
-    select_vertices,
-    similarity_matrix,
-)
+from dynsurf.graph.prune import prune
+from dynsurf.graph.similarity import BlockSimilarity, Kernel, scale, select_vertices
 from dynsurf.graph.source import GraphInput, open_input
 from dynsurf.graph.stats import EdgeCounts, GraphStats, cyclic_motions, reachability_report
+from dynsurf.graph.tables import QueryTables, query_tables
 from dynsurf.graph.tiled import (
     FEATURES,
     THUMBNAIL,
@@ -61,6 +66,7 @@ from dynsurf.graph.tiled import (
 )
 from dynsurf.graph.workdir import fingerprint, work_area
 
+# the stages' names are re-exported: callers import the pipeline's parts from here
 __all__ = [
     "BuildResult", "Candidates", "Endings", "FamilySource", "FrameIndex", "FrontStages",
     "GraphInput", "GraphParams", "Progress", "QueryTables", "Similarity", "Transitions",
@@ -73,248 +79,8 @@ __all__ = [
 Progress = Callable[[str, int, int], None]
 
 
-# ---------------------------------------------------------------------------------------------
-# The pipeline: one function per stage of docs/graph.md, each with typed inputs and outputs;
-# `build_graph` below runs them in order with progress and timings.
-
-
 #: the default build holds S in memory up to this many frames, and is tiled above
 IN_MEMORY_FRAMES = 8192
-
-
-@dataclass
-class Similarity:
-    """Stage 1 (Sec 4.3): the normalised similarity of every pair of frames, as regions
-    (`graph/similarity.py`): the whole matrix in memory, or computed on demand (tiled)."""
-
-    regions: SimilarityRegions
-    raw_min: float
-    raw_max: float
-    vertices: int  # how many vertices it was measured on
-
-    @property
-    def matrix(self) -> np.ndarray:
-        """The whole `(F, F)` float32 matrix in [0, 1] (in-memory builds only)."""
-        if not isinstance(self.regions, DenseSimilarity):
-            raise InputError("a tiled build holds no whole similarity matrix")
-        return self.regions.matrix
-
-
-def motion_features_of(
-    source: GraphInput, params: GraphParams,
-    out: Callable[[tuple[int, int, int]], np.ndarray] | None = None,
-) -> tuple[np.ndarray, int]:
-    """Stage 1a: positions and velocities `(6, F, K)` float32 of the K measured vertices
-    (`params.vertices`, drawn with `params.seed`), and K; `out(shape)` makes the array to
-    fill (default: in memory)."""
-    vidx = select_vertices(source.num_vertices, params.vertices, params.seed)
-    feats = motion_features(source.motion_vertices(), None if params.vertices is None else vidx,
-                            out=out)
-    return feats, int(len(vidx))
-
-
-def measure_similarity(features: np.ndarray, vertices: int,
-                       progress: Callable[[int, int], None] | None = None) -> Similarity:
-    """Stage 1b: the similarity matrix of `(6, F, K)` features."""
-    S, raw_min, raw_max = similarity_matrix(features, progress)
-    return Similarity(DenseSimilarity(S), raw_min, raw_max, vertices)
-
-
-def choose_alpha(S: np.ndarray | SimilarityRegions, index: FrameIndex,
-                 params: GraphParams) -> float:
-    """The cost per frame of blend (Sec 4.4): `params.alpha`, or by default the median
-    similarity of consecutive frames over all motions (`S` `(F, F)` or regions)."""
-    steps = index.steps()
-    alpha = (float(params.alpha) if params.alpha is not None
-             else float(np.median(as_regions(S).consecutive()[steps])))
-    if not alpha > 0:
-        raise InputError("consecutive frames are identical: give alpha explicitly")
-    return alpha
-
-
-@dataclass
-class Candidates:
-    """Stage 2 (Sec 4.4): the (u, v) pairs that get a full DTW evaluation."""
-
-    u: np.ndarray  # (K,) int64 source frames
-    v: np.ndarray  # (K,) int64 target frames
-    rule: str
-    radius: int
-    row_stride: int
-
-
-def find_candidates(S: np.ndarray, index: FrameIndex, params: GraphParams,
-                    b_min: int) -> Candidates:
-    """Candidate pairs over the `(F, F)` similarity `S` (graph/candidates.py), or every pair
-    with `params.exhaustive`."""
-    radius, row_stride = params.candidate_rule(b_min)
-    if params.exhaustive:
-        cu, cv = exhaustive_pairs(index.seq_id, index.seq_start, index.seq_end, b_min)
-        return Candidates(cu, cv, "exhaustive", radius, row_stride)
-    cu, cv = candidate_pairs(S, index.seq_id, index.seq_start, index.seq_end, b_min,
-                             radius, row_stride)
-    return _candidates(cu, cv, params, b_min)
-
-
-def _candidates(u: np.ndarray, v: np.ndarray, params: GraphParams, b_min: int) -> Candidates:
-    radius, row_stride = params.candidate_rule(b_min)
-    rule = ("local minima of diagonal window cost"
-            + ("" if params.row_stride == 0 else " + best target per clip per frame row"))
-    return Candidates(u, v, rule, radius, row_stride)
-
-
-@dataclass
-class Transitions:
-    """Stage 3 (Sec 4.4): the candidates' best blends, and those worth an edge."""
-
-    edges: EdgeArrays  # the kept transitions (kind TRANSITION), in candidate order
-    evaluated: int  # candidate pairs evaluated
-    finite: int  # of which some window fits
-
-
-def evaluate_transitions(
-    S: np.ndarray, index: FrameIndex, candidates: Candidates, alpha: float,
-    windows: tuple[int, int], max_cost: float | None = None,
-    progress: Callable[[int, int], None] | None = None,
-) -> Transitions:
-    """DTW of every candidate (graph/dtw.py) over the `(F, F)` similarity `S`, with blend
-    windows of `windows` = (b_min, b_max) frames; keeps the finite ones that beat playing
-    forward inside their clip and (with `max_cost`) whose C_d / C_l is at most `max_cost`."""
-    res = best_transitions(S, candidates.u, candidates.v, index.seq_start, index.seq_end,
-                           alpha, windows, windows, progress=progress)
-    return keep_transitions(res, index, candidates, alpha, max_cost)
-
-
-def keep_transitions(res: EdgeArrays, index: FrameIndex, candidates: Candidates,
-                     alpha: float, max_cost: float | None = None) -> Transitions:
-    """The transitions worth an edge among the candidates' DTW results `res` (one per
-    candidate, in candidate order), as `evaluate_transitions` keeps them."""
-    cu, cv = candidates.u, candidates.v
-    ok = np.isfinite(res.cost)
-    finite = int(ok.sum())
-    same = index.seq_id[cu] == index.seq_id[cv]
-    # within a clip, going forward from u to v by playback costs alpha (v - u): a transition
-    # is only worth an edge when it is cheaper (the paper's C~_e = min(alpha (v-u), C_e))
-    ok &= ~(same & (cv > cu) & (res.cost >= edge_cost(0.0, cv - cu, alpha)))
-    if max_cost is not None:
-        ok &= res.c_d / np.maximum(res.c_l, 1) <= max_cost
-    return Transitions(res.select(np.nonzero(ok)[0]), int(len(cu)), finite)
-
-
-@dataclass
-class Endings:
-    """Stage 4 (Sec 4.2): what each clip does when left alone."""
-
-    clips: list[ClipEnding]  # per motion
-    edges: EdgeArrays  # the loops and exits (in clip order), then the holds: all protected
-    defaults: dict[int, int]  # node -> target of its non-step default continuation
-
-
-def clip_endings(
-    S: np.ndarray | SimilarityRegions, index: FrameIndex, transitions: EdgeArrays,
-    alpha: float, windows: tuple[int, int], cyclic_factor: float,
-    progress: Callable[[int, int], None] | None = None,
-) -> Endings:
-    """Per clip its loop (cyclic) or exit (not cyclic), then the hold edges of the clips' last
-    frames (graph/loops.py); `S` `(F, F)` or regions (read in pieces: each clip's loop
-    block a block of pairs at a time, its tail rows and last row), `transitions` the kept
-    ones of stage 3 (those inside a clip's loop region bound its loop search).
-    `progress(done, total)` counts loop pairs."""
-    S = as_regions(S)
-    parts: list[EdgeArrays] = []
-    clips: list[ClipEnding] = []
-    defaults: dict[int, int] = {}
-    regions = [loop_region(*index.clip(s), windows[0]) for s in range(len(index.frames))]
-    total = sum(len(us) * len(vs) for us, vs in regions)
-    done = 0
-    if progress is not None:
-        progress(0, total)
-    for s in range(len(index.frames)):
-        start, end = index.clip(s)
-        us, vs = regions[s]
-        ending = choose_loop(S, start, end, index.seq_start, index.seq_end, alpha, windows,
-                             cyclic_factor, _loop_bound(transitions, us, vs),
-                             _offset(progress, done, total))
-        done += len(us) * len(vs)
-        loop = ending.loop
-        if ending.cyclic:
-            assert loop is not None
-            parts.append(loop.with_kind(LOOP))
-            defaults[int(loop.src[0])] = int(loop.dst[0])
-        else:
-            if loop is not None and int(loop.src[0]) == end:  # a rejected wrap cut is no exit
-                loop = None
-            ex = _best_exit(S, s, start, end, index, transitions, alpha, windows, loop)
-            if ex is not None:
-                parts.append(ex.with_kind(TRANSITION))
-                ending.exit_node = int(ex.src[0])
-                defaults[int(ex.src[0])] = int(ex.dst[0])
-        clips.append(ending)
-    holds = _holds(S, clips, index, alpha, windows[0])
-    for h in holds:
-        defaults[int(h.src[0])] = int(h.dst[0])
-    return Endings(clips, EdgeArrays.concat(parts + holds), defaults)
-
-
-def _offset(progress: Callable[[int, int], None] | None, at: int,
-            total: int) -> Callable[[int, int], None] | None:
-    """`progress` of one clip's share of a stage: its (done, of) as (at + done, total)."""
-    if progress is None:
-        return None
-    report = progress
-    return lambda done, of: report(at + done, total)
-
-
-def _loop_bound(transitions: EdgeArrays, us: np.ndarray, vs: np.ndarray) -> float:
-    """The cheapest of `transitions` from a frame of `us` to one of `vs` (`(n,)` runs of
-    frames, a clip's loop region): the cost of a pair the loop search evaluates, so a bound
-    on its result (inf: none there)."""
-    if len(us) == 0 or len(vs) == 0:
-        return float("inf")
-    src, dst = transitions.src, transitions.dst
-    inside = ((src >= us[0]) & (src <= us[-1]) & (dst >= vs[0]) & (dst <= vs[-1])
-              & (dst < src))
-    return float(transitions.cost[inside].min()) if inside.any() else float("inf")
-
-
-def collect_edges(
-    index: FrameIndex, alpha: float, transitions: EdgeArrays, endings: Endings,
-) -> tuple[EdgeArrays, np.ndarray]:
-    """Every edge before pruning -- the steps, the kept transitions, the loops, exits and
-    holds -- one per (src, dst): protected ones (steps, loops, exits, holds) first, then the
-    cheapest. Returns the edges sorted by (src, dst) and their `(E,)` bool `protect` flags."""
-    steps = _step_edges(index.steps(), alpha)
-    edges = EdgeArrays.concat([steps, transitions, endings.edges])
-    protect = np.concatenate([np.ones(len(steps), bool), np.zeros(len(transitions), bool),
-                              np.ones(len(endings.edges), bool)])
-    src, dst = edges.src.astype(np.int64), edges.dst.astype(np.int64)
-    order = np.lexsort((edges.cost, ~protect, dst, src))
-    key = src[order] * (int(dst.max()) + 1) + dst[order]
-    first = np.ones(len(order), bool)
-    first[1:] = key[1:] != key[:-1]
-    keep = order[first]
-    keep = keep[np.lexsort((dst[keep], src[keep]))]
-    return edges.select(keep), protect[keep]
-
-
-@dataclass
-class QueryTables:
-    """Stage 5 (Sec 4.5), after pruning: what the queries answer from (N nodes, M motions)."""
-
-    next_edge: np.ndarray  # (N, M) int64 first edge of the cheapest route (-1: none)
-    dist_to_motion: np.ndarray  # (N, M) float64 its cost (inf: unreachable)
-    default_next: np.ndarray  # (N,) int64 edge of each node's default continuation
-    components: int  # strongly connected components of the node graph
-
-
-def query_tables(edges: EdgeArrays, index: FrameIndex, defaults: dict[int, int]) -> QueryTables:
-    """The next-hop tables `(N, M)`, default continuations `(N,)` and components of the
-    pruned `edges` (`defaults`: node -> target of its non-step default, as in `Endings`)."""
-    F = index.num_frames
-    nxt, dist = next_hop_tables(edges, F, index.seq_id, len(index.frames))
-    default_next = _default_table(edges, F, index.steps(), defaults)
-    n_scc, _ = strongly_connected(edges, F)
-    return QueryTables(nxt, dist, default_next, n_scc)
 
 
 @dataclass
@@ -523,7 +289,7 @@ def _tiled_stages(
                     store)
     t_tiles = time.perf_counter() - t0
     clock.lap("candidates_s")  # the tiles pass: S on each tile, its candidates and DTW
-    cand = _candidates(tl.u, tl.v, params, windows[0])
+    cand = candidates_of(tl.u, tl.v, params, windows[0])
     tr = keep_transitions(tl.dtw, index, cand, alpha, params.max_cost)
     clock.lap("dtw_s")  # the merge of the tiles' results
     tasks.extend(mx.records + tl.records)
@@ -622,106 +388,3 @@ def _graph_meta(
         "tiling": front.tiling,
     }
 
-
-def _step_edges(src: np.ndarray, alpha: float) -> EdgeArrays:
-    """Steps u -> u + 1 for the `(n,)` frames `src`: C_d = 0, C_l = b_u = b_v = 1, warp [0]."""
-    n = len(src)
-    one = np.ones(n, np.int32)
-    z = np.zeros(n, np.int32)
-    return EdgeArrays(
-        src.astype(np.int32), (src + 1).astype(np.int32), np.full(n, STEP, np.int8),
-        np.full(n, edge_cost(0.0, 1, alpha)), np.zeros(n), one, one, one,
-        np.arange(n + 1, dtype=np.int64), z, z.copy(),
-    )
-
-
-def _best_exit(
-    sim: SimilarityRegions, s: int, start: int, end: int, index: FrameIndex,
-    transitions: EdgeArrays, alpha: float, windows: tuple[int, int], loop: EdgeArrays | None,
-) -> EdgeArrays | None:
-    """Cheapest transition leaving the tail of a non-cyclic clip, among the
-    evaluated candidates, the (rejected) loop, and the best diagonal match of each tail frame
-    in every other clip; one edge, or None."""
-    b_min, b_max = windows
-    # the tail: the last third, or the last b_max frames if shorter, and at least the last
-    # frame able to start a window -- a short clip still plays most of itself before it exits
-    lo = min(max(start + (2 * (end - start + 1)) // 3, end - b_max + 1), end - b_min + 1)
-    lo = max(lo, start)
-    tu = transitions.src
-    from_tail = np.nonzero((tu >= lo) & (tu <= end))[0]
-    best: tuple[float, EdgeArrays] | None = None
-    if len(from_tail):
-        k = from_tail[int(np.argmin(transitions.cost[from_tail]))]
-        best = (float(transitions.cost[k]), transitions.select([k]))
-    if loop is not None and int(loop.src[0]) >= lo and (best is None or loop.cost[0] < best[0]):
-        best = (float(loop.cost[0]), loop)
-    # extra candidates: for each tail frame able to start a window, its best diagonal match
-    us = np.arange(lo, end - b_min + 2)
-    if len(us):
-        F = sim.num_frames
-        S = sim.region(lo, end + 1, 0, F)  # the tail rows: every window of every u here
-        v_all = np.arange(F)
-        valid_v = (v_all - b_min + 1 >= index.seq_start) & (index.seq_id != s)
-        if valid_v.any():
-            cand_v = []
-            for u in us:
-                d = np.zeros(F)
-                for k in range(b_min):
-                    cols = v_all - b_min + 1 + k
-                    d += np.where(valid_v, S[u + k - lo, np.clip(cols, 0, F - 1)], np.inf)
-                cand_v.append(int(np.argmin(d)))
-            r = best_transitions(S, us, np.array(cand_v), index.seq_start, index.seq_end,
-                                 alpha, windows, windows, origin=(lo, 0))
-            k = int(np.argmin(r.cost))
-            if np.isfinite(r.cost[k]) and (best is None or r.cost[k] < best[0]):
-                best = (float(r.cost[k]), r.select([k]))
-    return None if best is None else best[1]
-
-
-def _holds(
-    S: SimilarityRegions, endings: list[ClipEnding], index: FrameIndex, alpha: float, b_min: int,
-) -> list[EdgeArrays]:
-    """A hold edge from each clip's last frame (see loops.py) into the *body* of a clip --
-    frames before that clip's loop or exit point -- so that default playback never cycles
-    among clip tails. One single-edge record per clip that needs one."""
-    frames = index.frames
-    body: list[np.ndarray] = []
-    for s, e in enumerate(endings):
-        start = int(index.starts[s])
-        last = e.exit_node - 1 if e.exit_node is not None else start + frames[s] - 2
-        body.append(np.arange(start + b_min - 1, max(last, start + b_min - 1) + 1))
-    out: list[EdgeArrays] = []
-    for s, e in enumerate(endings):
-        start, end = index.clip(s)
-        if e.exit_node == end:  # the clip wraps: its last frame already has its loop
-            continue
-        if e.cyclic:  # back into its own loop region
-            targets = body[s][body[s] <= start + frames[s] // 3]
-        else:
-            targets = np.concatenate([b for t, b in enumerate(body) if t != s] or [body[s]])
-        if len(targets) == 0:
-            targets = body[s]
-        hv, hce, hcd = hold_edges(S, end, targets, alpha, b_min)
-        out.append(EdgeArrays(
-            np.array([end], np.int32), np.array([hv], np.int32),
-            np.array([LOOP if e.cyclic else TRANSITION], np.int8), np.array([hce]),
-            np.array([hcd]), np.array([b_min], np.int32), np.ones(1, np.int32),
-            np.array([b_min], np.int32), np.array([0, b_min], np.int64),
-            np.zeros(b_min, np.int32), np.arange(b_min, dtype=np.int32),
-        ))
-    return out
-
-
-def _default_table(
-    edges: EdgeArrays, F: int, steps: np.ndarray, defaults: dict[int, int]
-) -> np.ndarray:
-    """`(F,)` int64: per node the edge of its default continuation -- its step, or the loop,
-    exit or hold in `defaults` (node -> target)."""
-    out = np.full(F, -1, np.int64)
-    out[steps] = find_edges(edges, F, steps, steps + 1)
-    if defaults:
-        nodes = np.array(sorted(defaults))
-        dsts = np.array([defaults[n] for n in nodes])
-        out[nodes] = find_edges(edges, F, nodes, dsts)
-    assert (out >= 0).all(), "every node has a default continuation"
-    return out
