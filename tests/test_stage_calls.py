@@ -113,3 +113,24 @@ def test_rig_and_drive_options_are_checked_before_any_work(made: GraphResult,
                        DriveOptions(output=tmp_path / "o.mp4", name="kick"))
     with pytest.raises(InputError, match="no dataset at"):
         drive_to_files(missing, tmp_path / "kick.bvh", DriveOptions(add_to=tmp_path))
+
+
+def test_evaluate_to_files_checks_its_outputs_first_then_writes_the_figures(
+        low_res_sample: Path, tmp_path: Path) -> None:
+    import json
+
+    from dynsurf.model.eval_job import EvalOptions, evaluate_to_files
+
+    missing = tmp_path / "no-such-model"
+    with pytest.raises(InputError, match="--hausdorff-frames must be at least 0"):
+        evaluate_to_files(missing, low_res_sample, EvalOptions(hausdorff_frames=-1))
+    (tmp_path / "a-folder").mkdir()
+    with pytest.raises(OutputError):  # a folder is no JSON file: refused before the model
+        evaluate_to_files(missing, low_res_sample, EvalOptions(json_path=tmp_path / "a-folder"))
+    m = train(low_res_sample, tmp_path / "m", TrainParams("pca", FitConfig(latent_dim=6)))
+    assert m is not None
+    r = evaluate_to_files(m.path, low_res_sample,
+                          EvalOptions(hausdorff_frames=1, json_path=tmp_path / "e.json"))
+    assert r.json_path == tmp_path / "e.json" and r.report_file is None
+    assert json.loads(r.json_path.read_text()) == json.loads(json.dumps(r.figures))
+    assert r.figures["codec"] == "pca" and r.figures["latent_dim"] == 6

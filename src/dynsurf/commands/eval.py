@@ -9,7 +9,6 @@ from typing import Any
 
 import typer
 
-from dynsurf.commands._options import check_number
 from dynsurf.progress import bar, info, is_quiet, quiet_option
 
 
@@ -93,41 +92,25 @@ def register(app: typer.Typer) -> None:
         quiet: bool = quiet_option(),
     ) -> None:
         """Evaluate a model against a dataset (figures schema: docs/codecs.md)."""
-        from dynsurf.atomic import atomic_write_json
-        from dynsurf.data.dataset import Dataset
-        from dynsurf.model.evaluate import evaluate
-        from dynsurf.model.store import load_model
+        from dynsurf.model.eval_job import EvalOptions, evaluate_to_files
 
-        check_number("--hausdorff-frames", hausdorff_frames, low=0)
         to_stdout = json_path is not None and str(json_path) == "-"
-        if json_path is not None and not to_stdout:
-            from dynsurf.atomic import file_kind, prepare_output
-
-            # before evaluating: a folder, a path under a file, or inside an artifact fails
-            prepare_output(json_path, overwrite=True, kind=file_kind("JSON file"))
-        if report is not None:
-            from dynsurf.atomic import prepare_output
-            from dynsurf.model.report import REPORT_KIND
-
-            prepare_output(report, overwrite=True, kind=REPORT_KIND)  # before evaluating
-        m = load_model(model)
-        ds = Dataset.open(dataset)
-        with bar("evaluating", total=len(ds)) as task:
+        options = EvalOptions(hausdorff_frames=hausdorff_frames,
+                              json_path=None if to_stdout else json_path, report=report,
+                              sweep_json=sweep_json)
+        with bar("evaluating") as task:
 
             def progress(done: int, total: int, name: str) -> None:
-                task.update(completed=done, description=f"evaluated {name}")
+                task.update(completed=done, total=total, description=f"evaluated {name}")
 
-            r = evaluate(m, ds, hausdorff_frames=hausdorff_frames, progress=progress)
+            res = evaluate_to_files(model, dataset, options, progress=progress)
+        r = res.figures
         if not is_quiet():
             print_summary(r, stderr=to_stdout)
         if to_stdout:
             sys.stdout.write(json.dumps(r, indent=2) + "\n")
             sys.stdout.flush()
-        elif json_path is not None:
-            atomic_write_json(json_path, r)
-            info(f"wrote {json_path}")
-        if report is not None:
-            from dynsurf.model.report import write_report
-
-            write_report(m, ds, r, report, sweep_json=sweep_json)
-            (_to_stderr if to_stdout else info)(f"wrote {report / 'report.md'}")
+        elif res.json_path is not None:
+            info(f"wrote {res.json_path}")
+        if res.report_file is not None:
+            (_to_stderr if to_stdout else info)(f"wrote {res.report_file}")

@@ -1,7 +1,8 @@
 """The fitted model: a codec trained on a dataset, every frame's latent code, its evaluation.
 
 `train.py` fits and writes a model directory, `store.py` opens one, `evaluate.py` measures it
-against a dataset and `report.py` writes the Markdown report of that measurement."""
+against a dataset, `report.py` writes the Markdown report of that measurement and
+`eval_job.py` is the two as one call (`dynsurf eval`)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from dynsurf.model.eval_job import EvalOptions, EvalResult, evaluate_to_files
     from dynsurf.model.evaluate import evaluate
     from dynsurf.model.store import Model, load_model
     from dynsurf.model.train import TrainParams, TrainResult, train, train_model
@@ -22,9 +24,13 @@ _HOME = {
     "Model": "dynsurf.model.store",
     "load_model": "dynsurf.model.store",
     "evaluate": "dynsurf.model.evaluate",
+    "EvalOptions": "dynsurf.model.eval_job",
+    "EvalResult": "dynsurf.model.eval_job",
+    "evaluate_to_files": "dynsurf.model.eval_job",
 }
 
-__all__ = ["Model", "TrainParams", "TrainResult", "evaluate", "load_model", "train", "train_model"]
+__all__ = ["EvalOptions", "EvalResult", "Model", "TrainParams", "TrainResult", "evaluate",
+           "evaluate_to_files", "load_model", "train", "train_model"]
 
 
 def __getattr__(name: str) -> Any:
