@@ -93,9 +93,9 @@ class BuildResult:
     endings: list[ClipEnding]
     stats: dict[str, Any]  # graph.json's build record (the file's fields, as written)
     unpruned: EdgeArrays  # every edge before pruning (for checks and measurements)
+    figures: GraphStats  # the build's figures, typed (what `dynsurf graph` prints)
     similarity_stride: int = 1  # k above (1: `similarity` is the whole (F, F) matrix)
     tasks: list[dict[str, Any]] = field(default_factory=list)  # the tiled build's tasks
-    figures: GraphStats | None = None  # the build's figures (what `dynsurf graph` prints)
 
 
 @dataclass(frozen=True)
@@ -213,8 +213,8 @@ def build_graph(
         cyclic=cyclic_motions(source.motions, [e.cyclic for e in ends.clips]),
         total_s=timings["total_s"], problems=tuple(reach["problems"]),
     )
-    return BuildResult(g, front.thumbnail, ends.clips, g.meta, all_edges, front.stride, tasks,
-                       figures)
+    return BuildResult(g, front.thumbnail, ends.clips, g.meta, all_edges, figures,
+                       similarity_stride=front.stride, tasks=tasks)
 
 
 def _in_memory_stages(

@@ -93,5 +93,4 @@ def make_graph(
     files: tuple[Path, ...] = ()
     if report_dir is not None:
         files = tuple(write_report(result, report_dir))
-    assert result.figures is not None
     return GraphResult(path, result.graph, result.figures, files, result)
