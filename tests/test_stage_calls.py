@@ -134,3 +134,14 @@ def test_evaluate_to_files_checks_its_outputs_first_then_writes_the_figures(
     assert r.json_path == tmp_path / "e.json" and r.report_file is None
     assert json.loads(r.json_path.read_text()) == json.loads(json.dumps(r.figures))
     assert r.figures["codec"] == "pca" and r.figures["latent_dim"] == 6
+
+
+def test_import_motions_holds_its_reader_rule(tmp_path: Path) -> None:
+    from dynsurf.data.importer import import_motions
+
+    missing = tmp_path / "no-such.npz"  # the rule is checked before any input is looked at
+    with pytest.raises(InputError, match="this machine has"):
+        import_motions([missing], tmp_path / "ds", workers=100_000)
+    with pytest.raises(InputError, match="--workers must be at least 1"):
+        import_motions([missing], tmp_path / "ds", workers=0)
+    assert not (tmp_path / "ds").exists()

@@ -9,7 +9,6 @@ import typer
 from dynsurf.commands._options import check_number
 from dynsurf.data.formats import input_help
 from dynsurf.data.importer import import_motions, parse_root_vertices
-from dynsurf.errors import InputError
 from dynsurf.progress import Task, bars, info, quiet_option, warn
 
 
@@ -45,13 +44,6 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Import captured motions of one character into a dataset (all or nothing)."""
         check_number("--fps", fps, low=0, low_open=True)
-        check_number("--workers", workers, low=1)
-        from dynsurf.cluster import usable_cores
-
-        most = max(2, usable_cores())  # more reader processes than cores only wait
-        if workers is not None and workers > most:
-            raise InputError(f"--workers {workers}: this machine has {usable_cores()} "
-                             f"core(s); give --workers {most} or fewer")
         with bars() as shown:
             task: list[Task] = []  # made once the inputs are checked and the total is known
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dynsurf.atomic import check_parent, prepare_output
+from dynsurf.cluster import usable_cores
 from dynsurf.data.axes import UP_AXES
 from dynsurf.data.centre import centre_inplace
 from dynsurf.data.dataset import KIND as DATASET_KIND
@@ -97,6 +98,19 @@ def _centre(raw: RawSequence, name: str, centred: bool, root_vertices: np.ndarra
     return v, root, "centroid" if root_vertices is None else "vertices"
 
 
+def check_reader_workers(workers: int | None) -> None:
+    """The import's reader processes: at least 1, and no more than the machine can run (more
+    reader processes than cores only wait); None: the reader's own choice."""
+    if workers is None:
+        return
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    most = max(2, usable_cores())
+    if workers > most:
+        raise InputError(f"--workers {workers}: this machine has {usable_cores()} "
+                         f"core(s); give --workers {most} or fewer")
+
+
 @os_errors_as_input_errors
 def import_motions(
     inputs: Sequence[str | Path],
@@ -131,6 +145,7 @@ def import_motions(
         raise InputError(f"two inputs would both be motion {sorted(dup)[0]!r}: name them")
     if append and overwrite:
         raise InputError("appending to a dataset and replacing it exclude each other")
+    check_reader_workers(workers)
     if up_axis is not None and up_axis not in UP_AXES:
         raise InputError(f"up axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
     if fps is not None and not (math.isfinite(fps) and fps > 0):
