@@ -145,3 +145,23 @@ def test_import_motions_holds_its_reader_rule(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="--workers must be at least 1"):
         import_motions([missing], tmp_path / "ds", workers=0)
     assert not (tmp_path / "ds").exists()
+
+
+def test_render_request_checks_what_was_asked_before_loading(tmp_path: Path) -> None:
+    from dynsurf.commands.render import MAX_STEPS as HELP_MAX_STEPS
+    from dynsurf.view.render_job import MAX_STEPS, RenderOptions, RenderRequest, render_request
+
+    assert HELP_MAX_STEPS == MAX_STEPS  # --help states the rule render_job holds
+    missing = tmp_path / "no-such-character"
+    out = RenderOptions(output=tmp_path / "v.mp4")
+    for request, message in [
+        (RenderRequest(), "nothing to render"),
+        (RenderRequest(script="walk 1s", path="0,0; 1,0"), "do not combine"),
+        (RenderRequest(script="walk 1s", steps=3), "--steps needs --interpolate"),
+        (RenderRequest(path="0,0; 1,0", interpolate="walk:run"), "still strip"),
+    ]:
+        with pytest.raises(InputError, match=message):
+            render_request(missing, request, out)
+    with pytest.raises(InputError, match="give -o OUTPUT"):
+        render_request(missing, RenderRequest(script="walk 1s"), RenderOptions())
+    assert not (tmp_path / "v.mp4").exists()

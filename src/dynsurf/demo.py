@@ -390,13 +390,9 @@ def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
 def render_demo_video(
     character: Path, path: Path, script: str, size: tuple[int, int], report: Reporter
 ) -> int:
-    """Render the scripted animation to `path` (mp4) through `render_character`, the call
+    """Render the scripted animation to `path` (mp4) through `render_request`, the call
     behind `dynsurf render`; returns the number of frames."""
-    from dynsurf.bundle import load_character
-    from dynsurf.synth.script import parse_script
-    from dynsurf.view.render_job import RenderOptions, ScriptRun, render_character
-
-    ch = load_character(character)
+    from dynsurf.view.render_job import RenderOptions, RenderRequest, RenderResult, render_request
 
     def staged(stage: str, total: int | None = None) -> Callable[[int], None]:
         if stage != "render":  # the first pass (the camera's survey) shows no bar
@@ -409,8 +405,9 @@ def render_demo_video(
 
         return rendered
 
-    result = render_character(ch, ScriptRun(parse_script(script, ch.motions)),
-                              RenderOptions(output=path, size=size, overwrite=True), staged)
+    result = render_request(character, RenderRequest(script=script),
+                            RenderOptions(output=path, size=size, overwrite=True), staged)
+    assert isinstance(result, RenderResult)  # a script run, not a strip
     return result.frames
 
 

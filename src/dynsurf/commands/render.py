@@ -18,7 +18,8 @@ from dynsurf.commands._options import (
 from dynsurf.errors import InputError
 from dynsurf.progress import info, quiet_option
 
-#: most meshes in an --interpolate strip (stated in --help)
+#: most meshes in an --interpolate strip, as --help states it (view/render_job.py holds the
+#: rule; not imported from there so that --help loads no renderer; a test keeps them equal)
 MAX_STEPS = 64
 
 
@@ -84,61 +85,26 @@ def run_render(character: Path, *, output: Path | None, script: str | None, path
                fps: float | None, size: str | None, export: Path | None,
                overwrite: bool) -> None:
     """The `render` verb (module level so that its memory can be measured in-process): the
-    arguments parsed and checked, then `view.render_job` does the work."""
-    from dynsurf.bundle import load_character
+    flags mapped onto `view.render_job.render_request`, and its result printed."""
     from dynsurf.progress import bars
-    from dynsurf.synth.path_follow import parse_path
-    from dynsurf.synth.script import parse_script
-    from dynsurf.view.offline import parse_interpolate
-    from dynsurf.view.render_job import (
-        PathRun,
-        RenderOptions,
-        ScriptRun,
-        check_outputs,
-        render_character,
-        render_strip,
-    )
+    from dynsurf.view.render_job import RenderOptions, RenderRequest, StripResult, render_request
 
     check_fps(fps)
     # no --size: 640x480, or the wide default of an --interpolate strip
     w, h = parse_size(size or ("1400x420" if interpolate is not None else "640x480"))
     options = RenderOptions(output=output, export=export, size=(w, h), fps=fps,
                             overwrite=overwrite)
-    kind = check_outputs(options)
-    if not (script or path or interpolate):
-        raise InputError("nothing to render: give --script, --path or --interpolate")
-    if script and path is not None:
-        raise InputError("--script and --path do not combine: a path run takes its motion "
-                         "from --motion and its timed actions from --action")
-    if steps is not None and interpolate is None:
-        raise InputError("--steps needs --interpolate (it counts the meshes of a strip)")
-    if interpolate is not None and (script or path):
-        raise InputError("--interpolate makes a still strip; it does not combine with "
-                         "--script/--path")
-    ch = load_character(character)
-
-    if interpolate is not None:
-        if output is None or kind != "png":
-            raise InputError("--interpolate writes a still: give -o STRIP.png")
-        steps = 7 if steps is None else steps
-        if not 2 <= steps <= MAX_STEPS:
-            raise InputError(f"--steps must be between 2 and {MAX_STEPS}, got {steps}")
-        a, b = parse_interpolate(interpolate, ch.motions)
-        render_strip(ch, a, b, steps=steps, size=(w, h), output=output, overwrite=overwrite)
-        info(f"wrote {output}: {steps} meshes from {a[0]}:{a[1]} to {b[0]}:{b[1]}, {w}x{h}")
-        return
-
-    actions = parse_script(script, ch.motions) if script else []
-    if action and path is None:
-        raise InputError("--action needs --path (use the script for timed actions)")
-    if motion is not None and path is None:
-        raise InputError("--motion needs --path (a script names its own motions)")
-    run: ScriptRun | PathRun = (
-        PathRun(parse_path(path), parse_actions(action), motion) if path is not None
-        else ScriptRun(actions))
+    request = RenderRequest(script=script, path=path, motion=motion,
+                            actions=tuple(parse_actions(action)), interpolate=interpolate,
+                            steps=steps)
     with bars() as shown:
-        result = render_character(ch, run, options,
-                                  lambda stage, total=None: shown.add(stage, total).advance)
+        result = render_request(character, request, options,
+                                lambda stage, total=None: shown.add(stage, total).advance)
+    if isinstance(result, StripResult):
+        (a, b), (sw, sh) = (result.a, result.b), result.size
+        info(f"wrote {result.output}: {result.steps} meshes from {a[0]}:{a[1]} to "
+             f"{b[0]}:{b[1]}, {sw}x{sh}")
+        return
     if result.exported is not None:
         info(f"exported {result.frames} frames to {result.exported}")
     if result.output is None or result.size is None:

@@ -4,8 +4,10 @@ exported mesh sequence; or an `--interpolate` strip becomes a still.
 
 Two passes of the (deterministic) Player keep memory flat: the first surveys the run for the
 camera (a few numbers a frame) and spools the meshes to a temporary file for the export; the
-second streams the shaded images to the encoder. The command parses its arguments into the
-typed `ScriptRun` / `PathRun` / `RenderOptions` below and prints the `RenderResult`."""
+second streams the shaded images to the encoder. `render_request` is the call behind the
+command: what was asked (`RenderRequest`: a script, a path, a strip) checked with the outputs
+before any work, the character loaded, then `render_character` on a typed `ScriptRun` /
+`PathRun`, or `render_strip`; the command prints its `RenderResult` / `StripResult`."""
 
 from __future__ import annotations
 
@@ -17,15 +19,17 @@ from typing import IO, Protocol
 
 import numpy as np
 
-from dynsurf.bundle import Character
+from dynsurf.bundle import Character, load_character
 from dynsurf.errors import InputError
 from dynsurf.synth.drivers import MAX_SECONDS, limit_frames, max_frames, path_frames, script_frames
+from dynsurf.synth.path_follow import parse_path
 from dynsurf.synth.player import Player, PlayerFrame
-from dynsurf.synth.script import Action
+from dynsurf.synth.script import Action, parse_script
 from dynsurf.view.offline import (
     Surveyor,
     interpolation_strip,
     make_renderer,
+    parse_interpolate,
     render_frames,
     replayed,
     track_from_survey,
@@ -38,6 +42,9 @@ from dynsurf.view.video import (
     write_frames,
     write_image,
 )
+
+#: most meshes in an --interpolate strip (`dynsurf render --help` states it)
+MAX_STEPS = 64
 
 
 @dataclass(frozen=True)
@@ -225,3 +232,72 @@ def export_spooled(character: Character, export: Path, spool: IO[bytes], n: int,
     )
     del vertices
     return Path(written[0])
+
+
+@dataclass(frozen=True)
+class RenderRequest:
+    """What one render is asked to show, as given: a `script` ("walk 4s, run 4s"), or a
+    ground `path` ("x,y; x,y") followed by `motion` with timed `actions` (fraction of the
+    path, motion), or an `interpolate` strip ("walk:10:run:5") of `steps` meshes (default 7).
+    Parsed against the character's motions by `render_request`."""
+
+    script: str | None = None
+    path: str | None = None
+    motion: str | None = None
+    actions: tuple[tuple[float, str], ...] = ()
+    interpolate: str | None = None
+    steps: int | None = None
+
+    def check(self) -> None:
+        """One InputError for a request whose parts do not combine (before any work)."""
+        if not (self.script or self.path or self.interpolate):
+            raise InputError("nothing to render: give --script, --path or --interpolate")
+        if self.script and self.path is not None:
+            raise InputError("--script and --path do not combine: a path run takes its "
+                             "motion from --motion and its timed actions from --action")
+        if self.steps is not None and self.interpolate is None:
+            raise InputError("--steps needs --interpolate (it counts the meshes of a strip)")
+        if self.interpolate is not None and (self.script or self.path):
+            raise InputError("--interpolate makes a still strip; it does not combine with "
+                             "--script/--path")
+
+
+@dataclass(frozen=True)
+class StripResult:
+    """What an interpolation strip wrote: `steps` meshes from frame `a` to frame `b`
+    ((motion, frame) each) in the still `output` of `size` (width, height)."""
+
+    output: Path
+    steps: int
+    a: tuple[str, int]
+    b: tuple[str, int]
+    size: tuple[int, int]
+
+
+def render_request(character: str | Path, request: RenderRequest, options: RenderOptions,
+                   progress: StageProgress = _silent) -> RenderResult | StripResult:
+    """The render as one call (`dynsurf render`): the outputs and the request checked before
+    anything is loaded, the character bundle at `character` loaded, then the strip
+    (`render_strip`) or the run (`render_character`)."""
+    kind = check_outputs(options)
+    request.check()
+    ch = load_character(character)
+    if request.interpolate is not None:
+        if options.output is None or kind != "png":
+            raise InputError("--interpolate writes a still: give -o STRIP.png")
+        steps = 7 if request.steps is None else request.steps
+        if not 2 <= steps <= MAX_STEPS:
+            raise InputError(f"--steps must be between 2 and {MAX_STEPS}, got {steps}")
+        a, b = parse_interpolate(request.interpolate, ch.motions)
+        render_strip(ch, a, b, steps=steps, size=options.size, output=options.output,
+                     overwrite=options.overwrite)
+        return StripResult(options.output, steps, a, b, options.size)
+    actions = parse_script(request.script, ch.motions) if request.script else []
+    if request.actions and request.path is None:
+        raise InputError("--action needs --path (use the script for timed actions)")
+    if request.motion is not None and request.path is None:
+        raise InputError("--motion needs --path (a script names its own motions)")
+    run: ScriptRun | PathRun = (
+        PathRun(parse_path(request.path), request.actions, request.motion)
+        if request.path is not None else ScriptRun(actions))
+    return render_character(ch, run, options, progress)
