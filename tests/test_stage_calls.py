@@ -165,3 +165,13 @@ def test_render_request_checks_what_was_asked_before_loading(tmp_path: Path) -> 
     with pytest.raises(InputError, match="give -o OUTPUT"):
         render_request(missing, RenderRequest(script="walk 1s"), RenderOptions())
     assert not (tmp_path / "v.mp4").exists()
+
+
+def test_the_demo_config_holds_the_video_option_rule(tmp_path: Path) -> None:
+    from dynsurf.demo import DemoConfig, run_demo
+
+    for cfg in (DemoConfig(out=tmp_path / "d", script="walk 1s"),
+                DemoConfig(out=tmp_path / "d", video_size=(320, 240))):
+        with pytest.raises(InputError, match="add --headless"):
+            run_demo(cfg)
+    assert not (tmp_path / "d").exists()  # refused before any stage

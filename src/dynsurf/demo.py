@@ -73,8 +73,12 @@ class DemoConfig:
     rebuild: tuple[str, ...] = ()  # stages to rebuild even if cached
 
     def resolved(self) -> DemoConfig:
+        """The config with every default filled in, checked before any stage runs."""
         from dynsurf.codec.registry import DEFAULT_CODEC
 
+        if not self.headless and (self.script is not None or self.video_size is not None):
+            raise InputError("--script and --size shape the --headless video: add --headless "
+                             "(the viewer plays whatever you click)")
         c = DemoConfig(**asdict(self))
         c.out = Path(self.out)
         c.minutes = self.minutes if self.minutes is not None else (

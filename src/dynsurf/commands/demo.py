@@ -9,7 +9,6 @@ import typer
 
 from dynsurf.commands._options import check_number
 from dynsurf.demo import DEMO_SCRIPT, MINUTES, QUICK_MINUTES, Reporter, StageResult
-from dynsurf.errors import InputError
 from dynsurf.progress import Task, bars, console, is_quiet, quiet_option
 
 
@@ -108,9 +107,6 @@ def register(app: typer.Typer) -> None:
         from dynsurf.demo import DemoConfig, run_demo
 
         check_number("--minutes", minutes, low=0, low_open=True)
-        if not headless and (script is not None or video_size is not None):
-            raise InputError("--script and --size shape the --headless video: add --headless "
-                             "(the viewer plays whatever you click)")
         import time
 
         t0 = time.perf_counter()
