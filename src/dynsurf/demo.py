@@ -24,17 +24,15 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from dynsurf.atomic import atomic_write_json
 from dynsurf.codec.structure import NotExportableError
 from dynsurf.errors import FormatError, InputError
-
-if TYPE_CHECKING:
-    from dynsurf.synth.player import PlayerFrame
+from dynsurf.version import __version__
 
 FORMAT_NAME = "dynsurf.demo"
 FORMAT_VERSION = 1
@@ -75,8 +73,12 @@ class DemoConfig:
     rebuild: tuple[str, ...] = ()  # stages to rebuild even if cached
 
     def resolved(self) -> DemoConfig:
+        """The config with every default filled in, checked before any stage runs."""
         from dynsurf.codec.registry import DEFAULT_CODEC
 
+        if not self.headless and (self.script is not None or self.video_size is not None):
+            raise InputError("--script and --size shape the --headless video: add --headless "
+                             "(the viewer plays whatever you click)")
         c = DemoConfig(**asdict(self))
         c.out = Path(self.out)
         c.minutes = self.minutes if self.minutes is not None else (
@@ -263,8 +265,6 @@ def _validate(name: str, path: Path) -> None:
 def stage_params(name: str, c: DemoConfig) -> dict[str, Any]:
     """The parameters a stage's output depends on (besides its inputs), with the version of
     dynsurf that built it (a new release rebuilds; edits to the code in between do not)."""
-    from dynsurf import __version__
-
     return {"dynsurf": __version__, **_own_params(name, c)}
 
 
@@ -295,20 +295,19 @@ def _build(name: str, c: DemoConfig, path: Path, report: Reporter) -> None:
     elif name == "model":
         train_in_budget(out / "dataset", path, c, report)
     elif name == "graph":
-        from dynsurf.graph.build import GraphParams, build_graph, open_input
-        from dynsurf.graph.store import save_graph
+        from dynsurf.graph.make import make_graph
+        from dynsurf.graph.params import GraphParams
 
         def graphed(stage: str, done: int, total: int) -> None:
             report.stage_progress(done, max(total, 1), stage)
 
-        src = open_input(out / "model")
-        vertices = GRAPH_VERTICES if src.num_vertices > GRAPH_VERTICES else None
-        result = build_graph(src, GraphParams(vertices=vertices, seed=c.seed), graphed)
-        save_graph(result.graph, path, overwrite=True)
+        # at most GRAPH_VERTICES: a smaller mesh is measured on all its vertices
+        make_graph(out / "model", path, GraphParams(vertices=GRAPH_VERTICES, seed=c.seed),
+                   overwrite=True, progress=graphed)
     elif name == "character":
-        from dynsurf.bundle import build_bundle
+        from dynsurf.bundle import make_bundle
 
-        build_bundle(out / "model", out / "graph", path, overwrite=True)
+        make_bundle(out / "model", out / "graph", path, overwrite=True)
     else:
         assert c.script is not None and c.video_size is not None
         render_demo_video(out / "character", path, c.script, c.video_size, report)
@@ -352,17 +351,16 @@ class StageBudget:
 
 def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
                     tail_sweeps: float = TAIL_SWEEPS) -> None:
-    """`train_model` with the demo's codec and seed, the whole stage (fit,
-    finalisation, encoding, writing) kept within `c.minutes` (`StageBudget`); the codec's own
-    deadline (`FitConfig.deadline`) is the end of the same budget, a backstop read inside a
-    sweep and the max-error scan too, so that past it only the bone PCA, encoding and writing
-    remain (docs/demo.md). A stop at the budget is recorded in model.json
-    as the codec records its own (`training.stopped: "minutes"`), with `budget_s` and
-    `stopped_by: "dynsurf demo"`; a real Ctrl-C stays an interruption."""
-    from dynsurf.atomic import atomic_write_json
+    """`train` (the call behind `dynsurf train`) with the demo's codec and seed, the whole
+    stage (fit, finalisation, encoding, writing) kept within `c.minutes` (`StageBudget`);
+    the codec's own deadline (`FitConfig.deadline`) is the end of the same budget, a
+    backstop read inside a sweep and the max-error scan too, so that past it only the bone
+    PCA, encoding and writing remain (docs/demo.md). A stop at the budget is recorded in
+    model.json as the codec records its own (`training.stopped: "minutes"`), with
+    `budget_s` and `stopped_by: "dynsurf demo"`; a real Ctrl-C stays an interruption."""
     from dynsurf.codec.base import FitConfig
     from dynsurf.model.store import read_model_json
-    from dynsurf.model.train import train_model
+    from dynsurf.model.train import TrainParams, train
 
     seconds = 60.0 * float(c.minutes or MINUTES)
     budget = StageBudget(seconds, tail_sweeps)
@@ -375,11 +373,9 @@ def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
         if rec.get("stage") != "final":
             budget.after_sweep()
 
-    train_model(
-        dataset, path, codec_name=str(c.codec),
-        config=FitConfig(minutes=c.minutes, seed=c.seed, deadline=deadline),
-        overwrite=True, progress=trained,
-    )
+    fit = FitConfig(minutes=c.minutes, seed=c.seed, deadline=deadline)
+    train(dataset, path, TrainParams(codec=str(c.codec), fit=fit), overwrite=True,
+          progress=trained)
     if budget.stopped:
         meta = read_model_json(path)
         training = dict(meta.get("training", {}))
@@ -398,23 +394,25 @@ def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
 def render_demo_video(
     character: Path, path: Path, script: str, size: tuple[int, int], report: Reporter
 ) -> int:
-    """Render the scripted animation to `path` (mp4); returns the number of frames."""
-    from dynsurf.bundle import load_character
-    from dynsurf.synth.drivers import script_frames
-    from dynsurf.synth.player import Player
-    from dynsurf.synth.script import parse_script
-    from dynsurf.view.offline import render_video
+    """Render the scripted animation to `path` (mp4) through `render_request`, the call
+    behind `dynsurf render`; returns the number of frames."""
+    from dynsurf.view.render_job import RenderOptions, RenderRequest, RenderResult, render_request
 
-    ch = load_character(character)
-    actions = parse_script(script, ch.motions)
+    def staged(stage: str, total: int | None = None) -> Callable[[int], None]:
+        if stage != "render":  # the first pass (the camera's survey) shows no bar
+            return lambda n: None
+        done = [0]
 
-    def run() -> Iterator[PlayerFrame]:
-        return script_frames(Player(ch, motion=actions[0].motion), actions)
+        def rendered(n: int) -> None:
+            done[0] += n
+            report.stage_progress(done[0], total or 1, "rendering")
 
-    def rendered(done: int, total: int) -> None:
-        report.stage_progress(done, total, "rendering")
+        return rendered
 
-    return render_video(ch, run, float(ch.fps), path, size, overwrite=True, progress=rendered)
+    result = render_request(character, RenderRequest(script=script),
+                            RenderOptions(output=path, size=size, overwrite=True), staged)
+    assert isinstance(result, RenderResult)  # a script run, not a strip
+    return result.frames
 
 
 STAGE_TITLES = {
@@ -499,7 +497,6 @@ def run_demo(config: DemoConfig, report: Reporter | None = None) -> DemoResult:
 def write_demo_site(out: Path) -> tuple[Path | None, str]:
     """Write DIR/site/ (`dynsurf web`) from DIR/character unless it is already the site of
     that very character; returns (site or None, "written" / "up to date" / why not)."""
-    from dynsurf import __version__
     from dynsurf.deploy.site import read_site_marker, write_site
 
     site = out / SITE_PATH
