@@ -182,10 +182,15 @@ def test_progress_goes_to_a_terminal_stderr_only(sample_character: Path, tmp_pat
      "at most 60, got 1e+09"),
     (["graph", "@M", "-o", "@G", "--cyclic-factor", "nan"], "--cyclic-factor must be more than"),
     (["graph", "@M", "-o", "@G", "--max-cost", "-1"], "--max-cost must be more than 0"),
-    (["import", "@X.npz", "-o", "@D", "--fps", "nan"], "--fps must be more than 0, got nan"),
+    (["import", "@X.npz", "-o", "@D", "--fps", "nan"], "--fps must be more than 0 and at most "
+     "10000, got nan"),
+    # a capture rate beyond values.CAPTURE_FPS fails before the input is read (it was refused
+    # only by Dataset.build, after the whole input had been read)
+    (["import", "@X.npz", "-o", "@D", "--fps", "20000"], "--fps must be more than 0 and at "
+     "most 10000, got 20000"),
     (["import", "@X.npz", "-o", "@D", "--workers", "0"], "--workers must be at least 1"),
-    (["sample", "@S", "--fps", "0"], "--fps must be more than 0 and at most 240, got 0"),
-    (["sample", "@S", "--fps", "inf"], "--fps must be more than 0 and at most 240"),
+    (["sample", "@S", "--fps", "0"], "--fps must be more than 0 and at most 10000, got 0"),
+    (["sample", "@S", "--fps", "inf"], "--fps must be more than 0 and at most 10000"),
     (["sample", "@S", "--seed", "-2"], "--seed must be at least 0, got -2"),
     (["demo", "--minutes", "-1"], "--minutes must be more than 0, got -1"),
     (["play", "@C", "--fps", "0"], "--fps must be between 1 and 240, got 0"),

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dynsurf.artifacts import ARTIFACTS, ArtifactSpec
 from dynsurf.errors import OutputError, OutputExistsError, UnsafeOverwriteError, shorten
 from dynsurf.locking import writer_lock
 
@@ -211,6 +212,8 @@ class Replaceable:
     foreign: Callable[[Path], str | None] | None = None
 
 
+#: the manifests of dynsurf artifact directories (an output never goes inside one)
+_ARTIFACT_MANIFESTS = tuple(a.manifest for a in ARTIFACTS.values())
 #: hidden leftovers of our own interrupted writes, which an artifact directory may hold
 _OUR_TEMPORARIES = re.compile(r"\..+\.(tmp|old-[0-9]+)")
 
@@ -246,6 +249,15 @@ def artifact_kind(what: str, manifest: str, fmt: str,
         return isinstance(d, dict) and d.get("format") == fmt
 
     return Replaceable(what, owns, manifest=manifest, foreign=foreign)
+
+
+def replaceable(spec: ArtifactSpec, *, with_payload: bool = True) -> Replaceable:
+    """What `--overwrite` may replace for the artifact kind `spec` (dynsurf.artifacts): a
+    directory whose manifest has the kind's format and (`with_payload`) that holds nothing
+    but the kind's payload entries. Without `with_payload` any such directory (the kind
+    replacing itself, whatever else it carries)."""
+    return artifact_kind(spec.what, spec.manifest, spec.format,
+                         spec.payload if with_payload else ())
 
 
 def folder_kind(what: str, files: str, subfolders: str | None = None) -> Replaceable:
@@ -289,7 +301,7 @@ def _describe_existing(path: Path, kind: Replaceable | None) -> str:
     if path.is_symlink():
         return "a symbolic link"
     if path.is_dir():
-        for manifest in ("dataset.json", "model.json", "graph.json", "character.json"):
+        for manifest in _ARTIFACT_MANIFESTS:
             if (path / manifest).is_file():
                 if kind is not None and manifest == kind.manifest:
                     return f"a directory with {manifest} but also other files"
@@ -354,9 +366,6 @@ def is_replaceable(path: Path, kind: Replaceable | None) -> bool:
     return True
 
 
-#: the manifests of dynsurf artifact directories (an output never goes inside one)
-_ARTIFACT_MANIFESTS = ("dataset.json", "model.json", "graph.json", "character.json",
-                       "rig.json")
 
 
 def enclosing_artifact(path: str | Path) -> Path | None:

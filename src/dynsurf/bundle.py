@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING, Any, TypedDict
 import numpy as np
 
 from dynsurf import __version__
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
+from dynsurf.artifacts import CHARACTER
+from dynsurf.atomic import atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.codec.base import Codec
 from dynsurf.codec.registry import CODECS
 from dynsurf.errors import FormatError, InputError, InvalidValueError, TopologyMismatchError
@@ -39,6 +40,8 @@ from dynsurf.graph.store import load_graph
 from dynsurf.identity import model_content_hash
 from dynsurf.manifest import (
     FPS,
+    UNITS,
+    UP_AXIS,
     Anything,
     DictOf,
     Int,
@@ -62,12 +65,10 @@ from dynsurf.rig.skeleton import Poses
 from dynsurf.rig.store import MANIFEST as RIG_MANIFEST
 from dynsurf.rig.store import load_rig, read_rig_manifest
 
-CHARACTER_FORMAT = "dynsurf.character"
-CHARACTER_VERSION = 1
-MANIFEST = "character.json"
+CHARACTER_VERSION = CHARACTER.version
+MANIFEST = CHARACTER.manifest
 #: what `overwrite` may replace: only another character (or an empty directory)
-KIND = artifact_kind("dynsurf character", MANIFEST, CHARACTER_FORMAT,
-                     ("codec", "latents.npz", "roots.npz", "faces.npy", "graph", "rig"))
+KIND = replaceable(CHARACTER)
 
 #: payload files every bundle has (besides the codec's files under codec/)
 REQUIRED_FILES = ("latents.npz", "roots.npz", "faces.npy", "graph/graph.json", "graph/graph.npz")
@@ -79,7 +80,7 @@ SCHEMA = Obj(
         "motions": ListOf(Obj(required={"name": Name, "frames": Int(lo=1), "offset": Int()}),
                           lo=1, unique="name"),
         "fps": FPS,
-        "up_axis": Str(choices=("x", "y", "z")),
+        "up_axis": UP_AXIS,
         "codec": Obj(required={"name": Str(max_len=100)}, optional={"config": DictOf()}),
         "files": DictOf(Obj(required={"sha256": _SHA256, "bytes": Int(hi=2**62)},
                             optional={"role": Str(max_len=100)}), key=RelPath),
@@ -90,7 +91,7 @@ SCHEMA = Obj(
     optional={
         "written_by": Str(max_len=200),
         "name": Str(max_len=1000),
-        "units": Str(max_len=100),
+        "units": UNITS,
         "num_faces": Int(),
         "graph": DictOf(Anything),
         "source": DictOf(Anything),
@@ -365,8 +366,8 @@ def write_bundle(model: Model, graph: MotionGraph, graph_path: str | Path, out: 
             - by_role.get("encoder", 0))
         mj = model.meta
         manifest = {
-            "format": CHARACTER_FORMAT,
-            "version": CHARACTER_VERSION,
+            "format": CHARACTER.format,
+            "version": CHARACTER.version,
             "written_by": f"dynsurf {__version__}",
             "name": out.name,
             "motions": [
@@ -404,10 +405,7 @@ def write_bundle(model: Model, graph: MotionGraph, graph_path: str | Path, out: 
 def read_manifest(path: str | Path) -> dict[str, Any]:
     """character.json, with format, version and every field checked (nothing else loaded)."""
     path = Path(path)
-    m = _read_manifest(
-        path, MANIFEST, fmt=CHARACTER_FORMAT, version=CHARACTER_VERSION, kind="character",
-        rebuild="dynsurf bundle", schema=SCHEMA,
-    )
+    m = _read_manifest(path, CHARACTER, schema=SCHEMA)
     check_offsets(m["motions"], "motions", path / MANIFEST)
     return m
 

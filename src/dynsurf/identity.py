@@ -2,60 +2,30 @@
 content hash by which one artifact records another (a graph its source, a model its dataset,
 a bundle checks that its graph was built from its model).
 
-The artifact kinds are directories, each headed by its JSON manifest::
-
-    dataset    dataset.json     "dynsurf.dataset"     (dynsurf.data.dataset)
-    model      model.json       "dynsurf.model"       (dynsurf.model.store)
-    graph      graph.json       "dynsurf.graph"       (dynsurf.graph.store)
-    character  character.json   "dynsurf.character"   (dynsurf.bundle)
-    rig        rig.json         "dynsurf.rig"         (dynsurf.rig.store)
+The artifact kinds are directories, each headed by its JSON manifest, described once in
+`dynsurf.artifacts` (kind, manifest, format, version, payload, the module that reads it).
 
 `kind_of` tells them apart by the manifest present (the kind's own loader then checks its
 format, version and fields, `dynsurf.manifest.read_manifest`); `identify` is the one check a
 command makes before opening "a model or a dataset" or "any artifact", with one error for a
 missing path and one for a directory of the wrong kind. This module sits in the bottom layer
-(it imports only `dynsurf.errors`), so every stage can ask it."""
+(it imports only `dynsurf.artifacts` and `dynsurf.errors`), so every stage can ask it."""
 
 from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal
 
+from dynsurf.artifacts import ARTIFACTS, MODEL_CONTENT_FILES, ArtifactKind
 from dynsurf.errors import FormatError, InputError
 
-ArtifactKind = Literal["dataset", "model", "graph", "character", "rig"]
-
 #: every kind, in the order `kind_of` tries them
-KINDS: tuple[ArtifactKind, ...] = ("dataset", "model", "graph", "character", "rig")
+KINDS: tuple[ArtifactKind, ...] = tuple(ARTIFACTS)
 #: the manifest file that heads each kind's directory
-MANIFESTS: dict[ArtifactKind, str] = {
-    "dataset": "dataset.json",
-    "model": "model.json",
-    "graph": "graph.json",
-    "character": "character.json",
-    "rig": "rig.json",
-}
-#: the `format` each kind's manifest carries
-FORMATS: dict[ArtifactKind, str] = {
-    "dataset": "dynsurf.dataset",
-    "model": "dynsurf.model",
-    "graph": "dynsurf.graph",
-    "character": "dynsurf.character",
-    "rig": "dynsurf.rig",
-}
+MANIFESTS: dict[ArtifactKind, str] = {k: a.manifest for k, a in ARTIFACTS.items()}
 #: what messages call each kind
-NOUNS: dict[ArtifactKind, str] = {
-    "dataset": "dataset",
-    "model": "model",
-    "graph": "graph",
-    "character": "character bundle",
-    "rig": "rig",
-}
-#: the files of a model whose bytes are its content identity (its codec files are not: the
-#: latents are what the codec was fitted to produce)
-MODEL_CONTENT_FILES = ("model.json", "latents.npz")
+NOUNS: dict[ArtifactKind, str] = {k: a.noun for k, a in ARTIFACTS.items()}
 
 
 def kind_of(path: str | Path, among: Sequence[ArtifactKind] = KINDS) -> ArtifactKind | None:

@@ -24,19 +24,16 @@ from typing import IO, Any
 import numpy as np
 
 from dynsurf import __version__
+from dynsurf.artifacts import ArtifactSpec
 from dynsurf.errors import FormatError
+from dynsurf.values import CAPTURE_FPS, MAX_UNITS_CHARS, UP_AXES, NumberSpec
+from dynsurf.values import NAME_RE as NAME_RE  # re-exported: the schemas' name rule
+from dynsurf.values import valid_name as valid_name
 
-#: a motion / motion name: it becomes a file or folder name, so no separators, no leading
-#: dot (hence no `..`), at most 200 characters
-NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,199}")  # used with fullmatch
 #: largest manifest read (real ones are a few KB; refuse a multi-GB file before reading it)
 MAX_MANIFEST_BYTES = 64 << 20
 #: bound on counts (frames, vertices, ...): beyond this a shape check would overflow
 MAX_COUNT = 2**31 - 1
-
-
-def valid_name(name: object) -> bool:
-    return isinstance(name, str) and NAME_RE.fullmatch(name) is not None
 
 
 class SchemaError(Exception):
@@ -87,8 +84,20 @@ class Num:
             raise SchemaError(where, f"{v} is out of range {self.lo:g}..{self.hi:g}")
 
 
-#: frames per second: positive, finite and not absurd (a player stepping at 1e9 fps freezes)
-FPS = Num(positive=True, hi=10_000.0)
+@dataclass(frozen=True)
+class Value:
+    """A value with its one spec (dynsurf.values): a manifest field refused as every other
+    entry refuses it."""
+
+    spec: NumberSpec
+
+    def __call__(self, v: Any, where: str) -> None:
+        if not self.spec.ok(v):
+            raise SchemaError(where, f"must be {self.spec.wanted()}, got {_kind(v)} {v!r:.40}")
+
+
+#: a capture frame rate (`values.CAPTURE_FPS`: an `fps` of 0, NaN, "30" or 1e9 is refused)
+FPS = Value(CAPTURE_FPS)
 
 
 @dataclass(frozen=True)
@@ -111,10 +120,16 @@ class Str:
 
 
 def Name(v: Any, where: str) -> None:  # noqa: N802  (a spec, used like the classes)
-    """A motion / motion name (`NAME_RE`): safe as a file name."""
+    """A motion name (`values.NAME_RE`): safe as a file name."""
     if not valid_name(v):
         raise SchemaError(where, f"{v!r:.60} is not a valid name (letters, digits, '_', '-', "
                                  "'.', starting with a letter or digit)")
+
+
+#: an up axis ("x", "y", "z": `values.UP_AXES`)
+UP_AXIS = Str(choices=UP_AXES)
+#: a length unit as recorded
+UNITS = Str(max_len=MAX_UNITS_CHARS)
 
 
 def Bool(v: Any, where: str) -> None:  # noqa: N802
@@ -268,19 +283,18 @@ def check_tree(root: str | Path) -> list[str]:
 # ------------------------------------------------------------------ reading
 def read_manifest(
     directory: str | Path,
-    filename: str,
+    artifact: ArtifactSpec,
     *,
-    fmt: str,
-    version: int,
-    kind: str,
-    rebuild: str,
     required: Iterable[str] = (),
     schema: Spec | None = None,
 ) -> dict[str, Any]:
-    """`directory/filename` parsed, with its `format` and `version` checked, then `schema`.
+    """The manifest of the `artifact` kind (dynsurf.artifacts) heading `directory`, parsed,
+    with its `format` and `version` checked, then `schema`.
 
-    `kind` names the artifact in messages ("dataset", "model", ...); `rebuild` is the command
-    that makes a fresh one, suggested when the version is older than this dynsurf reads."""
+    Messages name the kind (`artifact.kind`); a version older than this dynsurf reads
+    suggests `artifact.rebuild`, the command that makes a fresh one."""
+    filename, fmt, version = artifact.manifest, artifact.format, artifact.version
+    kind, rebuild = artifact.kind, artifact.rebuild
     directory = Path(directory)
     jpath = directory / filename
     if not jpath.is_file():

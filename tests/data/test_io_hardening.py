@@ -240,9 +240,9 @@ def _npz_with_member(path: Path, key: str, header_shape: tuple[int, ...], payloa
     ({"vertices": grid(2)[0], "faces": grid(2)[1], "fps": np.array("30")},
      r"fps must be one number"),
     ({"vertices": grid(2)[0], "faces": grid(2)[1], "fps": np.float64("nan")},
-     r"fps must be a positive number, got nan"),
-    ({"vertices": grid(2)[0], "faces": grid(2)[1], "fps": np.float64(0)}, r"got 0\.0"),
-    ({"vertices": grid(2)[0], "faces": grid(2)[1], "fps": np.int64(-24)}, r"got -24\.0"),
+     r"fps must be more than 0 and at most 10000, got nan"),
+    ({"vertices": grid(2)[0], "faces": grid(2)[1], "fps": np.float64(0)}, r"at most 10000, got 0$"),
+    ({"vertices": grid(2)[0], "faces": grid(2)[1], "fps": np.int64(-24)}, r"got -24$"),
     ({"vertices": grid(2)[0], "faces": grid(2)[1].astype(float)}, r"faces must be integers"),
     ({"vertices": grid(2)[0], "faces": np.array([[0, 1, 999]])}, r"face 0 references vertex "
      r"999"),

@@ -300,18 +300,20 @@ def test_python_player_figures_the_page_ships(character: Character) -> None:
 
 def test_player_fps_is_refused_as_python_refuses_it(js_page: Any, character: Character) -> None:
     """fps 0 and NaN were taken as the capture rate, and Infinity or a string ran a script of
-    unbounded length (the tab crashed): the JavaScript Player takes Python's (0, 1000]."""
+    unbounded length (the tab crashed): the JavaScript Player takes Python's output range,
+    `values.OUTPUT_FPS` (1 to 240), shipped in the assets."""
     run = """([fps]) => {
         try { return window.dynsurfModules.script.runScript(window.ch, "walk 1s", fps).length; }
         catch (e) { return `${e.name}: ${e.message}`; } }"""
-    for fps in (0, -5, 1001):
+    for fps in (0, -5, 241):
         with pytest.raises(InputError) as err:
             Player(character, fps=fps)
         assert js_page.evaluate(run, [fps]) == f"PlayerError: {err.value}", fps
     for expr in ("NaN", "Infinity", "'junk'", "'60'"):
         got = js_page.evaluate(f"() => ({run})([{expr}])")
-        assert str(got).startswith("PlayerError: player fps must be in (0, 1000]"), (expr, got)
-    # the capture rate when not given, any positive rate up to 1000 otherwise
+        assert str(got).startswith("PlayerError: player fps must be between 1 and 240"), (expr,
+                                                                                      got)
+    # the capture rate when not given, any rate from 1 to 240 otherwise
     assert js_page.evaluate(run, [None]) == len(_python_script(character, "walk 1s", None))
     assert js_page.evaluate(run, [29.97]) == len(_python_script(character, "walk 1s", 29.97))
-    assert js_page.evaluate(run, [1000]) == len(_python_script(character, "walk 1s", 1000.0))
+    assert js_page.evaluate(run, [240]) == len(_python_script(character, "walk 1s", 240.0))

@@ -1,7 +1,8 @@
 """Options and hints shared by the verbs (each verb module imports only this one from
 commands/): numeric checks — NaN, infinities and out-of-range values are refused with one line
 naming the option (InputError, exit 2), never replaced by a default or passed on to fail
-later — image sizes, output frame rates, and how to open a written site."""
+later — image sizes, capture and output frame rates (their specs: dynsurf.values), and how
+to open a written site."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import math
 from pathlib import Path
 
 from dynsurf.errors import InputError
+from dynsurf.values import CAPTURE_FPS, OUTPUT_FPS
 
 
 def check_number(flag: str, value: float | None, *, low: float | None = None,
@@ -36,8 +38,9 @@ def check_number(flag: str, value: float | None, *, low: float | None = None,
     raise InputError(f"{flag} must be {want}, got {value:g}")
 
 
-#: bounds of rendered and played output (stated in --help): frame rate, image size
-MIN_FPS, MAX_FPS = 1.0, 240.0
+#: bounds of rendered and played output (stated in --help): frame rate (the one spec,
+#: `dynsurf.values.OUTPUT_FPS`), image size
+MIN_FPS, MAX_FPS = OUTPUT_FPS.lo, OUTPUT_FPS.hi
 MIN_SIDE, MAX_SIDE = 16, 3840
 MAX_PIXELS = 3840 * 2160
 
@@ -54,7 +57,16 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def check_fps(fps: float | None) -> None:
-    check_number("--fps", fps, low=MIN_FPS, high=MAX_FPS)
+    """An output frame rate (`play`, `render`): `values.OUTPUT_FPS`, as the Player checks it."""
+    if fps is not None:
+        OUTPUT_FPS.check(fps, "--fps")
+
+
+def check_capture_fps(fps: float | None) -> None:
+    """A capture frame rate (`import`, `sample`): `values.CAPTURE_FPS`, as the importer,
+    `Dataset.build` and every manifest check it."""
+    if fps is not None:
+        CAPTURE_FPS.check(fps, "--fps")
 
 
 def open_hint(site: Path) -> str:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from dynsurf.commands._options import check_number
+from dynsurf.commands._options import check_capture_fps, check_number
 from dynsurf.data.formats import input_help
 from dynsurf.data.importer import import_motions, parse_root_vertices
 from dynsurf.errors import InputError
@@ -44,7 +44,7 @@ def register(app: typer.Typer) -> None:
         quiet: bool = quiet_option(),
     ) -> None:
         """Import captured motions of one character into a dataset (all or nothing)."""
-        check_number("--fps", fps, low=0, low_open=True)
+        check_capture_fps(fps)
         check_number("--workers", workers, low=1)
         from dynsurf.cluster import usable_cores
 

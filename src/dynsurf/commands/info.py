@@ -10,16 +10,11 @@ from typing import Any
 
 import typer
 
+from dynsurf.artifacts import ARTIFACTS
 from dynsurf.identity import KINDS, ArtifactKind, identify
 
-# artifact kind (dynsurf.identity) -> "module:function" returning the info dict
-DESCRIBERS: dict[ArtifactKind, str] = {
-    "dataset": "dynsurf.data.dataset:describe",
-    "model": "dynsurf.model.store:describe",
-    "graph": "dynsurf.graph.store:describe",
-    "character": "dynsurf.bundle:describe",
-    "rig": "dynsurf.rig.store:describe_rig",
-}
+# artifact kind -> "module:function" returning the info dict (dynsurf.artifacts)
+DESCRIBERS: dict[ArtifactKind, str] = {k: a.describer for k, a in ARTIFACTS.items()}
 
 
 def describe(path: Path) -> dict[str, Any]:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from dynsurf.commands._options import check_number
+from dynsurf.commands._options import check_capture_fps, check_number
 from dynsurf.progress import bar, info, quiet_option
 
 
@@ -24,7 +24,7 @@ def register(app: typer.Typer) -> None:
             1, "--bodies", min=1, help="Number of body shapes; motions become b1-walk, ..."
         ),
         fps: float = typer.Option(
-            30.0, "--fps", help="Frame rate of the dataset, more than 0 and at most 240."
+            30.0, "--fps", help="Frame rate of the dataset, more than 0 and at most 10000."
         ),
         seed: int = typer.Option(0, "--seed", help="Seed of the body shapes b2..bK, 0 or more."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
@@ -35,7 +35,7 @@ def register(app: typer.Typer) -> None:
         from dynsurf.data.sample.clips import resolve_clip_names
         from dynsurf.data.sample.generate import build_sample
 
-        check_number("--fps", fps, low=0, high=240, low_open=True)
+        check_capture_fps(fps)
         check_number("--seed", seed, low=0)
         resolve_clip_names(clips)  # fail on a bad name before the model is built
         with bar("loading the anny body model") as task:

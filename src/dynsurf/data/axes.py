@@ -1,6 +1,7 @@
 """The up axis, in one place: its names, its parser and its coordinate index.
 
-Datasets, models and bundles record the up axis as "x", "y" or "z" (`UP_AXES`); every
+Datasets, models and bundles record the up axis as "x", "y" or "z" (`UP_AXES`, from
+`dynsurf.values`); every
 consumer that turns that name into a coordinate (root motion, the viewer's ground, the
 renderer's y-up rotation) goes through `up_index`, so all refuse a bad name alike."""
 
@@ -8,16 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynsurf.errors import InvalidValueError
+from dynsurf.values import UP_AXES, check_up_axis
 
-UP_AXES = ("x", "y", "z")
+__all__ = ["UP_AXES", "parse_up_axis", "to_y_up", "up_index"]
 
 
 def parse_up_axis(value: str) -> str:
-    """"x", "y" or "z" from `value` (case and a leading "+" ignored), else one clear error."""
+    """"x", "y" or "z" from `value` (case and a leading "+" ignored), else one clear error
+    (`values.check_up_axis`, the one spec of an up axis)."""
     axis = value.lstrip("+").lower() if isinstance(value, str) else value
     if axis not in UP_AXES:
-        raise InvalidValueError(f"up axis must be x, y or z, got {value!r}")
+        check_up_axis(value)
     return str(axis)
 
 

@@ -27,12 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import DIR_MODE, artifact_kind, atomic_dir, atomic_write_json, prepare_output
-from dynsurf.data.axes import UP_AXES
+from dynsurf.artifacts import DATASET
+from dynsurf.atomic import DIR_MODE, atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.errors import (
     FormatError,
     InputError,
-    InvalidValueError,
     OutputError,
     TopologyMismatchError,
     UnknownNameError,
@@ -41,7 +40,8 @@ from dynsurf.identity import hash_files
 from dynsurf.locking import writer_lock
 from dynsurf.manifest import (
     FPS,
-    NAME_RE,
+    UNITS,
+    UP_AXIS,
     Anything,
     Bool,
     DictOf,
@@ -54,17 +54,16 @@ from dynsurf.manifest import (
     contained,
     load_npy,
     read_manifest,
-    valid_name,
 )
+from dynsurf.values import CAPTURE_FPS, check_units, check_up_axis
+from dynsurf.values import check_motion_name as check_motion_name  # the importers' entry
 
-FORMAT_NAME = "dynsurf.dataset"
-FORMAT_VERSION = 1
-_NAME_RE = NAME_RE
+FORMAT_NAME = DATASET.format
+FORMAT_VERSION = DATASET.version
 #: what `overwrite` may replace: only another dataset (or an empty directory)
-KIND = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME,
-                     ("faces.npy", "sequences"))
+KIND = replaceable(DATASET)
 #: what `extend` replaces: the dataset itself (its linked copy carries any other files along)
-_SELF = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME)
+_SELF = replaceable(DATASET, with_payload=False)
 
 #: every dataset.json field, checked on open (dynsurf.manifest): names become folder names
 SCHEMA = Obj(
@@ -82,8 +81,8 @@ SCHEMA = Obj(
         ), unique="name"),
     },
     optional={
-        "units": Str(max_len=100),
-        "up_axis": Str(choices=UP_AXES),
+        "units": UNITS,
+        "up_axis": UP_AXIS,
         "warnings": ListOf(Str()),
         "extra": DictOf(Anything),
     },
@@ -99,15 +98,6 @@ def topology_hash(faces: np.ndarray, num_vertices: int) -> str:
     h.update(np.int64(num_vertices).tobytes())
     h.update(f.tobytes())
     return h.hexdigest()[:16]
-
-
-def check_motion_name(name: str) -> str:
-    if not valid_name(name):
-        raise InputError(
-            f"invalid motion name {name!r}: use letters, digits, '_', '-', '.' "
-            "(starting with a letter or digit)"
-        )
-    return name
 
 
 @dataclass
@@ -226,11 +216,8 @@ class Dataset:
     @classmethod
     def open(cls, path: str | Path) -> Dataset:
         path = Path(path)
-        jpath = path / "dataset.json"
-        d = read_manifest(
-            path, "dataset.json", fmt=FORMAT_NAME, version=FORMAT_VERSION, kind="dataset",
-            rebuild="dynsurf import", schema=SCHEMA,
-        )
+        jpath = path / DATASET.manifest
+        d = read_manifest(path, DATASET, schema=SCHEMA)
         meta = DatasetMeta.from_json(d, jpath)
         fpath = contained(path, "faces.npy")
         faces = load_npy(fpath)
@@ -340,15 +327,10 @@ class Dataset:
 
         `faces` `(F, 3)` integer vertex indices of the one mesh every motion shares."""
         path = Path(path)
+        fps = CAPTURE_FPS.check(fps, "fps")
+        up_axis = check_up_axis(up_axis)
+        units = check_units(units)
         prepare_output(path, overwrite=overwrite, kind=KIND)
-        try:
-            ok = not isinstance(fps, bool | str) and 0 < float(fps) <= 10_000
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:  # NaN fails the comparison too
-            raise InvalidValueError(f"fps must be a positive finite number, got {fps}")
-        if up_axis not in UP_AXES:
-            raise InputError(f"up axis must be one of {UP_AXES}, got {up_axis!r}")
         faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int32))
         if faces.ndim != 2 or faces.shape[1] != 3:
             raise InputError(f"faces must be (F, 3), got {faces.shape}")

@@ -6,7 +6,6 @@ leaves no dataset behind, and with `append` the previous dataset stays byte-iden
 
 from __future__ import annotations
 
-import math
 import unicodedata
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -15,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from dynsurf.atomic import check_parent, prepare_output
-from dynsurf.data.axes import UP_AXES
 from dynsurf.data.centre import centre_inplace
 from dynsurf.data.dataset import KIND as DATASET_KIND
 from dynsurf.data.dataset import Dataset, check_motion_name
@@ -33,6 +31,7 @@ from dynsurf.data.formats.base import (
 )
 from dynsurf.data.validate import check_errors, check_same_topology, check_warnings
 from dynsurf.errors import InputError
+from dynsurf.values import CAPTURE_FPS, check_units, check_up_axis
 
 DEFAULT_FPS = 30.0
 MAX_FRAME_NAME_CHARS = 1_000_000  # all frame names are kept (npz export) up to this total
@@ -131,10 +130,13 @@ def import_motions(
         raise InputError(f"two inputs would both be motion {sorted(dup)[0]!r}: name them")
     if append and overwrite:
         raise InputError("appending to a dataset and replacing it exclude each other")
-    if up_axis is not None and up_axis not in UP_AXES:
-        raise InputError(f"up axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
-    if fps is not None and not (math.isfinite(fps) and fps > 0):
-        raise InputError(f"fps must be positive, got {fps}")
+    # the values given enter here, before any input is read (a file's own: check_errors)
+    if up_axis is not None:
+        check_up_axis(up_axis)
+    if fps is not None:
+        fps = CAPTURE_FPS.check(fps, "fps")
+    if units is not None:
+        check_units(units)
     if template is not None and not Path(template).is_file():
         raise InputError("template mesh not found", path=template)
     formats = [input_format(p) for p in paths]  # unknown or missing inputs fail first

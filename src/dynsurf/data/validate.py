@@ -22,12 +22,11 @@ With `m` the median of `d` over the motion:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from dynsurf.data.formats.base import RawSequence
 from dynsurf.errors import InputError, TopologyMismatchError
+from dynsurf.values import CAPTURE_FPS
 
 K_SPIKE = 3.0
 K_JUMP = 2.5
@@ -47,9 +46,8 @@ def check_errors(raw: RawSequence) -> None:
     """Refuse a motion that cannot be imported; the message names file and frame."""
     v, f = raw.vertices, raw.faces
     ref_file = raw.frame_files[0] if raw.frame_files else raw.source
-    if raw.fps is not None and not (math.isfinite(raw.fps) and raw.fps > 0):
-        raise InputError(f"the file records a frame rate of {raw.fps:g} fps (must be positive)",
-                         path=raw.source)
+    if raw.fps is not None:  # the file's own rate enters here (an option's: the importer)
+        CAPTURE_FPS.check(raw.fps, "the frame rate the file records", path=raw.source)
     if v.ndim != 3 or v.shape[2] != 3 or v.shape[1] == 0:
         raise InputError(f"no vertices (array shape {v.shape})", path=raw.source)
     if len(v) < 2:

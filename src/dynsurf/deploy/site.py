@@ -20,16 +20,16 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
+from dynsurf.artifacts import SITE
+from dynsurf.atomic import atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.deploy import check_outside_bundle
 from dynsurf.errors import InputError
 
-SITE_FORMAT = "dynsurf.site"
-SITE_VERSION = 1
-SITE_MARKER = "dynsurf-site.json"
+SITE_FORMAT = SITE.format
+SITE_VERSION = SITE.version
+SITE_MARKER = SITE.manifest
 #: what `overwrite` may replace: a folder holding only what `write_site` writes, marker included
-SITE_KIND = artifact_kind("dynsurf web site", SITE_MARKER, SITE_FORMAT,
-                          ("index.html", "js", "vendor", "character"))
+SITE_KIND = replaceable(SITE)
 
 #: the page's own files, shipped as package data beside this module
 WEB_DIR = Path(__file__).resolve().parent / "web"

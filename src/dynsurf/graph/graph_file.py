@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
+from dynsurf.artifacts import GRAPH
+from dynsurf.atomic import atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.errors import FormatError
 from dynsurf.graph.edges import EDGE_FIELDS, KINDS, STEP, EdgeArrays
 from dynsurf.graph.families import Family, families_from_json, families_to_json
@@ -47,10 +48,9 @@ from dynsurf.manifest import (
 )
 from dynsurf.manifest import read_manifest as _read_manifest
 
-GRAPH_FORMAT = "dynsurf.graph"
-GRAPH_VERSION = 1
+GRAPH_VERSION = GRAPH.version
 #: what `overwrite` may replace: only another graph (or an empty directory)
-KIND = artifact_kind("dynsurf graph", "graph.json", GRAPH_FORMAT, ("graph.npz",))
+KIND = replaceable(GRAPH)
 
 _MAYBE_NUM = Nullable(Num())
 #: every graph.json field the code reads, checked on open (dynsurf.manifest)
@@ -109,8 +109,8 @@ def write_graph_file(data: GraphFile, path: str | Path, *, overwrite: bool = Fal
     path = Path(path)
     prepare_output(path, overwrite=overwrite, kind=KIND)
     doc = {
-        "format": GRAPH_FORMAT,
-        "version": GRAPH_VERSION,
+        "format": GRAPH.format,
+        "version": GRAPH.version,
         "fps": data.fps,
         "num_nodes": int(sum(data.frames)),
         "num_edges": len(data.edges),
@@ -148,10 +148,7 @@ def jsonable(x: Any) -> Any:
 
 def read_manifest(path: str | Path) -> dict[str, Any]:
     """graph.json of the graph directory `path`, format, version and schema checked."""
-    return _read_manifest(
-        path, "graph.json", fmt=GRAPH_FORMAT, version=GRAPH_VERSION, kind="graph",
-        rebuild="dynsurf graph", schema=SCHEMA,
-    )
+    return _read_manifest(path, GRAPH, schema=SCHEMA)
 
 
 def read_graph_file(path: str | Path) -> GraphFile:

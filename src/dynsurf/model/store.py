@@ -22,12 +22,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json
+from dynsurf.artifacts import MODEL
+from dynsurf.atomic import atomic_dir, atomic_write_json, replaceable
 from dynsurf.codec.base import Codec
-from dynsurf.data.axes import UP_AXES
 from dynsurf.errors import DynsurfError, FormatError, InvalidValueError, TopologyMismatchError
 from dynsurf.manifest import (
     FPS,
+    UNITS,
+    UP_AXIS,
     Anything,
     DictOf,
     Int,
@@ -46,11 +48,8 @@ from dynsurf.manifest import (
 if TYPE_CHECKING:  # the type only: data sits below codec, but loading it costs an import
     from dynsurf.data.dataset import Dataset
 
-MODEL_FORMAT = "dynsurf.model"
-MODEL_VERSION = 1
 #: what `overwrite` may replace: only another model (or an empty directory)
-KIND = artifact_kind("dynsurf model", "model.json", MODEL_FORMAT,
-                     ("codec", "latents.npz", "roots.npz", "faces.npy"))
+KIND = replaceable(MODEL)
 
 #: every model.json field the code reads, checked on open (dynsurf.manifest): motion names
 #: become latents.npz keys and, on export, file names
@@ -65,8 +64,8 @@ SCHEMA = Obj(
                             unique="name"),
     },
     optional={
-        "units": Str(max_len=100),
-        "up_axis": Str(choices=UP_AXES),
+        "units": UNITS,
+        "up_axis": UP_AXIS,
         "dataset": DictOf(),
         "split": Obj(optional={"validation": DictOf(ListOf(Int()), key=Name),
                                "holdout": ListOf(Name)}),
@@ -174,8 +173,8 @@ def save_model(
         "faces_bytes": int(faces.nbytes),
     }
     full = {
-        "format": MODEL_FORMAT,
-        "version": MODEL_VERSION,
+        "format": MODEL.format,
+        "version": MODEL.version,
         "codec": {"name": codec.name, "config": codec.config()},
         "latent_dim": int(codec.latent_dim),
         "num_vertices": int(codec.num_vertices),
@@ -197,10 +196,7 @@ def save_model(
 
 def read_model_json(path: str | Path) -> dict[str, Any]:
     """model.json with every field checked (types, ranges, names, the split's frames)."""
-    m = read_manifest(
-        path, "model.json", fmt=MODEL_FORMAT, version=MODEL_VERSION, kind="model",
-        rebuild="dynsurf train", schema=SCHEMA,
-    )
+    m = read_manifest(path, MODEL, schema=SCHEMA)
     frames = {s["name"]: s["frames"] for s in m["sequences"]}
     split = m.get("split", {})
     for seq, idx in split.get("validation", {}).items():

@@ -30,10 +30,13 @@ from typing import Any
 import numpy as np
 
 from dynsurf import __version__
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json
+from dynsurf.artifacts import RIG
+from dynsurf.atomic import atomic_dir, atomic_write_json, replaceable
 from dynsurf.errors import DynsurfError, FormatError
 from dynsurf.manifest import (
     FPS,
+    UNITS,
+    UP_AXIS,
     Anything,
     DictOf,
     Int,
@@ -64,13 +67,13 @@ from dynsurf.rig.skeleton import (
     SkinWeights,
 )
 
-RIG_FORMAT = "dynsurf.rig"
-RIG_VERSION = 1
-MANIFEST = "rig.json"
-PAYLOAD = ("skeleton.npz", "skin.npz", "rest.npy", "rotations.npz", "roots.npz")
+MANIFEST = RIG.manifest
+#: the optional payload file (a rig fitted without a corrective has none)
 CORRECTIVE_FILE = "corrective.npz"
+#: the payload files every rig has
+PAYLOAD = tuple(f for f in RIG.payload if f != CORRECTIVE_FILE)
 #: what `overwrite` may replace: only another rig (or an empty directory)
-KIND = artifact_kind("dynsurf rig", MANIFEST, RIG_FORMAT, (*PAYLOAD, CORRECTIVE_FILE))
+KIND = replaceable(RIG)
 
 _SHA256 = Str(pattern=re.compile(r"^[0-9a-f]{64}$"))
 #: a joint name: printable, no control characters (it is a glTF node name, never a path)
@@ -87,8 +90,8 @@ SCHEMA = Obj(
         "num_vertices": Int(lo=1),
         "influences": Int(lo=1, hi=MAX_INFLUENCES),
         "fps": FPS,
-        "up_axis": Str(choices=("x", "y", "z")),
-        "units": Str(max_len=100),
+        "up_axis": UP_AXIS,
+        "units": UNITS,
         "topology_hash": Str(max_len=200),
         "corrective": Nullable(Obj(required={
             "kind": Str(choices=CORRECTIVE_KINDS), "components": Int(lo=1, hi=MAX_COMPONENTS),
@@ -141,8 +144,8 @@ def save_rig(rig: Rig, out: str | Path, *, overwrite: bool = False) -> Path:
             motions.append({"name": n, "frames": rig.motions[n].num_frames, "offset": offsets})
             offsets += rig.motions[n].num_frames
         manifest = {
-            "format": RIG_FORMAT,
-            "version": RIG_VERSION,
+            "format": RIG.format,
+            "version": RIG.version,
             "written_by": f"dynsurf {__version__}",
             "joints": [{"name": sk.names[j], "parent": int(sk.parents[j]),
                         "label": sk.labels[j]} for j in range(sk.num_joints)],
@@ -182,8 +185,7 @@ def _json_safe(v: Any) -> Any:
 def read_rig_manifest(path: str | Path) -> dict[str, Any]:
     """rig.json with format, version and every field checked (nothing else read)."""
     path = Path(path)
-    m = read_manifest(path, MANIFEST, fmt=RIG_FORMAT, version=RIG_VERSION, kind="rig",
-                      rebuild="dynsurf rig", schema=SCHEMA)
+    m = read_manifest(path, RIG, schema=SCHEMA)
     check_offsets(m["motions"], "motions", path / MANIFEST)
     jpath = path / MANIFEST
     for j, joint in enumerate(m["joints"]):

@@ -39,14 +39,16 @@ from dynsurf.synth.root_motion import (
     yaw_matrix,
 )
 from dynsurf.synth.steer import FamilySteer
+from dynsurf.values import OUTPUT_FPS
 
 #: steering: fraction of the heading error corrected per captured frame, and max turn rate
 _STEER_GAIN = 0.15
 _MAX_TURN_RAD_PER_S = math.radians(120.0)
 #: a transition's rigid yaw fit is applied only if the rotated mismatch is below this fraction
 HEADING_EXPLAINED = 0.5
-#: highest output frame rate a Player accepts (60 upsamples 30 fps data; more is no use)
-MAX_FPS = 1000.0
+#: highest output frame rate a Player accepts (`values.OUTPUT_FPS`: 240, the fastest
+#: displays; 60 already upsamples 30 fps data). The capture rate itself is always accepted
+MAX_FPS = OUTPUT_FPS.hi
 #: a motion "travels" (can follow a path) above this speed, in character sizes per second
 _MIN_TRAVEL = 0.05
 
@@ -118,11 +120,12 @@ class Player:
                  motion: str | None = None, heading_correction: bool = True):
         self.character = character
         self.graph = character.graph
-        self.fps = float(character.fps if fps is None else fps)
-        if not (math.isfinite(self.fps) and 0 < self.fps <= MAX_FPS):
-            # 0 is not "the default", NaN would make the clock never advance
-            raise InvalidValueError(f"player fps must be in (0, {MAX_FPS:g}], got {fps}")
+        # the capture rate was checked where the character was loaded (values.CAPTURE_FPS);
+        # another rate is an output rate: 0 is not "the default", NaN would make the clock
+        # never advance, 1e9 a script of a billion frames
         self.source_fps = float(character.fps)
+        self.fps = (self.source_fps if fps is None or fps == self.source_fps
+                    else OUTPUT_FPS.check(fps, "player fps"))
         self.up_axis = character.up_axis
         self._up = up_index(self.up_axis)
         self.heading_correction = heading_correction

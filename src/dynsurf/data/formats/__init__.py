@@ -35,6 +35,7 @@ from dynsurf.data.formats.base import (
 )
 from dynsurf.data.formats.meshes import write_mesh_file
 from dynsurf.errors import DynsurfError, InputError
+from dynsurf.values import CAPTURE_FPS
 
 __all__ = [
     "FORMATS", "Format", "RawSequence", "detect_format", "export_suffixes", "get_format",
@@ -188,8 +189,7 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
     if v.ndim != 3 or v.shape[2] != 3:
         raise InputError(f"vertices must be (T, N, 3), got {v.shape}")
     f = np.asarray(faces, dtype=np.int32)
-    if not (np.isfinite(fps) and fps > 0):
-        raise InputError(f"fps must be a positive number, got {fps}")
+    fps = CAPTURE_FPS.check(fps, "fps")  # the rate the file will record
     if frame_names is not None and len(frame_names) != len(v):
         raise InputError(f"{len(frame_names)} frame names for {len(v)} frames")
     opts = WriteOptions(fps=fps, name=name or path.stem or "mesh", frame_names=frame_names,

@@ -4,7 +4,6 @@ The layout of the captures in ../shared/data. Written uncompressed, so round tri
 
 from __future__ import annotations
 
-import math
 import os
 import zipfile
 from pathlib import Path
@@ -22,6 +21,7 @@ from dynsurf.data.formats.base import (
     no_progress,
 )
 from dynsurf.errors import InputError
+from dynsurf.values import CAPTURE_FPS
 
 # deflate cannot expand more than ~1032:1; a member claiming more is corrupt or hostile
 _MAX_DEFLATE_RATIO = 1100
@@ -130,10 +130,7 @@ def _fps(value: np.ndarray, path: Path) -> float:
     if value.size != 1 or value.dtype.kind not in "fiu":
         raise InputError(f"fps must be one number, got an array of shape {value.shape} "
                          f"({value.dtype})", path=path)
-    fps = float(value.reshape(()))
-    if not math.isfinite(fps) or fps <= 0:
-        raise InputError(f"fps must be a positive number, got {fps}", path=path)
-    return fps
+    return CAPTURE_FPS.check(float(value.reshape(())), "fps", path=path, error=InputError)
 
 
 def read_npz(path: Path, template: Path | None = None, progress: Progress = no_progress

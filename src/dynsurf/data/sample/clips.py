@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from dynsurf.errors import InputError
+from dynsurf.values import CAPTURE_FPS
 
 FRAME_WIDTH = 44
 # (joint name, first column, kind) of every rotation stored in a frame, in file order
@@ -186,8 +187,7 @@ def _close_loop(raw: RawClip) -> tuple[list[Rotation], np.ndarray, float]:
 
 def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
     """Read a clip and resample it to `fps` (slerp for rotations, linear for positions)."""
-    if fps <= 0:
-        raise InputError(f"fps must be positive, got {fps}")
+    fps = CAPTURE_FPS.check(fps, "fps")
     raw = read_clip(name, path)
     duration = float(raw.times[-1])
     source_fps = (len(raw.times) - 1) / duration

@@ -26,6 +26,7 @@ from dynsurf.data.sample.retarget import (
 )
 from dynsurf.data.sample.skeleton import Skeleton, forward_kinematics, load_skeleton
 from dynsurf.errors import InputError
+from dynsurf.values import CAPTURE_FPS
 
 AXES = "Y up, metres, facing +X, character's right at +Z (the mocap's axes); floor at y=0"
 
@@ -108,8 +109,7 @@ def build_sample(
     names = resolve_clip_names(clips)
     if bodies < 1:
         raise InputError(f"body count must be at least 1, got {bodies}")
-    if fps <= 0:
-        raise InputError(f"fps must be positive, got {fps}")
+    fps = CAPTURE_FPS.check(fps, "fps")
     prepare_output(out, overwrite=overwrite, kind=DATASET_KIND)
     model = body_mod.load_model(resolution)
     skel = load_skeleton()

@@ -15,9 +15,9 @@ from scipy.spatial.transform import Rotation
 
 from dynsurf.data.sample.clips import load_motion, read_clip
 from dynsurf.data.sample.skeleton import JOINTS, SOLE_BELOW_ANKLE, load_skeleton
-from dynsurf.errors import InputError
 from dynsurf.rig.motion_files.base import MotionClip, MotionFormat, read_checked
 from dynsurf.rig.skeleton import Poses, Skeleton
+from dynsurf.values import CAPTURE_FPS
 
 #: largest clip file read (bytes; pybullet's longest is ~200 kB)
 MAX_BYTES = 64 << 20
@@ -54,8 +54,7 @@ def read_deepmimic(path: str | Path) -> MotionClip:
     raw = read_clip(path.stem, path)
     duration = float(raw.times[-1])
     fps = (len(raw.times) - 1) / duration
-    if not 1.0 <= fps <= 10_000.0:
-        raise InputError(f"frame rate {fps:g} fps is out of range (1 to 10000)", path=path)
+    CAPTURE_FPS.check(fps, "the clip's frame rate", path=path)
     m = load_motion(path.stem, fps, path=path)
     skeleton = humanoid_skeleton()
     T, J = len(m), skeleton.num_joints
