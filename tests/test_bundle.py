@@ -157,3 +157,41 @@ def test_info_refuses_what_loading_refuses(sample_character, tmp_path, field, va
         describe(bad)
     out = CliRunner().invoke(app, ["info", str(bad)])
     assert isinstance(out.exception, FormatError) and "verified" not in out.output, out.output
+
+
+def _rerecord(bundle: Path, rel: str) -> None:
+    """Record `rel`'s new size and SHA-256 in character.json (as a writer that had changed it
+    would), so that only the edited value is wrong."""
+    import hashlib
+
+    mpath = bundle / "character.json"
+    m = json.loads(mpath.read_text())
+    data = (bundle / rel).read_bytes()
+    m["files"][rel].update(sha256=hashlib.sha256(data).hexdigest(), bytes=len(data))
+    mpath.write_text(json.dumps(m))
+
+
+def test_a_bundle_has_one_capture_rate(sample_character, tmp_path):
+    """character.json `fps`, its `graph.fps` and graph/graph.json `fps` were three copies
+    never compared: a bundle whose copies disagree loaded and played at whichever one a
+    reader took. Now it is one FormatError; a bundle without the `graph.fps` copy loads."""
+    fps = load_character(sample_character).fps
+    copy = tmp_path / "copy.character"
+    shutil.copytree(sample_character, copy)
+    mpath = copy / "character.json"
+    m = json.loads(mpath.read_text())
+    assert m["fps"] == m["graph"]["fps"] == fps
+    m["graph"]["fps"] = fps + 5
+    mpath.write_text(json.dumps(m))
+    with pytest.raises(FormatError, match=r"character\.json graph\.fps.*one capture rate"):
+        load_character(copy)
+    del m["graph"]  # as a bundle written before the copy: the rate is character.json's
+    mpath.write_text(json.dumps(m))
+    assert load_character(copy).fps == fps
+    gpath = copy / "graph" / "graph.json"
+    g = json.loads(gpath.read_text())
+    g["fps"] = fps * 2
+    gpath.write_text(json.dumps(g))
+    _rerecord(copy, "graph/graph.json")
+    with pytest.raises(FormatError, match=r"graph/graph\.json.*one capture rate"):
+        load_character(copy)

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, TypedDict
 import numpy as np
 
 from dynsurf import __version__
-from dynsurf.artifacts import CHARACTER
+from dynsurf.artifacts import CHARACTER, GRAPH
 from dynsurf.atomic import atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.codec.base import Codec
 from dynsurf.codec.registry import CODECS
@@ -242,6 +242,10 @@ def check_graph_matches(model: Model, graph: MotionGraph, graph_path: Path) -> N
             f"this graph was built from another dataset ({src.get('path')}, content "
             f"{content}) than model {model.path} was trained on (content "
             f"{trained_hash}): rebuild the graph from this model", path=graph_path)
+    if not _same_rate(float(graph.fps), float(model.fps)):
+        raise InputError(
+            f"this graph is at {graph.fps:g} fps, model {model.path} at {model.fps:g} fps: "
+            "rebuild the graph from this model", path=graph_path)
     names = list(graph.motions)
     if names != list(model.motion_names):
         raise InputError(
@@ -469,7 +473,30 @@ def load_character(path: str | Path, *, verify: bool = True) -> Character:
     if list(graph.motions) != names or int(graph.num_nodes) != sum(frames.values()):
         raise FormatError(f"{path / 'graph'}: graph motions/nodes disagree with {MANIFEST}")
     rig = _load_bundled_rig(path, m, frames)
+    _check_one_rate(path, m, graph, rig)
     return Character(path, m, codec, latents, roots, faces, graph, rig)
+
+
+def _same_rate(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-9 * max(abs(a), abs(b))
+
+
+def _check_one_rate(path: Path, m: dict[str, Any], graph: MotionGraph, rig: Rig | None) -> None:
+    """A bundle has one capture rate, character.json's `fps`: the copies written beside it
+    (`graph.fps` in character.json, graph/graph.json's, rig/rig.json's) must all be it, or
+    the Player, the page and an export would each play a different clock."""
+    fps = float(m["fps"])
+    copies = [(f"{MANIFEST} graph.fps", (m.get("graph") or {}).get("fps")),
+              (f"graph/{GRAPH.manifest}", graph.fps)]
+    if rig is not None:
+        copies.append((f"rig/{RIG_MANIFEST}", rig.meta.get("fps")))
+    for where, other in copies:
+        if other is None:  # an older bundle may not carry that copy
+            continue
+        if (isinstance(other, bool) or not isinstance(other, int | float)
+                or not _same_rate(float(other), fps)):
+            raise FormatError(f"{path / MANIFEST}: fps {fps:g} disagrees with {where} "
+                              f"({other!r:.40}): a bundle has one capture rate")
 
 
 def _load_bundled_rig(path: Path, m: dict[str, Any], frames: dict[str, int]) -> Rig | None:
