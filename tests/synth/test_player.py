@@ -168,3 +168,21 @@ def test_request_frame_reaches_that_node(character):
     assert all(character.graph.motion_of(n) == "jump" for n in after[:5])
     with pytest.raises(InputError, match="not in the graph"):
         p.request_frame(10_000)
+
+
+def test_player_takes_the_output_rate_spec(sample_character):
+    """The Player's bound was (0, 1000] under a comment saying more than 60 is no use, where
+    `play` and `render` refused above 240: now one spec, `values.OUTPUT_FPS`, with the CLI's
+    words; the capture rate itself (checked when the character was loaded) always plays."""
+    from dynsurf.commands._options import check_fps
+
+    ch = load_character(sample_character)
+    assert Player(ch).fps == Player(ch, fps=ch.fps).fps == ch.fps
+    assert Player(ch, fps=240).fps == 240.0
+    for bad in (500, 0, float("nan")):
+        with pytest.raises(InputError) as player_err:
+            Player(ch, fps=bad)
+        with pytest.raises(InputError) as cli_err:
+            check_fps(bad)
+        assert str(player_err.value).removeprefix("player fps") == \
+            str(cli_err.value).removeprefix("--fps")
