@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import re
 import shutil
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypedDict
@@ -43,6 +44,8 @@ from dynsurf.manifest import (
     UNITS,
     UP_AXIS,
     Anything,
+    CaptureFacade,
+    CaptureManifest,
     DictOf,
     Int,
     ListOf,
@@ -132,14 +135,37 @@ class _FileRecord(TypedDict):
     role: str
 
 
+@dataclass(frozen=True, eq=False)
+class CharacterMeta(CaptureManifest):
+    """character.json after its check (`read_manifest`), typed. The capture rate is `fps`
+    alone: the copies beside it must agree (`load_character`)."""
+
+    name: str
+    codec_name: str
+    codec_config: Mapping[str, Any]
+    latent_dim: int
+    #: payload path -> {"sha256", "bytes", "role"}
+    files: Mapping[str, Mapping[str, Any]]
+    #: bytes per role (decoder, latents, graph, ...; `total_bytes`), as recorded
+    sizes: Mapping[str, int | None]
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any], path: Path) -> CharacterMeta:
+        """From a character.json whose every field the schema checked (`path`: its bundle,
+        whose folder name is the name of a bundle that records none)."""
+        return cls(**cls.capture_fields(d), name=str(d.get("name") or path.name),
+                   codec_name=str(d["codec"]["name"]), codec_config=d["codec"].get("config", {}),
+                   latent_dim=int(d["latent_dim"]), files=d["files"], sizes=d.get("sizes", {}))
+
+
 @dataclass
-class Character:
+class Character(CaptureFacade):
     """A loaded bundle: everything the Player needs (it implements
     `dynsurf.contracts.PlayableCharacter`, the contract the Player, viewer and exporters
     read)."""
 
     path: Path
-    meta: dict[str, Any]
+    meta: CharacterMeta
     codec: Codec
     latents: dict[str, np.ndarray]  # motion -> (T, d) float32
     roots: dict[str, np.ndarray]  # motion -> (T, 3) float32
@@ -149,34 +175,11 @@ class Character:
 
     @property
     def motions(self) -> list[str]:
-        return [m["name"] for m in self.meta["motions"]]
-
-    @property
-    def fps(self) -> float:
-        return float(self.meta["fps"])
-
-    @property
-    def up_axis(self) -> str:
-        return str(self.meta["up_axis"])
-
-    @property
-    def units(self) -> str:
-        return str(self.meta.get("units", "m"))
-
-    @property
-    def num_vertices(self) -> int:
-        return int(self.meta["num_vertices"])
+        return self.meta.motion_names
 
     @property
     def latent_dim(self) -> int:
-        return int(self.meta["latent_dim"])
-
-    @property
-    def topology_hash(self) -> str:
-        return str(self.meta["topology_hash"])
-
-    def frame_offsets(self) -> dict[str, int]:
-        return {m["name"]: int(m["offset"]) for m in self.meta["motions"]}
+        return self.meta.latent_dim
 
     def frames(self, motion: str) -> int:
         return int(self.latents[motion].shape[0])
@@ -406,20 +409,21 @@ def write_bundle(model: Model, graph: MotionGraph, graph_path: str | Path, out: 
 
 
 # ---------------------------------------------------------------------------- reading
-def read_manifest(path: str | Path) -> dict[str, Any]:
-    """character.json, with format, version and every field checked (nothing else loaded)."""
+def read_manifest(path: str | Path) -> CharacterMeta:
+    """character.json, with format, version and every field checked (nothing else loaded),
+    as the typed `CharacterMeta` (which also reads as the JSON object)."""
     path = Path(path)
     m = _read_manifest(path, CHARACTER, schema=SCHEMA)
     check_offsets(m["motions"], "motions", path / MANIFEST)
-    return m
+    return CharacterMeta.from_json(m, path)
 
 
-def verify_files(path: Path, manifest: dict[str, Any], *, hashes: bool = True) -> None:
+def verify_files(path: Path, manifest: CharacterMeta, *, hashes: bool = True) -> None:
     """The bundle holds exactly the payload its manifest lists, each file inside the bundle
     (no `..`, absolute path or symbolic link), with the recorded size and (with `hashes`)
     SHA-256. A file present but not listed, or one the loader needs but the manifest does not
     list, is refused: nothing is loaded unverified."""
-    files: dict[str, dict[str, Any]] = manifest["files"]
+    files = manifest.files
     present = set(check_tree(path)) - {MANIFEST}
     unlisted = sorted(present - set(files))
     if unlisted:
@@ -452,13 +456,13 @@ def load_character(path: str | Path, *, verify: bool = True) -> Character:
     path = Path(path)
     m = read_manifest(path)
     verify_files(path, m, hashes=verify)
-    names = [x["name"] for x in m["motions"]]
-    frames = {x["name"]: int(x["frames"]) for x in m["motions"]}
-    d, n_v = int(m["latent_dim"]), int(m["num_vertices"])
-    if m["codec"]["name"] not in CODECS:
-        raise FormatError(f"{path / MANIFEST}: codec {m['codec']['name'][:100]!r} is not one "
+    names = m.motion_names
+    frames = {x.name: x.frames for x in m.motions}
+    d, n_v = m.latent_dim, m.num_vertices
+    if m.codec_name not in CODECS:
+        raise FormatError(f"{path / MANIFEST}: codec {m.codec_name[:100]!r} is not one "
                           f"this dynsurf has (available: {', '.join(CODECS)})")
-    codec = load_codec_dir(m["codec"]["name"], contained(path, "codec"))
+    codec = load_codec_dir(m.codec_name, contained(path, "codec"))
     if codec.latent_dim != d or codec.num_vertices != n_v:
         raise FormatError(f"{path / 'codec'}: decoder (latent {codec.latent_dim}, "
                           f"{codec.num_vertices} vertices) disagrees with {MANIFEST}")
@@ -481,11 +485,11 @@ def _same_rate(a: float, b: float) -> bool:
     return abs(a - b) <= 1e-9 * max(abs(a), abs(b))
 
 
-def _check_one_rate(path: Path, m: dict[str, Any], graph: MotionGraph, rig: Rig | None) -> None:
+def _check_one_rate(path: Path, m: CharacterMeta, graph: MotionGraph, rig: Rig | None) -> None:
     """A bundle has one capture rate, character.json's `fps`: the copies written beside it
     (`graph.fps` in character.json, graph/graph.json's, rig/rig.json's) must all be it, or
     the Player, the page and an export would each play a different clock."""
-    fps = float(m["fps"])
+    fps = m.fps
     copies = [(f"{MANIFEST} graph.fps", (m.get("graph") or {}).get("fps")),
               (f"graph/{GRAPH.manifest}", graph.fps)]
     if rig is not None:
@@ -499,19 +503,19 @@ def _check_one_rate(path: Path, m: dict[str, Any], graph: MotionGraph, rig: Rig 
                               f"({other!r:.40}): a bundle has one capture rate")
 
 
-def _load_bundled_rig(path: Path, m: dict[str, Any], frames: dict[str, int]) -> Rig | None:
+def _load_bundled_rig(path: Path, m: CharacterMeta, frames: dict[str, int]) -> Rig | None:
     """The bundle's `rig/` (None for a bundle without one): loaded and checked like any rig
     (its files were verified with the bundle's), and required to be the bundle's: topology,
     vertices, motions and frame counts."""
-    if f"rig/{RIG_MANIFEST}" not in m["files"]:
-        if any(rel.startswith("rig/") for rel in m["files"]):
+    if f"rig/{RIG_MANIFEST}" not in m.files:
+        if any(rel.startswith("rig/") for rel in m.files):
             raise FormatError(f"{path / MANIFEST}: lists rig files but no rig/{RIG_MANIFEST}")
         return None
     rig_dir = contained(path, "rig")
     rig = load_rig(rig_dir)
     theirs = {n: p.num_frames for n, p in rig.motions.items()}
-    if (rig.meta.get("topology_hash") != m["topology_hash"]
-            or rig.num_vertices != int(m["num_vertices"]) or theirs != frames
+    if (rig.meta.get("topology_hash") != m.topology_hash
+            or rig.num_vertices != m.num_vertices or theirs != frames
             or list(theirs) != list(frames)):
         raise FormatError(f"{rig_dir}: the rig's topology, vertices or motions disagree with "
                           f"{MANIFEST}")
@@ -525,24 +529,23 @@ def describe(path: str | Path) -> dict[str, Any]:
     manifest; a bundle is a few MB), so `info` never calls "verified" a bundle they refuse."""
     path = Path(path)
     m = load_character(path).meta
-    s = m.get("sizes", {})
+    s = m.sizes
     return {
         "kind": "character",
         "path": str(path),
-        "format_version": m["version"],
+        "format_version": m.version,
         "written_by": m.get("written_by"),
-        "codec": m["codec"]["name"],
-        "latent_dim": m["latent_dim"],
-        "vertices": m["num_vertices"],
+        "codec": m.codec_name,
+        "latent_dim": m.latent_dim,
+        "vertices": m.num_vertices,
         "faces": m.get("num_faces"),
-        "topology_hash": m["topology_hash"],
-        "fps": m["fps"],
-        "up_axis": m["up_axis"],
-        "units": m.get("units", "m"),
-        "frames": sum(int(x["frames"]) for x in m["motions"]),
-        "motions": [{"name": x["name"], "frames": x["frames"],
-                     "seconds": round(int(x["frames"]) / float(m["fps"]), 3)}
-                    for x in m["motions"]],
+        "topology_hash": m.topology_hash,
+        "fps": m.fps,
+        "up_axis": m.up_axis,
+        "units": m.units,
+        "frames": m.total_frames,
+        "motions": [{"name": x.name, "frames": x.frames, "seconds": round(x.frames / m.fps, 3)}
+                    for x in m.motions],
         "sizes": {
             "decoder_bytes": s.get("decoder_bytes"),
             "latent_bytes": s.get("latent_bytes"),

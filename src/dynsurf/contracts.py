@@ -16,6 +16,7 @@ importing the bundle."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -134,8 +135,9 @@ class PlayableCharacter(Protocol):
         ...
 
     @property
-    def meta(self) -> dict[str, Any]:
-        """The checked character.json (name, codec, sizes, provenance)."""
+    def meta(self) -> Mapping[str, Any]:
+        """The checked character.json (name, codec, sizes, provenance): a typed manifest
+        (`bundle.CharacterMeta`) that reads as the JSON object."""
         ...
 
     @property

@@ -253,9 +253,9 @@ def _validate(name: str, path: Path) -> None:
 
         read_manifest(path)
     elif name == "character":
-        from dynsurf.bundle import read_manifest
+        from dynsurf.bundle import read_manifest as read_character_manifest
 
-        read_manifest(path)
+        read_character_manifest(path)
     elif not (path.is_file() and path.stat().st_size > 0):
         raise FormatError(f"{path}: missing or empty")
 

@@ -16,9 +16,10 @@ import math
 import re
 import zipfile
 import zlib
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
+from types import MappingProxyType
 from typing import IO, Any
 
 import numpy as np
@@ -329,6 +330,119 @@ def read_manifest(
     if schema is not None:
         check(d, schema, jpath)
     return d
+
+
+# ------------------------------------------------------------------ typed manifests
+@dataclass(frozen=True)
+class MotionEntry:
+    """One motion as a manifest lists it: its name, frame count and first global frame (the
+    sum of the frames before it: node numbering in a graph, frame order in a model)."""
+
+    name: str
+    frames: int
+    offset: int
+
+
+def motion_entries(items: Iterable[Mapping[str, Any]]) -> tuple[MotionEntry, ...]:
+    """The checked `motions` (or, in dataset.json / model.json, `sequences`) list, typed; an
+    entry without `offset` (model.json) gets the running sum."""
+    out, o = [], 0
+    for x in items:
+        out.append(MotionEntry(str(x["name"]), int(x["frames"]), int(x.get("offset", o))))
+        o = out[-1].offset + out[-1].frames
+    return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class Manifest(Mapping[str, Any]):
+    """A manifest after its check, typed: each kind's subclass (ModelMeta, GraphMeta,
+    CharacterMeta, RigMeta) is built once by its store from the checked JSON and trusted
+    afterwards. `raw` is that JSON object, read-only, for the free-form fields (provenance,
+    statistics); `meta["field"]` still reads it, as readers written before the typed fields do.
+    """
+
+    raw: Mapping[str, Any]
+
+    def __getitem__(self, key: str) -> Any:
+        return self.raw[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.raw)
+
+    def __len__(self) -> int:
+        return len(self.raw)
+
+    @property
+    def version(self) -> int:
+        return int(self.raw["version"])
+
+
+@dataclass(frozen=True, eq=False)
+class CaptureManifest(Manifest):
+    """The fields every artifact made from a dataset carries (model, character, rig): the
+    capture's rate, up axis, units, motions and mesh identity."""
+
+    fps: float
+    up_axis: str
+    units: str
+    motions: tuple[MotionEntry, ...]
+    num_vertices: int
+    topology_hash: str
+
+    @classmethod
+    def capture_fields(cls, d: Mapping[str, Any], motions: str = "motions") -> dict[str, Any]:
+        """The shared fields of the checked manifest `d` (its motion list under `motions`)."""
+        return {"raw": MappingProxyType(dict(d)), "fps": float(d["fps"]),
+                "up_axis": str(d.get("up_axis", "y")), "units": str(d.get("units", "m")),
+                "motions": motion_entries(d[motions]), "num_vertices": int(d["num_vertices"]),
+                "topology_hash": str(d["topology_hash"])}
+
+    @property
+    def motion_names(self) -> list[str]:
+        return [m.name for m in self.motions]
+
+    def frame_offsets(self) -> dict[str, int]:
+        """First global frame of each motion (manifest order)."""
+        return {m.name: m.offset for m in self.motions}
+
+    @property
+    def total_frames(self) -> int:
+        return sum(m.frames for m in self.motions)
+
+
+class CaptureFacade:
+    """What a loaded model and a loaded character say about their capture, read from their
+    typed manifest `meta` (one façade, not one per artifact)."""
+
+    meta: CaptureManifest
+
+    @property
+    def motion_names(self) -> list[str]:
+        return self.meta.motion_names
+
+    @property
+    def fps(self) -> float:
+        return self.meta.fps
+
+    @property
+    def up_axis(self) -> str:
+        return self.meta.up_axis
+
+    @property
+    def units(self) -> str:
+        return self.meta.units
+
+    @property
+    def num_vertices(self) -> int:
+        return self.meta.num_vertices
+
+    @property
+    def topology_hash(self) -> str:
+        return self.meta.topology_hash
+
+    def frame_offsets(self) -> dict[str, int]:
+        """Global frame index of each motion's first frame."""
+        return self.meta.frame_offsets()
 
 
 # ------------------------------------------------------------------ arrays inside an artifact

@@ -16,6 +16,7 @@ version. Later stages (graph, bundle) need only this directory, never the datase
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -31,6 +32,8 @@ from dynsurf.manifest import (
     UNITS,
     UP_AXIS,
     Anything,
+    CaptureFacade,
+    CaptureManifest,
     DictOf,
     Int,
     ListOf,
@@ -75,59 +78,50 @@ SCHEMA = Obj(
 )
 
 
+@dataclass(frozen=True, eq=False)
+class ModelMeta(CaptureManifest):
+    """model.json after its check (`read_model_json`), typed; its motion list is the file's
+    `sequences` (the name dataset.json uses too; graph and character files say `motions`)."""
+
+    codec_name: str
+    codec_config: Mapping[str, Any]
+    latent_dim: int
+    #: what it was trained on (name, path, content_hash), as recorded; {} when not
+    dataset: Mapping[str, Any]
+    #: {"validation": {motion: [frame indices]}, "holdout": [motion names]}
+    split: Mapping[str, Any]
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any]) -> ModelMeta:
+        """From a model.json whose every field `read_model_json` checked."""
+        return cls(**cls.capture_fields(d, motions="sequences"),
+                   codec_name=str(d["codec"]["name"]),
+                   codec_config=d["codec"].get("config", {}),
+                   latent_dim=int(d["latent_dim"]), dataset=d.get("dataset", {}),
+                   split=d.get("split", {"validation": {}, "holdout": []}))
+
+
 @dataclass
-class Model:
+class Model(CaptureFacade):
     path: Path
-    meta: dict[str, Any]
+    meta: ModelMeta
     codec: Codec
     latents: dict[str, np.ndarray]
     roots: dict[str, np.ndarray]
     faces: np.ndarray
 
     @property
-    def topology_hash(self) -> str:
-        return str(self.meta["topology_hash"])
-
-    @property
-    def motion_names(self) -> list[str]:
-        return [s["name"] for s in self.meta["sequences"]]
-
-    @property
-    def fps(self) -> float:
-        return float(self.meta["fps"])
-
-    @property
-    def up_axis(self) -> str:
-        return str(self.meta.get("up_axis", "y"))
-
-    @property
-    def units(self) -> str:
-        return str(self.meta.get("units", "m"))
-
-    @property
     def latent_dim(self) -> int:
-        return int(self.meta["latent_dim"])
-
-    @property
-    def num_vertices(self) -> int:
-        return int(self.meta["num_vertices"])
+        return self.meta.latent_dim
 
     @property
     def codec_name(self) -> str:
-        return str(self.meta["codec"]["name"])
+        return self.meta.codec_name
 
     @property
-    def split(self) -> dict[str, Any]:
-        """{"validation": {seq: [frame indices]}, "holdout": [seq names]}"""
-        return self.meta.get("split", {"validation": {}, "holdout": []})
-
-    def frame_offsets(self) -> dict[str, int]:
-        """Global frame index of each motion's first frame (dataset order)."""
-        out, o = {}, 0
-        for s in self.meta["sequences"]:
-            out[s["name"]] = o
-            o += int(s["frames"])
-        return out
+    def split(self) -> Mapping[str, Any]:
+        """{"validation": {motion: [frame indices]}, "holdout": [motion names]}"""
+        return self.meta.split
 
     def all_latents(self) -> np.ndarray:
         """Every frame's latent, concatenated in global frame order `(total, d)`."""
@@ -138,7 +132,7 @@ class Model:
         if dataset.topology_hash != self.topology_hash or dataset.num_vertices != self.num_vertices:
             raise TopologyMismatchError(
                 f"model {self.path} (topology {self.topology_hash}, {self.num_vertices} "
-                f"vertices, trained on {self.meta.get('dataset', {}).get('name')!r}) does not "
+                f"vertices, trained on {self.meta.dataset.get('name')!r}) does not "
                 f"fit this dataset (topology {dataset.topology_hash}, "
                 f"{dataset.num_vertices} vertices)",
                 path=dataset.path,
@@ -194,8 +188,9 @@ def save_model(
     return path
 
 
-def read_model_json(path: str | Path) -> dict[str, Any]:
-    """model.json with every field checked (types, ranges, names, the split's frames)."""
+def read_model_json(path: str | Path) -> ModelMeta:
+    """model.json with every field checked (types, ranges, names, the split's frames), as
+    the typed `ModelMeta` (which also reads as the JSON object)."""
     m = read_manifest(path, MODEL, schema=SCHEMA)
     frames = {s["name"]: s["frames"] for s in m["sequences"]}
     split = m.get("split", {})
@@ -207,7 +202,7 @@ def read_model_json(path: str | Path) -> dict[str, Any]:
         if seq not in frames:
             raise FormatError(f"{Path(path) / 'model.json'}: malformed model.json: "
                               f"split.holdout names {seq!r}, not a motion of the model")
-    return m
+    return ModelMeta.from_json(m)
 
 
 #: what a codec's `load` may raise on corrupt files it did not anticipate; turned into one
@@ -239,30 +234,28 @@ def load_model(path: str | Path) -> Model:
     """Open a model directory (codec, latents, roots, faces), validating it."""
     path = Path(path)
     meta = read_model_json(path)
-    codec = load_codec_dir(meta["codec"]["name"], contained(path, "codec"))
-    d = int(meta["latent_dim"])
-    if codec.latent_dim != d or codec.num_vertices != int(meta["num_vertices"]):
+    codec = load_codec_dir(meta.codec_name, contained(path, "codec"))
+    d = meta.latent_dim
+    if codec.latent_dim != d or codec.num_vertices != meta.num_vertices:
         raise FormatError(
             f"{path}: codec files (latent {codec.latent_dim}, {codec.num_vertices} vertices) "
-            f"disagree with model.json (latent {d}, {meta['num_vertices']} vertices)"
+            f"disagree with model.json (latent {d}, {meta.num_vertices} vertices)"
         )
     latents, roots, faces = _load_payload(path, meta)
     return Model(path, meta, codec, latents, roots, faces)
 
 
-def _load_payload(path: Path, meta: dict[str, Any]
+def _load_payload(path: Path, meta: ModelMeta
                   ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
     """latents, roots and faces of a model, each checked against model.json."""
-    names = [s["name"] for s in meta["sequences"]]
-    frames = {s["name"]: int(s["frames"]) for s in meta["sequences"]}
-    d = int(meta["latent_dim"])
+    d = meta.latent_dim
     latents = load_motion_arrays(contained(path, "latents.npz"),
-                                 {n: (frames[n], d) for n in names}, "motion")
-    roots = load_motion_arrays(contained(path, "roots.npz"), {n: (frames[n], 3) for n in names},
-                               "motion")
+                                 {m.name: (m.frames, d) for m in meta.motions}, "motion")
+    roots = load_motion_arrays(contained(path, "roots.npz"),
+                               {m.name: (m.frames, 3) for m in meta.motions}, "motion")
     fpath = contained(path, "faces.npy")
     faces = load_npy(fpath)
-    n_v = int(meta["num_vertices"])
+    n_v = meta.num_vertices
     if (faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu"
             or faces.size and (int(faces.min()) < 0 or int(faces.max()) >= n_v)):
         raise FormatError(f"{fpath}: not (F, 3) vertex indices below {n_v}")
@@ -281,24 +274,24 @@ def describe(path: str | Path) -> dict[str, Any]:
     m = read_model_json(path)
     _load_payload(path, m)
     hist = m.get("training", {})
-    val = m.get("split", {}).get("validation", {})
+    val = m.split.get("validation", {})
     return {
         "kind": "model",
         "path": str(path),
-        "format_version": m["version"],
-        "codec": m["codec"]["name"],
-        "codec_config": m["codec"].get("config", {}),
-        "latent_dim": m["latent_dim"],
-        "vertices": m["num_vertices"],
-        "topology_hash": m["topology_hash"],
-        "dataset": m.get("dataset", {}),
-        "fps": m["fps"],
-        "units": m.get("units", "m"),
-        "up_axis": m.get("up_axis", "y"),
-        "frames": sum(int(s["frames"]) for s in m["sequences"]),
-        "sequences": [{"name": s["name"], "frames": s["frames"]} for s in m["sequences"]],
+        "format_version": m.version,
+        "codec": m.codec_name,
+        "codec_config": m.codec_config,
+        "latent_dim": m.latent_dim,
+        "vertices": m.num_vertices,
+        "topology_hash": m.topology_hash,
+        "dataset": m.dataset,
+        "fps": m.fps,
+        "units": m.units,
+        "up_axis": m.up_axis,
+        "frames": m.total_frames,
+        "sequences": [{"name": x.name, "frames": x.frames} for x in m.motions],
         "validation_frames": sum(len(v) for v in val.values()),
-        "holdout": m.get("split", {}).get("holdout", []),
+        "holdout": m.split.get("holdout", []),
         "training": {
             k: hist.get(k)
             for k in (
