@@ -18,8 +18,10 @@ This module is the format itself, in terms of the plain `GraphFile` record; the
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -36,6 +38,8 @@ from dynsurf.manifest import (
     DictOf,
     Int,
     ListOf,
+    Manifest,
+    MotionEntry,
     Name,
     Nullable,
     Num,
@@ -44,6 +48,7 @@ from dynsurf.manifest import (
     check_offsets,
     contained,
     load_npz,
+    motion_entries,
     save_npz,
 )
 from dynsurf.manifest import read_manifest as _read_manifest
@@ -83,6 +88,28 @@ SCHEMA = Obj(
             optional={"declared": Bool, "match_cost": Num(lo=0)}), unique="name"),
     },
 )
+
+
+@dataclass(frozen=True, eq=False)
+class GraphMeta(Manifest):
+    """graph.json after its check (`read_manifest`), typed. `fps` is the capture rate of the
+    model or dataset it was built from."""
+
+    fps: float
+    motions: tuple[MotionEntry, ...]
+    num_nodes: int
+    #: as recorded (None: not recorded; the arrays then give it)
+    num_edges: int | None
+    #: what it was built from: kind, path, name, topology_hash, content_hash ({}: unknown)
+    source: Mapping[str, Any]
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any]) -> GraphMeta:
+        """From a graph.json whose every field the schema checked."""
+        motions = motion_entries(d["motions"])
+        return cls(raw=MappingProxyType(dict(d)), fps=float(d["fps"]), motions=motions,
+                   num_nodes=int(d.get("num_nodes", sum(m.frames for m in motions))),
+                   num_edges=d.get("num_edges"), source=d.get("source", {}))
 
 
 @dataclass
@@ -146,9 +173,13 @@ def jsonable(x: Any) -> Any:
     return x
 
 
-def read_manifest(path: str | Path) -> dict[str, Any]:
-    """graph.json of the graph directory `path`, format, version and schema checked."""
-    return _read_manifest(path, GRAPH, schema=SCHEMA)
+def read_manifest(path: str | Path) -> GraphMeta:
+    """graph.json of the graph directory `path`, format, version and schema checked, and its
+    motions' offsets (the running sum of frames), as the typed `GraphMeta`."""
+    path = Path(path)
+    doc = _read_manifest(path, GRAPH, schema=SCHEMA)
+    check_offsets(doc["motions"], "motions", path / GRAPH.manifest)
+    return GraphMeta.from_json(doc)
 
 
 def read_graph_file(path: str | Path) -> GraphFile:
@@ -157,21 +188,20 @@ def read_graph_file(path: str | Path) -> GraphFile:
     graph is a FormatError here, never a crash in the Player."""
     path = Path(path)
     doc = read_manifest(path)
-    jpath = path / "graph.json"
-    check_offsets(doc["motions"], "motions", jpath)
-    motions = [m["name"] for m in doc["motions"]]
-    frames = [int(m["frames"]) for m in doc["motions"]]
-    fps = float(doc["fps"])
+    jpath = path / GRAPH.manifest
+    motions = [m.name for m in doc.motions]
+    frames = [m.frames for m in doc.motions]
+    fps = doc.fps
     N, M = sum(frames), len(motions)
-    if doc.get("num_nodes", N) != N:
-        raise FormatError(f"{jpath}: malformed graph.json: num_nodes {doc['num_nodes']} is not "
+    if doc.num_nodes != N:
+        raise FormatError(f"{jpath}: malformed graph.json: num_nodes {doc.num_nodes} is not "
                           f"the sum of the motions' frames ({N})")
     npz = contained(path, "graph.npz")
     z = load_npz(npz, [f"edge_{k}" for k in EDGE_FIELDS]
                  + ["default_next", "next_edge", "dist_to_motion"])
     edges = EdgeArrays.from_npz(z)
     default_next, nxt, dist = z["default_next"], z["next_edge"], z["dist_to_motion"]
-    _check_arrays(npz, edges, default_next, nxt, dist, N, M, doc.get("num_edges"))
+    _check_arrays(npz, edges, default_next, nxt, dist, N, M, doc.num_edges)
     families: list[Family] = []
     if doc.get("families"):  # graphs written before families have none
         phase = load_npz(npz, ["family_phase"])["family_phase"]

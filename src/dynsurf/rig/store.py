@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +40,7 @@ from dynsurf.manifest import (
     UNITS,
     UP_AXIS,
     Anything,
+    CaptureManifest,
     DictOf,
     Int,
     ListOf,
@@ -106,6 +109,26 @@ SCHEMA = Obj(
         "figures": DictOf(Anything),
     },
 )
+
+
+@dataclass(frozen=True, eq=False)
+class RigMeta(CaptureManifest):
+    """rig.json after its check (`read_rig_manifest`), typed."""
+
+    #: one {"name", "parent", "label"} per joint, parents first
+    joints: tuple[Mapping[str, Any], ...]
+    influences: int
+    #: the corrective's parameters (kind, components, sigma, fades), None without one
+    corrective: Mapping[str, Any] | None
+    #: payload file -> {"sha256", "bytes"}
+    files: Mapping[str, Mapping[str, Any]]
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any]) -> RigMeta:
+        """From a rig.json whose every field the schema checked."""
+        return cls(**cls.capture_fields(d), joints=tuple(d["joints"]),
+                   influences=int(d["influences"]), corrective=d["corrective"],
+                   files=d["files"])
 
 
 def _sha256(path: Path) -> str:
@@ -182,8 +205,9 @@ def _json_safe(v: Any) -> Any:
 
 
 # ---------------------------------------------------------------------------- reading
-def read_rig_manifest(path: str | Path) -> dict[str, Any]:
-    """rig.json with format, version and every field checked (nothing else read)."""
+def read_rig_manifest(path: str | Path) -> RigMeta:
+    """rig.json with format, version and every field checked (nothing else read), as the
+    typed `RigMeta` (which also reads as the JSON object)."""
     path = Path(path)
     m = read_manifest(path, RIG, schema=SCHEMA)
     check_offsets(m["motions"], "motions", path / MANIFEST)
@@ -193,19 +217,19 @@ def read_rig_manifest(path: str | Path) -> dict[str, Any]:
             raise FormatError(f"{jpath}: malformed {MANIFEST}: joints[{j}].parent is "
                               f"{joint['parent']}: joints must be in topological order (only "
                               "the first is the root, each parent before its children)")
-    return m
+    return RigMeta.from_json(m)
 
 
-def verify_rig_files(path: Path, manifest: dict[str, Any]) -> None:
+def verify_rig_files(path: Path, manifest: RigMeta) -> None:
     """The rig holds exactly the payload its manifest lists (no link, nothing unlisted), each
     file with the recorded size and SHA-256."""
-    files: dict[str, dict[str, Any]] = manifest["files"]
+    files = manifest.files
     present = set(check_tree(path)) - {MANIFEST}
     unlisted = sorted(present - set(files))
     if unlisted:
         raise FormatError(f"{path / unlisted[0]}: not listed in {MANIFEST} (refused: an "
                           "unlisted file would be loaded unverified)")
-    needed = [*PAYLOAD, *([CORRECTIVE_FILE] if manifest["corrective"] is not None else [])]
+    needed = [*PAYLOAD, *([CORRECTIVE_FILE] if manifest.corrective is not None else [])]
     for rel in needed:
         if rel not in files:
             raise FormatError(f"{path / MANIFEST}: does not list {rel!r}, a file this rig needs")
@@ -239,7 +263,7 @@ def load_rig(path: str | Path) -> Rig:
     path = Path(path)
     m = read_rig_manifest(path)
     verify_rig_files(path, m)
-    J, N, K = len(m["joints"]), int(m["num_vertices"]), int(m["influences"])
+    J, N, K = len(m.joints), m.num_vertices, m.influences
     f = contained(path, "skeleton.npz")
     offsets = _array(load_npz(f, ["offsets"]), "offsets", f, (J, 3), "f")
     try:
