@@ -223,7 +223,7 @@ def check_graph_matches(model: Model, graph: MotionGraph, graph_path: Path) -> N
     loaded graph (its graph.json already checked by `load_graph`); the model's content hash
     is read from its files (`identity.model_content_hash`), nothing is loaded again."""
     recorded = graph.meta.get("source")
-    src: dict[str, Any] = recorded if isinstance(recorded, dict) else {}
+    src: Mapping[str, Any] = recorded if isinstance(recorded, dict) else {}
     topo = src.get("topology_hash") or graph.meta.get("topology_hash")
     if topo and topo != model.topology_hash:
         raise TopologyMismatchError(

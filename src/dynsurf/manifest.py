@@ -238,7 +238,7 @@ def check(doc: Any, spec: Spec, jpath: Path) -> None:
         raise FormatError(f"{jpath}: malformed {jpath.name}: {e}") from None
 
 
-def check_offsets(items: list[dict[str, Any]], where: str, jpath: Path) -> None:
+def check_offsets(items: Iterable[Mapping[str, Any]], where: str, jpath: Path) -> None:
     """`offset` of each entry is the sum of the frames before it (global node numbering)."""
     o = 0
     for i, m in enumerate(items):

@@ -19,7 +19,7 @@ import hashlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -130,7 +130,7 @@ class DatasetMeta:
         return {"format": FORMAT_NAME, "version": FORMAT_VERSION, **d}
 
     @classmethod
-    def from_json(cls, d: dict[str, Any], path: Path) -> DatasetMeta:
+    def from_json(cls, d: Mapping[str, Any], path: Path) -> DatasetMeta:
         """From a manifest whose format and version `read_manifest` already checked."""
         try:
             seqs = [MotionMeta(**s) for s in d["sequences"]]
