@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from dynsurf.errors import InputError
+from dynsurf.values import OUTPUT_FPS
 from tests.deploy import test_web_page as _page
 
 # test_web_page's fixtures: a site of the default codec's character, tabs on it
@@ -77,6 +79,25 @@ def test_waypoints_land_where_clicked_while_the_camera_follows(open_ui_page: Any
     after = _lead_xy(p)
     assert abs(after[0] - (WIDTH - PANEL) / 2) < 0.25 * WIDTH, (before, after)
     assert p.errors == []
+
+
+@pytest.mark.parametrize("query", ["?fps=500", "?fps=0.5"])
+def test_a_rate_the_cli_refuses_the_page_refuses(browser: Any, ui_site: tuple[str, Path],
+                                                 query: str) -> None:
+    """The page clamped `?fps=500` to 240 where `dynsurf play --fps 500` is refused: it now
+    refuses it with the CLI's words, the range read from the assets (values.OUTPUT_FPS)."""
+    rate = float(query.split("=")[1])
+    with pytest.raises(InputError) as cli:
+        OUTPUT_FPS.check(rate, "--fps")
+    page = browser.new_page()
+    try:
+        page.goto(ui_site[0] + query)
+        why = page.evaluate("window.dynsurf.ready.then(() => 'ready', (e) => e.message)")
+        words = str(cli.value).removeprefix("--fps ")  # "must be between 1 and 240, got 500"
+        assert why.startswith(f"{query} is refused: fps {words}"), (why, words)
+        assert page.locator("#error").is_visible()
+    finally:
+        page.close()
 
 
 @pytest.mark.parametrize("query, name", [("?count=abc", "?count=abc"), ("?fps=NaN", "?fps=NaN"),

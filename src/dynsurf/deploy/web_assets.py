@@ -53,6 +53,7 @@ from dynsurf.codec.structure import LinearStructure, SkinStructure, decoder_stru
 from dynsurf.deploy.gltf_container import index_dtype
 from dynsurf.errors import FormatError
 from dynsurf.graph.families import families_to_json
+from dynsurf.values import OUTPUT_FPS
 
 if TYPE_CHECKING:
     from dynsurf.bundle import Character
@@ -62,6 +63,8 @@ WEB_VERSION = 2  # 2: the skin ships its blend pivots (rotation-aware blends)
 MANIFEST = "character.json"
 PAYLOAD = "character.bin"
 _ALIGN = 8
+#: the page's output rate when `?fps` is not given (latent upsampling of 30 fps captures)
+PAGE_FPS = 60
 
 
 def _hex(rgb: np.ndarray) -> str:
@@ -223,7 +226,7 @@ def write_web_character(character: Character, directory: str | Path) -> dict[str
     manifest = {
         "format": WEB_FORMAT,
         "version": WEB_VERSION,
-        "name": str(character.meta.get("name") or character.path.name),
+        "name": character.meta.name,
         "motions": [{"name": m, "frames": character.frames(m), "offset": int(offsets[m]),
                      "color": _hex(motion_colour(i)), **figures[m]}
                     for i, m in enumerate(motions)],
@@ -238,10 +241,12 @@ def write_web_character(character: Character, directory: str | Path) -> dict[str
         "decoder": decoder,
         "graph": graph,
         **families,
+        # the output rates the page's Player and `?fps=` take: the CLI's (values.OUTPUT_FPS)
+        "ui": {"fps": {"min": OUTPUT_FPS.lo, "max": OUTPUT_FPS.hi, "default": PAGE_FPS}},
         "payload": {"file": PAYLOAD, "bytes": len(payload),
                     "sha256": hashlib.sha256(payload).hexdigest()},
         "arrays": pack.table,
-        "bundle_bytes": int(character.meta.get("sizes", {}).get("total_bytes", 0)),
+        "bundle_bytes": int(character.meta.sizes.get("total_bytes") or 0),
     }
     atomic_write_bytes(directory / PAYLOAD, payload)
     atomic_write_json(directory / MANIFEST, manifest)

@@ -1,7 +1,8 @@
 // The dynsurf web player: loads SITE/character/, runs one Player per drawn character (the
 // JavaScript port of dynsurf.synth.player.Player), decodes on the GPU (render.js) and wires
 // the control panel (ui.js). URL options: ?count=N draws a crowd of N characters with
-// independent players; ?fps=F sets the players' output rate (default 60: latent upsampling);
+// independent players; ?fps=F sets the players' output rate (default 60: latent upsampling;
+// the range is the CLI's --fps, shipped in the assets, and a rate outside it is refused);
 // ?shadows=0 turns the shadow off (cheaper on slow or software GL). A bad value stops the page
 // with one message naming it (no stack: that goes to the console).
 //
@@ -69,12 +70,31 @@ function intParam(params, name, fallback, lo, hi) {
   return Math.min(hi, Math.max(lo, Math.round(v)));
 }
 
-/** The page's URL options, all checked before anything loads. */
-function readOptions(search) {
+/** `?fps=F`: any rate in the assets' output range `fps` {min, max, default} (the CLI's --fps
+ *  range, dynsurf.values.OUTPUT_FPS), whole or not; outside it refused with the CLI's words,
+ *  never clamped. */
+function fpsParam(params, fps) {
+  const raw = params.get("fps");
+  if (raw === null || raw === "") return fps.default;
+  const v = Number(raw);
+  if (!Number.isFinite(v)) {
+    throw new AddressError(`?fps=${raw} is not a number: use a rate from ${fps.min} to `
+      + `${fps.max}, e.g. ?fps=${fps.default}, or leave it out`);
+  }
+  if (v < fps.min || v > fps.max) {
+    throw new AddressError(`?fps=${raw} is refused: fps must be between ${fps.min} and `
+      + `${fps.max}, got ${v} (as dynsurf play --fps)`);
+  }
+  return v;
+}
+
+/** The page's URL options, all checked before the page is built; `fps` is the character
+ *  assets' output rate range {min, max, default}. */
+function readOptions(search, fps) {
   const params = new URLSearchParams(search);
   return {
     count: intParam(params, "count", 1, 1, MAX_COUNT),
-    fps: intParam(params, "fps", 60, 1, 240),
+    fps: fpsParam(params, fps),
     shadows: intParam(params, "shadows", 1, 0, 1) === 1,
   };
 }
@@ -168,8 +188,8 @@ function crowdOffsets(count, upAxis, spacing) {
 }
 
 async function main() {
-  const { count, fps: outFps, shadows } = readOptions(window.location.search);
   const character = await loadCharacter("character/");
+  const { count, fps: outFps, shadows } = readOptions(window.location.search, character.ui.fps);
   const motions = character.motions;
 
   // the lead (index 0) is the one the panel drives and the camera follows

@@ -116,6 +116,14 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
     throw new CharacterError(`${file}: latent_dim, num_vertices, fps, diagonal, size or `
       + "up_axis is missing or invalid");
   }
+  // the output rates the page takes (dynsurf.values.OUTPUT_FPS, as the CLI's --fps)
+  const fps = manifest.ui?.fps;
+  const rate = (x) => typeof x === "number" && Number.isFinite(x) && x > 0;
+  if (!(rate(fps?.min) && rate(fps?.max) && fps.min <= fps.max && rate(fps?.default)
+        && fps.default >= fps.min && fps.default <= fps.max)) {
+    throw new CharacterError(`${file}: no valid "ui" fps range {min, max, default} (the output `
+      + "rates the page takes); rewrite the site with dynsurf web");
+  }
   const latents = get("latents");
   expectShape(bin, "latents", latents, total * d);
   const roots = get("roots");
@@ -156,6 +164,7 @@ export function buildCharacter(manifest, buffer, file = "character.json", binFil
     graph,
     families, // motion families (families.js), [] without
     restMotion, // where Player.stop() ends (docs/steering.md "Stop"), null if none
+    ui: { fps: { min: fps.min, max: fps.max, default: fps.default } }, // output rates
   };
 }
 

@@ -20,8 +20,6 @@ const STEER_GAIN = 0.15;
 const MAX_TURN_RAD_PER_S = 120.0 * (Math.PI / 180.0);
 // a motion "travels" (can follow a path) above this speed, in character sizes per second
 const MIN_TRAVEL = 0.05;
-/** The highest output rate (Player.MAX_FPS in Python): a bound on the frames a script makes. */
-export const MAX_FPS = 1000.0;
 
 /** [n0, wa * w0, ...a, m0, wb * v0, ...b]: the mix of (wa * latent a + wb * latent b). */
 function scaledMix(a, wa, b, wb) {
@@ -49,12 +47,17 @@ export class Player {
   constructor(character, { fps = null, motion = null, headingCorrection = true } = {}) {
     this.character = character;
     this.graph = new MotionGraph(character);
-    // as Python: null/undefined is the capture rate; 0 is not "the default", NaN would stop
-    // the clock and Infinity (or a string) would make a script of unbounded length
-    this.fps = fps === null || fps === undefined ? +character.fps : fps;
-    if (typeof this.fps !== "number" || !Number.isFinite(this.fps) || !(this.fps > 0)
-        || this.fps > MAX_FPS) {
-      throw new PlayerError(`player fps must be in (0, ${MAX_FPS}], got ${fps}`);
+    // as Python: null/undefined (or the capture rate itself) is the capture rate; another is
+    // an output rate in the assets' range (dynsurf.values.OUTPUT_FPS, the CLI's --fps): 0 is
+    // not "the default", NaN would stop the clock and Infinity (or a string) would make a
+    // script of unbounded length
+    const { min, max } = character.ui.fps;
+    if (fps === null || fps === undefined || fps === +character.fps) {
+      this.fps = +character.fps;
+    } else if (typeof fps === "number" && Number.isFinite(fps) && fps >= min && fps <= max) {
+      this.fps = fps;
+    } else {
+      throw new PlayerError(`player fps must be between ${min} and ${max}, got ${fps}`);
     }
     this.sourceFps = +character.fps;
     this.upAxis = character.upAxis;
