@@ -58,6 +58,7 @@ from dynsurf.deploy.gltf_container import (
 from dynsurf.errors import InputError
 from dynsurf.rig.rig import Rig
 from dynsurf.rig.skeleton import Poses, Skeleton
+from dynsurf.values import CAPTURE_FPS
 
 RotationType = Literal["int16", "float32"]
 TargetType = Literal["float32", "int16", "int8"]
@@ -186,9 +187,10 @@ def export_rigged_gltf(
         raise InputError(f"rotations must be int16 or float32, got {rotations!r}")
     if targets not in ("float32", "int16", "int8"):
         raise InputError(f"targets must be float32, int16 or int8, got {targets!r}")
-    fps = float(fps if fps is not None else rig.meta.get("fps", 0.0))
-    if not fps > 0:
+    if fps is None and "fps" not in rig.meta:
         raise InputError("the rig records no frame rate: pass fps")
+    # the animation's keyframes are the rig's frames: a capture rate (values.CAPTURE_FPS)
+    fps = CAPTURE_FPS.check(fps if fps is not None else rig.meta["fps"], "fps")
     up_axis = str(up_axis or rig.meta.get("up_axis", "y"))
     units = str(units or rig.meta.get("units", "m"))
     faces = np.asarray(faces, np.int64)
@@ -342,6 +344,6 @@ def export_character_rig(character: Character, output: str | Path, *, fmt: str |
         raise InputError(f"the rig has {rig.num_vertices} vertices, the character "
                          f"{character.num_vertices}", path=character.path)
     return export_rigged_gltf(
-        rig, character.faces, output, name=str(character.meta.get("name", "")),
+        rig, character.faces, output, name=character.meta.name,
         fps=character.fps, up_axis=character.up_axis, units=character.units, fmt=fmt,
         rotations=rotations, targets=targets, bundle=character.path, overwrite=overwrite)

@@ -17,6 +17,7 @@ import numpy as np
 
 from dynsurf.atomic import atomic_dir, atomic_path, file_kind, folder_kind, prepare_output
 from dynsurf.errors import InputError
+from dynsurf.values import CAPTURE_FPS
 
 MAX_GIF_FPS = 50.0
 MAX_GIF_PIXELS = 600_000_000  # frames x width x height (600 MB of palette images in memory)
@@ -70,8 +71,9 @@ def write_frames(path: str | Path, frames: Iterable[np.ndarray], fps: float,
     path = Path(path)
     kind = output_kind(path)
     prepare_output(path, overwrite=overwrite, kind=FRAMES_KIND if kind == "frames" else FILE_KIND)
-    if not (np.isfinite(fps) and fps > 0):
-        raise InputError(f"frame rate must be a positive number, got {fps}", path=path)
+    # the capture rate (`render` without --fps) or an output rate the CLI already bounded:
+    # any rate frames can be at (values.CAPTURE_FPS)
+    fps = CAPTURE_FPS.check(fps, "frame rate", path=path, error=InputError)
     if kind == "mp4":
         n = _write_mp4(path, frames, fps, overwrite)
     elif kind == "gif":
