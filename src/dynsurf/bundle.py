@@ -48,6 +48,7 @@ from dynsurf.manifest import (
     CaptureManifest,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
     Name,
     Nullable,
@@ -522,7 +523,7 @@ def _load_bundled_rig(path: Path, m: CharacterMeta, frames: dict[str, int]) -> R
     return rig
 
 
-def describe(path: str | Path) -> dict[str, Any]:
+def describe(path: str | Path) -> JsonObject:
     """`dynsurf info CHARACTER`: motions and the size broken down. The bundle is opened by
     `load_character`, the one check that `render`, `play`, `web` and `export` rely on
     (containment, sizes, SHA-256 of every file, then the codec, arrays and graph against the

@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from types import MappingProxyType
-from typing import IO, Any
+from typing import IO, Any, TypedDict
 
 import numpy as np
 
@@ -35,6 +35,12 @@ from dynsurf.values import valid_name as valid_name
 MAX_MANIFEST_BYTES = 64 << 20
 #: bound on counts (frames, vertices, ...): beyond this a shape check would overflow
 MAX_COUNT = 2**31 - 1
+
+#: a JSON object whose keys no schema fixes: a manifest as parsed, before its kind's typed
+#: object is built from it; free-form fields (user extras, provenance, figures); and JSON
+#: output being built (`dynsurf info`, reports, glTF documents). What a schema knows is typed
+#: instead (the `Manifest` subclasses, TypedDicts, dataclasses)
+JsonObject = dict[str, Any]
 
 
 class SchemaError(Exception):
@@ -288,7 +294,7 @@ def read_manifest(
     *,
     required: Iterable[str] = (),
     schema: Spec | None = None,
-) -> dict[str, Any]:
+) -> JsonObject:
     """The manifest of the `artifact` kind (dynsurf.artifacts) heading `directory`, parsed,
     with its `format` and `version` checked, then `schema`.
 
@@ -377,6 +383,18 @@ class Manifest(Mapping[str, Any]):
         return int(self.raw["version"])
 
 
+class CaptureFields(TypedDict):
+    """The keyword arguments of the shared `CaptureManifest` fields (`capture_fields`)."""
+
+    raw: Mapping[str, Any]
+    fps: float
+    up_axis: str
+    units: str
+    motions: tuple[MotionEntry, ...]
+    num_vertices: int
+    topology_hash: str
+
+
 @dataclass(frozen=True, eq=False)
 class CaptureManifest(Manifest):
     """The fields every artifact made from a dataset carries (model, character, rig): the
@@ -390,7 +408,7 @@ class CaptureManifest(Manifest):
     topology_hash: str
 
     @classmethod
-    def capture_fields(cls, d: Mapping[str, Any], motions: str = "motions") -> dict[str, Any]:
+    def capture_fields(cls, d: Mapping[str, Any], motions: str = "motions") -> CaptureFields:
         """The shared fields of the checked manifest `d` (its motion list under `motions`)."""
         return {"raw": MappingProxyType(dict(d)), "fps": float(d["fps"]),
                 "up_axis": str(d.get("up_axis", "y")), "units": str(d.get("units", "m")),

@@ -46,6 +46,7 @@ from dynsurf.manifest import (
     Bool,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
     Name,
     Obj,
@@ -107,7 +108,7 @@ class MotionMeta:
     source: str = ""
     centred: bool = True
     root: str = "centroid"  # "centroid", "vertices", or "none" (--no-centre)
-    extra: dict[str, Any] = field(default_factory=dict)
+    extra: JsonObject = field(default_factory=dict)
 
 
 @dataclass
@@ -121,9 +122,9 @@ class DatasetMeta:
     up_axis: str = "y"
     motions: list[MotionMeta] = field(default_factory=list)  # on disk: "sequences"
     warnings: list[str] = field(default_factory=list)
-    extra: dict[str, Any] = field(default_factory=dict)
+    extra: JsonObject = field(default_factory=dict)
 
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self) -> JsonObject:
         """dataset.json's fields; the motions are stored under their historical key
         `sequences` (file format unchanged, docs/formats.md)."""
         d = {("sequences" if k == "motions" else k): v for k, v in asdict(self).items()}
@@ -321,7 +322,7 @@ class Dataset:
         units: str = "m",
         up_axis: str = "y",
         overwrite: bool = False,
-        extra: dict[str, Any] | None = None,
+        extra: JsonObject | None = None,
     ) -> Iterator[Dataset]:
         """Create a new dataset atomically: it appears at `path` only if the block succeeds.
 
@@ -406,7 +407,7 @@ class Dataset:
         source: str = "",
         centred: bool = True,
         root_mode: str = "centroid",
-        extra: dict[str, Any] | None = None,
+        extra: JsonObject | None = None,
         replace: bool = False,
     ) -> MotionMeta:
         """Add one motion: the arrays land on disk before dataset.json lists them.
@@ -471,7 +472,7 @@ class Dataset:
                 hi = np.maximum(hi, block.max(axis=(0, 1)))
         return lo, hi
 
-    def info(self) -> dict[str, Any]:
+    def info(self) -> JsonObject:
         """Summary used by `dynsurf info --json` (schema in docs/formats.md)."""
         lo, hi = self.bounding_box()
         return {
@@ -519,6 +520,6 @@ def _link_tree(src: Path, dst: Path) -> None:
             shutil.copy2(p, target)
 
 
-def describe(path: str | Path) -> dict[str, Any]:
+def describe(path: str | Path) -> JsonObject:
     """`dynsurf info` for a dataset directory."""
     return Dataset.open(path).info()

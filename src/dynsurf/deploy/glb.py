@@ -190,7 +190,7 @@ def _extension(b: GltfBuilder, character: Character, arrays: dict[str, np.ndarra
         "units": character.units,
         "num_vertices": character.num_vertices,
         "latent_dim": character.latent_dim,
-        "codec": character.meta["codec"]["name"],
+        "codec": character.meta.codec_name,
         "motions": [
             {"name": m, "frames": character.frames(m), "offset": offsets[m], "animation": i,
              "color": "#" + "".join(f"{int(round(255 * c)):02x}" for c in motion_colour(i))}
@@ -227,13 +227,13 @@ def export_gltf(
     if representation == "auto":
         representation = "skin" if isinstance(structure, SkinStructure) else "morph"
     if representation == "skin" and not isinstance(structure, SkinStructure):
-        raise InputError(f"codec {character.meta['codec']['name']!r} is not a skin: export it "
+        raise InputError(f"codec {character.meta.codec_name!r} is not a skin: export it "
                          "with morph targets (representation 'morph')")
     if targets != "float32" and representation != "morph":
         raise InputError(f"quantised targets ({targets}) apply to morph targets only")
 
     C, metres = gltf_axes(character)
-    title = character_title(str(character.meta.get("name", "")))
+    title = character_title(character.meta.name)
     b = GltfBuilder()
     doc = b.doc
     doc["asset"]["generator"] = "dynsurf"

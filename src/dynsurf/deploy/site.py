@@ -114,14 +114,14 @@ def write_site(character: str | Path, out: str | Path, *, overwrite: bool = Fals
             page_bytes=sum((tmp / f).stat().st_size for f in files
                            if not f.startswith("vendor/")),
             vendor_bytes=_dir_bytes(tmp / "vendor"),
-            bundle_bytes=int(ch.meta["sizes"]["total_bytes"]),
+            bundle_bytes=int(ch.meta.sizes.get("total_bytes") or 0),
         )
         atomic_write_json(tmp / SITE_MARKER, {
             "format": SITE_FORMAT,
             "version": SITE_VERSION,
             "written_by": f"dynsurf {__version__}",
-            "character": ch.meta.get("name", character.name),
-            "codec": ch.meta["codec"]["name"],
+            "character": ch.meta.name,
+            "codec": ch.meta.codec_name,
             "three": (WEB_DIR / "vendor/three/VERSION").read_text().strip(),
             "bytes": {"character": sizes.character_bytes, "page": sizes.page_bytes,
                       "vendor": sizes.vendor_bytes, "bundle": sizes.bundle_bytes},

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -125,10 +125,30 @@ class Family:
 # graph.json + graph.npz
 
 
-def families_to_json(families: Sequence[Family]) -> tuple[list[dict[str, Any]], np.ndarray]:
+class FamilyMemberRecord(TypedDict):
+    """One member of a graph.json family record: its loop cycle [start, end) in frames, its
+    speed (units/s) and turn rate (deg/s)."""
+
+    motion: str
+    cycle: list[int]
+    speed: float
+    turn: float
+
+
+class FamilyRecord(TypedDict):
+    """One graph.json `families` entry, as graph_file's SCHEMA checks it on open."""
+
+    name: str
+    reference: str
+    declared: bool
+    match_cost: float
+    members: list[FamilyMemberRecord]
+
+
+def families_to_json(families: Sequence[Family]) -> tuple[list[FamilyRecord], np.ndarray]:
     """The graph.json `families` records and the graph.npz `family_phase` array `(P,)`
     float64 (every member's phases, family by family, member by member)."""
-    docs: list[dict[str, Any]] = []
+    docs: list[FamilyRecord] = []
     parts: list[np.ndarray] = []
     for f in families:
         docs.append({

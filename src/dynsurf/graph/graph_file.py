@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
@@ -37,6 +37,7 @@ from dynsurf.manifest import (
     Bool,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
     Manifest,
     MotionEntry,
@@ -58,6 +59,25 @@ GRAPH_VERSION = GRAPH.version
 KIND = replaceable(GRAPH)
 
 _MAYBE_NUM = Nullable(Num())
+
+
+class ClipRecord(TypedDict, total=False):
+    """One entry of graph.json `clips` (SCHEMA checks it): a motion's loop, if it has one."""
+
+    motion: str
+    cyclic: bool | None
+    #: [start, end) frames of its loop cycle
+    loop: list[int] | None
+
+
+class ReachabilityProblem(TypedDict):
+    """One entry of graph.json `reachability.problems` (SCHEMA checks it)."""
+
+    motion: str
+    why: str
+    stranded: NotRequired[bool]
+    unreachable_from: NotRequired[list[str]]
+
 #: every graph.json field the code reads, checked on open (dynsurf.manifest)
 SCHEMA = Obj(
     required={
@@ -123,7 +143,7 @@ class GraphFile:
     default_next: np.ndarray  # (N,) int64 edge index of each node's default continuation
     next_edge: np.ndarray  # (N, M) int64 first edge of the cheapest route into each motion
     dist_to_motion: np.ndarray  # (N, M) float64 cost of that route (inf: unreachable)
-    meta: dict[str, Any] = field(default_factory=dict)  # the rest of graph.json
+    meta: JsonObject = field(default_factory=dict)  # the rest of graph.json: the build record
     families: list[Family] = field(default_factory=list)  # motion families (none: [])
 
     def offsets(self) -> list[int]:

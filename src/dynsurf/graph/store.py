@@ -5,16 +5,18 @@ checked field by field on open -- is graph/graph_file.py (`KIND`, `SCHEMA`, `rea
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from dynsurf.graph.edges import KINDS
-from dynsurf.graph.graph_file import GRAPH_VERSION
+from dynsurf.graph.graph_file import GRAPH_VERSION, ClipRecord, ReachabilityProblem
 from dynsurf.graph.motion_graph import MotionGraph
 from dynsurf.graph.prune import strongly_connected
+from dynsurf.manifest import JsonObject
 
 __all__ = ["describe", "load_graph", "problem_line", "save_graph"]
+
+_NO_CLIP: ClipRecord = {}  # a motion graph.json records no clip for
 
 
 def save_graph(graph: MotionGraph, path: str | Path, *, overwrite: bool = False) -> Path:
@@ -29,7 +31,7 @@ def load_graph(path: str | Path) -> MotionGraph:
     return MotionGraph.load(path)
 
 
-def describe(path: str | Path) -> dict[str, Any]:
+def describe(path: str | Path) -> JsonObject:
     """`dynsurf info GRAPH`: nodes, edges per kind, edges per node, strongly connected
     components, cheapest transition between each pair of motions, reachability, motion
     families (members, loop cycles, speeds in units/s, turn rates in deg/s)."""
@@ -43,8 +45,8 @@ def describe(path: str | Path) -> dict[str, Any]:
     meta = g.meta
     motions = []
     for a, m in enumerate(g.motions):
-        clips: list[dict[str, Any]] = meta.get("clips", [])
-        clip = next((c for c in clips if c.get("motion") == m), {})
+        clips: list[ClipRecord] = meta.get("clips", [])
+        clip = next((c for c in clips if c.get("motion") == m), _NO_CLIP)
         row = {
             b: (None if not np.isfinite(cheapest[a, j]) else round(float(cheapest[a, j]), 6))
             for j, b in enumerate(g.motions) if j != a
@@ -92,7 +94,7 @@ def describe(path: str | Path) -> dict[str, Any]:
     }
 
 
-def problem_line(p: dict[str, Any]) -> str:
+def problem_line(p: ReachabilityProblem) -> str:
     """One line for a `reachability.problems` entry (the CLI warning)."""
     if p.get("stranded"):
         return f"motion {p['motion']!r} is stranded: {p['why']}"

@@ -24,7 +24,7 @@ dataset motions the model has no latents for are encoded on the fly and count as
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 
@@ -152,7 +152,24 @@ def _strip_private(d: dict[str, Any] | None) -> dict[str, Any] | None:
     return None if d is None else {k: v for k, v in d.items() if not k.startswith("_")}
 
 
-def size_figures(model: Model, dataset: Dataset, names: list[str]) -> dict[str, Any]:
+class SizeFigures(TypedDict):
+    """The eval report's `sizes` (bytes, ratios, bits per vertex and frame)."""
+
+    frames: int
+    raw_float32_bytes: int
+    obj_bytes: int
+    decoder_bytes: int
+    latent_bytes: int
+    root_bytes: int
+    faces_bytes: int
+    total_bytes: int
+    ratio_raw: float
+    ratio_obj: float
+    bpvf: float
+    latent_bytes_per_frame: int
+
+
+def size_figures(model: Model, dataset: Dataset, names: list[str]) -> SizeFigures:
     """Sizes in bytes. `total_bytes` = decoder (as stored) + latents (float32, as stored) +
     root trajectories: everything needed to replay the captured surfaces except the faces,
     which raw float32 vertex data does not contain either. `ratio_raw` = raw float32 vertices
@@ -314,14 +331,31 @@ def gap_midpoint_errors(mix: MixFn, vertices: np.ndarray, z: np.ndarray, gap: in
             float(metrics.vertex_errors(truth, lerp).mean()))
 
 
+class GapFigures(TypedDict):
+    """The blend measure at one frame gap k (the eval report's `gaps.<k>`)."""
+
+    pairs: int
+    mean_error: float
+    mean_error_pct_diag: float
+    vertex_lerp_mean_error: float
+    vertex_lerp_mean_error_pct_diag: float
+
+
+class BlendFigures(TypedDict):
+    """A sequence's (or the pooled) blend measures: far-pair edge deviation, per-gap errors."""
+
+    far_edge_deviation_pct: float | None
+    gaps: dict[str, GapFigures]
+
+
 def blend_figures(mix: MixFn, vertices: np.ndarray, faces: np.ndarray, z: np.ndarray,
-                  diag: float, pairs: int = 64) -> dict[str, Any]:
+                  diag: float, pairs: int = 64) -> BlendFigures:
     """One sequence's blend measures (`vertices` `(T, N, 3)` centred, latents `(T, d)`):
     `far_edge_deviation_pct` and `gaps.<k>` = {pairs, mean_error(_pct_diag),
     vertex_lerp_mean_error(_pct_diag)} for k in `BLEND_GAPS`."""
     v = np.asarray(vertices, np.float32)
     far = far_edge_deviation(mix, z, mesh_edges(faces, v), far_latent_pairs(z))
-    gaps: dict[str, Any] = {}
+    gaps: dict[str, GapFigures] = {}
     for k in BLEND_GAPS:
         n, e, el = gap_midpoint_errors(mix, v, z, k, pairs)
         if n == 0:
@@ -332,19 +366,33 @@ def blend_figures(mix: MixFn, vertices: np.ndarray, faces: np.ndarray, z: np.nda
     return {"far_edge_deviation_pct": None if far is None else 100.0 * far, "gaps": gaps}
 
 
-def pooled_blend_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Blend measures pooled over sequences: `far_edge_deviation_pct` the mean of the
-    sequences', each gap's errors weighted by its pairs."""
+_GapError = Literal["mean_error", "mean_error_pct_diag", "vertex_lerp_mean_error",
+                    "vertex_lerp_mean_error_pct_diag"]
+
+
+def _pooled_gap(got: list[GapFigures]) -> GapFigures:
+    """One gap's figures over sequences, each weighted by its pairs (some pairs in all)."""
+    n = sum(g["pairs"] for g in got)
+
+    def mean(f: _GapError) -> float:
+        return sum(g[f] * g["pairs"] for g in got) / n
+
+    return {"pairs": n, "mean_error": mean("mean_error"),
+            "mean_error_pct_diag": mean("mean_error_pct_diag"),
+            "vertex_lerp_mean_error": mean("vertex_lerp_mean_error"),
+            "vertex_lerp_mean_error_pct_diag": mean("vertex_lerp_mean_error_pct_diag")}
+
+
+def pooled_blend_figures(rows: list[dict[str, Any]]) -> BlendFigures:
+    """Blend measures pooled over sequences (`rows`: their interpolation records, each with
+    its `blend_figures`): `far_edge_deviation_pct` the mean of the sequences', each gap's
+    errors weighted by its pairs."""
     far = [r["far_edge_deviation_pct"] for r in rows if r["far_edge_deviation_pct"] is not None]
-    gaps: dict[str, Any] = {}
+    gaps: dict[str, GapFigures] = {}
     for k in map(str, BLEND_GAPS):
-        got = [r["gaps"][k] for r in rows if k in r["gaps"]]
-        n = sum(g["pairs"] for g in got)
-        if n:
-            gaps[k] = {"pairs": n, **{
-                f: sum(g[f] * g["pairs"] for g in got) / n
-                for f in ("mean_error", "mean_error_pct_diag", "vertex_lerp_mean_error",
-                          "vertex_lerp_mean_error_pct_diag")}}
+        got: list[GapFigures] = [r["gaps"][k] for r in rows if k in r["gaps"]]
+        if sum(g["pairs"] for g in got):
+            gaps[k] = _pooled_gap(got)
     return {"far_edge_deviation_pct": float(np.mean(far)) if far else None, "gaps": gaps}
 
 

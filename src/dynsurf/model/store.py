@@ -19,7 +19,7 @@ import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -36,6 +36,7 @@ from dynsurf.manifest import (
     CaptureManifest,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
     Name,
     Obj,
@@ -53,6 +54,30 @@ if TYPE_CHECKING:  # the type only: data sits below codec, but loading it costs 
 
 #: what `overwrite` may replace: only another model (or an empty directory)
 KIND = replaceable(MODEL)
+
+
+class SequenceRecord(TypedDict):
+    """One motion as model.json lists it (under `sequences`, the name dataset.json uses)."""
+
+    name: str
+    frames: int
+
+
+class ModelFields(TypedDict):
+    """The model.json fields `save_model`'s caller supplies (SCHEMA checks them on open);
+    format, version, codec, latent_dim, num_vertices and sizes are filled in there."""
+
+    topology_hash: str
+    #: what it was trained on: name, path, content_hash
+    dataset: JsonObject
+    fps: float
+    units: str
+    up_axis: str
+    sequences: list[SequenceRecord]
+    #: {"validation": {motion: [frame indices]}, "holdout": [motion names]}
+    split: JsonObject
+    #: the training record (epochs, errors, options, history, the codec's fit figures)
+    training: JsonObject
 
 #: every model.json field the code reads, checked on open (dynsurf.manifest): motion names
 #: become latents.npz keys and, on export, file names
@@ -145,7 +170,7 @@ def save_model(
     latents: dict[str, np.ndarray],
     roots: dict[str, np.ndarray],
     faces: np.ndarray,
-    meta: dict[str, Any],
+    meta: ModelFields,
     *,
     overwrite: bool = False,
 ) -> Path:
@@ -166,7 +191,7 @@ def save_model(
         "root_bytes": int(sum(a.nbytes for a in rts.values())),
         "faces_bytes": int(faces.nbytes),
     }
-    full = {
+    full: JsonObject = {
         "format": MODEL.format,
         "version": MODEL.version,
         "codec": {"name": codec.name, "config": codec.config()},
@@ -266,7 +291,7 @@ def _dir_bytes(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
-def describe(path: str | Path) -> dict[str, Any]:
+def describe(path: str | Path) -> JsonObject:
     """`dynsurf info MODEL`: codec, latent dim, sizes, training summary (no codec import).
     The latents, roots and faces are read and checked too, so `info` on a corrupt model fails;
     the codec's own files are checked when the model is loaded (`load_model`)."""

@@ -33,7 +33,7 @@ from dynsurf.codec.registry import CODECS, get_codec_class
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import DynsurfError, InputError, OutputError
 from dynsurf.model.store import KIND as MODEL_KIND
-from dynsurf.model.store import save_model
+from dynsurf.model.store import ModelFields, save_model
 
 if TYPE_CHECKING:
     from dynsurf.codec.dense.ddp import Group, TorchrunEnv
@@ -315,7 +315,7 @@ def train_model(
             "history": history,
             **fit_info,
         }
-        meta = {
+        meta: ModelFields = {
             "topology_hash": ds.topology_hash,
             "dataset": {"name": ds.name, "path": str(Path(ds.path).resolve()),
                         "content_hash": ds.content_hash()},

@@ -43,6 +43,7 @@ from dynsurf.manifest import (
     CaptureManifest,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
     Name,
     Nullable,
@@ -324,7 +325,7 @@ def load_rig(path: str | Path) -> Rig:
         raise FormatError(f"{path}: {e}") from None
 
 
-def describe_rig(path: str | Path) -> dict[str, Any]:
+def describe_rig(path: str | Path) -> JsonObject:
     """`dynsurf info RIG`: joints with hierarchy and labels, motions, vertices, influences,
     corrective size and kind, fit figures. The whole rig is loaded (so `info` on a corrupt
     rig fails like loading it would)."""
