@@ -24,6 +24,7 @@ dataset motions the model has no latents for are encoded on the fly and count as
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Literal, TypedDict
 
 import numpy as np
@@ -79,24 +80,56 @@ def spread(idx: np.ndarray, count: int) -> np.ndarray:
     return idx[np.linspace(0, len(idx) - 1, count).round().astype(np.int64)]
 
 
+class SplitFigures(TypedDict):
+    """One split's error figures (the eval report's `sequences.<motion>.<split>` and
+    `overall.<split>`): data units and % of the bounding-box diagonal."""
+
+    frames: int
+    mean_error: float
+    max_error: float
+    kg: float
+    hausdorff: float | None
+    hausdorff_max: float | None
+    hausdorff_frames: int
+    mean_error_pct_diag: float
+    max_error_pct_diag: float
+    hausdorff_pct_diag: float | None
+    hausdorff_max_pct_diag: float | None
+
+
+@dataclass(frozen=True)
+class _Sums:
+    """What pooling a split over motions needs beside its figures: the KG sums and the
+    Hausdorff distances of the frames measured."""
+
+    kg_num: float
+    kg_den: float
+    hausdorff: list[float]
+
+
 def _split_figures(per_frame: dict[str, np.ndarray], hd: dict[int, float], idx: np.ndarray,
-                   diag: float) -> dict[str, Any]:
+                   diag: float) -> tuple[SplitFigures, _Sums]:
     kg_num = float(per_frame["kg_num"][idx].sum())
     kg_den = float(per_frame["kg_den"][idx].sum())
     h = np.array([hd[int(i)] for i in idx if int(i) in hd])
-    out = {
+    mean_e = float(per_frame["mean"][idx].mean())
+    max_e = float(per_frame["max"][idx].max())
+    hd_mean = float(h.mean()) if len(h) else None
+    hd_max = float(h.max()) if len(h) else None
+    fig: SplitFigures = {
         "frames": int(len(idx)),
-        "mean_error": float(per_frame["mean"][idx].mean()),
-        "max_error": float(per_frame["max"][idx].max()),
+        "mean_error": mean_e,
+        "max_error": max_e,
         "kg": metrics.kg_from_sums(kg_num, kg_den),
-        "hausdorff": float(h.mean()) if len(h) else None,
-        "hausdorff_max": float(h.max()) if len(h) else None,
+        "hausdorff": hd_mean,
+        "hausdorff_max": hd_max,
         "hausdorff_frames": int(len(h)),
-        "_kg_num": kg_num, "_kg_den": kg_den, "_h": h.tolist(),
+        "mean_error_pct_diag": metrics.pct(mean_e, diag),
+        "max_error_pct_diag": metrics.pct(max_e, diag),
+        "hausdorff_pct_diag": None if hd_mean is None else metrics.pct(hd_mean, diag),
+        "hausdorff_max_pct_diag": None if hd_max is None else metrics.pct(hd_max, diag),
     }
-    for k in ("mean_error", "max_error", "hausdorff", "hausdorff_max"):
-        out[f"{k}_pct_diag"] = None if out[k] is None else metrics.pct(out[k], diag)
-    return out
+    return fig, _Sums(kg_num, kg_den, h.tolist())
 
 
 def frame_figures(
@@ -125,20 +158,21 @@ def frame_figures(
     return per, hd, float(np.linalg.norm(hi.astype(np.float64) - lo))
 
 
-def _pooled(parts: list[tuple[dict[str, Any], float]]) -> dict[str, Any] | None:
+def _pooled(parts: list[tuple[SplitFigures, _Sums, float]]) -> SplitFigures | None:
     """Frame-weighted aggregate of one split over several motions (diag per motion)."""
-    parts = [(p, d) for p, d in parts if p is not None and p["frames"] > 0]
+    parts = [(p, s, d) for p, s, d in parts if p["frames"] > 0]
     if not parts:
         return None
-    n = sum(p["frames"] for p, _ in parts)
-    hs = [(h, d) for p, d in parts for h in p["_h"]]
-    num, den = sum(p["_kg_num"] for p, _ in parts), sum(p["_kg_den"] for p, _ in parts)
+    n = sum(p["frames"] for p, _, _ in parts)
+    hs = [(h, d) for _, s, d in parts for h in s.hausdorff]
+    num, den = sum(s.kg_num for _, s, _ in parts), sum(s.kg_den for _, s, _ in parts)
     return {
         "frames": n,
-        "mean_error": sum(p["mean_error"] * p["frames"] for p, _ in parts) / n,
-        "mean_error_pct_diag": sum(p["mean_error_pct_diag"] * p["frames"] for p, _ in parts) / n,
-        "max_error": max(p["max_error"] for p, _ in parts),
-        "max_error_pct_diag": max(p["max_error_pct_diag"] for p, _ in parts),
+        "mean_error": sum(p["mean_error"] * p["frames"] for p, _, _ in parts) / n,
+        "mean_error_pct_diag": sum(p["mean_error_pct_diag"] * p["frames"]
+                                   for p, _, _ in parts) / n,
+        "max_error": max(p["max_error"] for p, _, _ in parts),
+        "max_error_pct_diag": max(p["max_error_pct_diag"] for p, _, _ in parts),
         "kg": metrics.kg_from_sums(num, den),
         "hausdorff": float(np.mean([h for h, _ in hs])) if hs else None,
         "hausdorff_pct_diag": float(np.mean([metrics.pct(h, d) for h, d in hs])) if hs else None,
@@ -146,10 +180,6 @@ def _pooled(parts: list[tuple[dict[str, Any], float]]) -> dict[str, Any] | None:
         "hausdorff_max_pct_diag": float(max(metrics.pct(h, d) for h, d in hs)) if hs else None,
         "hausdorff_frames": len(hs),
     }
-
-
-def _strip_private(d: dict[str, Any] | None) -> dict[str, Any] | None:
-    return None if d is None else {k: v for k, v in d.items() if not k.startswith("_")}
 
 
 class SizeFigures(TypedDict):
@@ -410,7 +440,7 @@ def evaluate(
     model.check_dataset(dataset)
     names = dataset.motion_names
     seqs: dict[str, Any] = {}
-    parts: dict[str, list] = {s: [] for s in SPLITS}
+    parts: dict[str, list[tuple[SplitFigures, _Sums, float]]] = {s: [] for s in SPLITS}
     interp_rows = []
     for i, name in enumerate(names):
         seq = dataset.motion(name)
@@ -426,8 +456,8 @@ def evaluate(
             if len(idx[s]) == 0:
                 entry[s] = None
                 continue
-            fig = _split_figures(per, hd, idx[s], diag)
-            parts[s].append((fig, diag))
+            fig, sums = _split_figures(per, hd, idx[s], diag)
+            parts[s].append((fig, sums, diag))
             entry[s] = fig
         it = _interpolation(model, seq, z, interpolation_pairs, diag)
         if it is not None:
@@ -440,9 +470,6 @@ def evaluate(
             progress(i + 1, len(names), name)
 
     overall = {s: _pooled(parts[s]) for s in SPLITS}
-    for entry in seqs.values():
-        for s in SPLITS:
-            entry[s] = _strip_private(entry[s])
     interp = None
     if interp_rows:
         n = sum(r["pairs"] for r in interp_rows)

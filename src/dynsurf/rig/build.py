@@ -16,10 +16,11 @@ from dynsurf.codec.base import decode_chunked
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import InputError, InvalidValueError
 from dynsurf.identity import model_content_hash
+from dynsurf.manifest import JsonObject
 from dynsurf.metrics import bbox_diagonal, pct, vertex_errors
 from dynsurf.model.store import Model
 from dynsurf.rig.corrective import fit_corrective
-from dynsurf.rig.rig import Rig
+from dynsurf.rig.rig import Rig, RigFields
 from dynsurf.rig.skeleton import Poses, Skeleton, SkinWeights
 
 ProgressFn = Callable[[str, int, int], None]
@@ -51,7 +52,7 @@ def split_poses(poses: Poses, names: Sequence[str], counts: Sequence[int]) -> di
 
 def assemble_rig(
     skeleton: Skeleton, skin: SkinWeights, rest_vertices: np.ndarray, poses: Poses,
-    frames: np.ndarray, names: Sequence[str], counts: Sequence[int], meta: Mapping[str, Any],
+    frames: np.ndarray, names: Sequence[str], counts: Sequence[int], meta: RigFields,
     *, corrective: bool = True, components: int = 32, corrective_kind: str = "auto",
     progress: ProgressFn | None = None,
 ) -> Rig:
@@ -67,9 +68,9 @@ def assemble_rig(
                              components=components, kind=corrective_kind, progress=progress,
                              report=report)
     rig = Rig(skeleton, skin, rest_vertices, split_poses(poses, names, counts), cor,
-              dict(meta))
+              meta.copy())
     diag = bbox_diagonal(frames)
-    figs: dict[str, Any] = dict(meta.get("figures", {}))
+    figs: JsonObject = dict(meta.get("figures", {}))
     sk = vertex_errors(frames, rig.skinning(poses))
     figs["skinning_mean_pct"] = pct(float(sk.mean()), diag)
     figs["skinning_max_pct"] = pct(float(sk.max()), diag)
@@ -121,7 +122,7 @@ def true_skeleton_rig(model: Model, dataset: Dataset, *,
                         corrective=corrective, components=components, progress=progress)
 
 
-def _meta(model: Model, source: dict[str, Any]) -> dict[str, Any]:
+def _meta(model: Model, source: JsonObject) -> RigFields:
     """The rig.json fields that come from the model (fps, axes, units, topology, source)."""
     return {
         "fps": float(model.fps), "up_axis": model.up_axis, "units": model.units,

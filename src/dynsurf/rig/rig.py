@@ -11,11 +11,12 @@ carries the basis as morph targets and `coefficients` as their per-frame weights
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol, TypedDict
 
 import numpy as np
 
 from dynsurf.errors import FormatError
+from dynsurf.manifest import JsonObject
 from dynsurf.rig.skeleton import Poses, Skeleton, SkinWeights, forward_kinematics, skin_vertices
 
 
@@ -33,6 +34,20 @@ class Corrective(Protocol):
         ...
 
 
+class RigFields(TypedDict, total=False):
+    """The rig.json fields a Rig carries beside its arrays (rig/store.py's SCHEMA checks them
+    on open; a rig built in memory has what its builder gave it)."""
+
+    fps: float
+    up_axis: str
+    units: str
+    topology_hash: str
+    #: what it was fitted from: kind, path, content_hash, skeleton, seed, ...
+    source: JsonObject
+    #: fit figures: joints, skinning and pose-to-surface errors (% of the diagonal), corrective
+    figures: JsonObject
+
+
 @dataclass(frozen=True, eq=False)
 class Rig:
     """`skeleton`, `skin` (N vertices), `rest_vertices` (N, 3) float32 bind-pose surface,
@@ -45,7 +60,7 @@ class Rig:
     rest_vertices: np.ndarray
     motions: dict[str, Poses]
     corrective: Corrective | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
+    meta: RigFields = field(default_factory=lambda: RigFields())
 
     def __post_init__(self) -> None:
         r = np.asarray(self.rest_vertices, dtype=np.float32)

@@ -61,7 +61,7 @@ from dynsurf.manifest import (
 )
 from dynsurf.rig.corrective import MAX_COMPONENTS, PoseCorrective
 from dynsurf.rig.corrective import STORED_KINDS as CORRECTIVE_KINDS
-from dynsurf.rig.rig import Rig
+from dynsurf.rig.rig import Rig, RigFields
 from dynsurf.rig.skeleton import (
     HUMANOID_LABELS,
     MAX_INFLUENCES,
@@ -316,9 +316,9 @@ def load_rig(path: str | Path) -> Rig:
             corrective = PoseCorrective.from_arrays(arrays, m["corrective"])
         except FormatError as e:
             raise FormatError(f"{f}: {e}") from None
-    meta = {k: m[k] for k in ("fps", "up_axis", "units", "topology_hash")}
-    meta["source"] = m.get("source", {})
-    meta["figures"] = m.get("figures", {})
+    meta: RigFields = {"fps": m.fps, "up_axis": m.up_axis, "units": m.units,
+                       "topology_hash": m.topology_hash, "source": dict(m.get("source", {})),
+                       "figures": dict(m.get("figures", {}))}
     try:
         return Rig(skeleton, skin, rest, motions, corrective, meta)
     except FormatError as e:
