@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
@@ -157,6 +157,19 @@ def _part_coefficients(fq: np.ndarray, centres: np.ndarray, lin: np.ndarray, rbf
     return np.clip(out, lo, hi)
 
 
+class CorrectiveParams(TypedDict):
+    """A corrective's scalar fields: rig.json's `corrective` entry (rig/store.py's SCHEMA
+    checks them on open); the arrays are corrective.npz."""
+
+    kind: str
+    components: int
+    sigma: float
+    fade_near: float
+    fade_far: float
+    #: fit figures (candidates' validation scores, ...)
+    figures: NotRequired[dict[str, Any]]
+
+
 @dataclass(frozen=True, eq=False)
 class PoseCorrective:
     """A fitted corrective (the `dynsurf.rig.rig.Corrective` protocol): `basis` (K, N, 3)
@@ -271,14 +284,14 @@ class PoseCorrective:
                 "region": self.region.astype(np.int32), "masks": self.masks.astype(np.uint8),
                 "scales": self.scales}
 
-    def params(self) -> dict[str, Any]:
+    def params(self) -> CorrectiveParams:
         """The scalar fields (rig.json's `corrective` entry)."""
         return {"kind": self.kind, "components": self.num_components, "sigma": self.sigma,
                 "fade_near": self.fade_near, "fade_far": self.fade_far,
                 "figures": self.figures}
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], params: dict[str, Any]
+    def from_arrays(cls, arrays: dict[str, np.ndarray], params: CorrectiveParams
                     ) -> PoseCorrective:
         """The corrective of `to_arrays`' arrays (basis `(K, N, 3)`, centres `(M, F)`, ...;
         region/masks/scales optional: a corrective of one part) and `params`' scalars, every

@@ -59,7 +59,7 @@ from dynsurf.manifest import (
     read_manifest,
     save_npz,
 )
-from dynsurf.rig.corrective import MAX_COMPONENTS, PoseCorrective
+from dynsurf.rig.corrective import MAX_COMPONENTS, CorrectiveParams, PoseCorrective
 from dynsurf.rig.corrective import STORED_KINDS as CORRECTIVE_KINDS
 from dynsurf.rig.rig import Rig, RigFields
 from dynsurf.rig.skeleton import (
@@ -120,7 +120,7 @@ class RigMeta(CaptureManifest):
     joints: tuple[Mapping[str, Any], ...]
     influences: int
     #: the corrective's parameters (kind, components, sigma, fades), None without one
-    corrective: Mapping[str, Any] | None
+    corrective: CorrectiveParams | None
     #: payload file -> {"sha256", "bytes"}
     files: Mapping[str, Mapping[str, Any]]
 
@@ -298,14 +298,14 @@ def load_rig(path: str | Path) -> Rig:
         except FormatError as e:
             raise FormatError(f"{fr}: motion {n!r}: {e}") from None
     corrective = None
-    if m["corrective"] is not None:
+    if m.corrective is not None:
         f = contained(path, CORRECTIVE_FILE)
         arrays = load_npz(f)
         # the parts (region, masks, scales) are absent from a rig of one part (older files)
         for k in ("basis", "centres", "rbf_weights", "linear_weights", "lo", "hi"):
             if k not in arrays:
                 raise FormatError(f"{f}: no array {k!r}")
-        kc = int(m["corrective"]["components"])
+        kc = int(m.corrective["components"])
         _array(arrays, "basis", f, (kc, N, 3), "f")
         feats = 9 * (J - 1)
         c = arrays["centres"]
@@ -313,7 +313,7 @@ def load_rig(path: str | Path) -> Rig:
             raise FormatError(f"{f}: 'centres' is {c.shape}, expected (M, {feats}) for {J} "
                               "joints")
         try:
-            corrective = PoseCorrective.from_arrays(arrays, m["corrective"])
+            corrective = PoseCorrective.from_arrays(arrays, m.corrective)
         except FormatError as e:
             raise FormatError(f"{f}: {e}") from None
     meta: RigFields = {"fps": m.fps, "up_axis": m.up_axis, "units": m.units,
