@@ -42,6 +42,7 @@ from typing import Any, NotRequired, TypedDict
 import numpy as np
 
 from dynsurf.errors import FormatError, InvalidValueError
+from dynsurf.manifest import JsonObject
 from dynsurf.rig.skeleton import Poses, Skeleton, SkinWeights, forward_kinematics
 
 #: morph targets a corrective may have (a GLB carries each as N x 3 floats)
@@ -167,7 +168,7 @@ class CorrectiveParams(TypedDict):
     fade_near: float
     fade_far: float
     #: fit figures (candidates' validation scores, ...)
-    figures: NotRequired[dict[str, Any]]
+    figures: NotRequired[JsonObject]
 
 
 @dataclass(frozen=True, eq=False)
