@@ -16,7 +16,8 @@ from dynsurf.manifest import JsonObject
 
 __all__ = ["describe", "load_graph", "problem_line", "save_graph"]
 
-_NO_CLIP: ClipRecord = {}  # a motion graph.json records no clip for
+#: the clip of a motion that graph.json's `clips` does not list (none recorded)
+_NO_CLIP: ClipRecord = {}
 
 
 def save_graph(graph: MotionGraph, path: str | Path, *, overwrite: bool = False) -> Path:

@@ -79,6 +79,7 @@ class ModelFields(TypedDict):
     #: the training record (epochs, errors, options, history, the codec's fit figures)
     training: JsonObject
 
+
 #: every model.json field the code reads, checked on open (dynsurf.manifest): motion names
 #: become latents.npz keys and, on export, file names
 SCHEMA = Obj(
