@@ -5,8 +5,10 @@ rebuilds the decoder from `decoder_structure(codec)` (never the codec's files):
 
     character.json   format "dynsurf.web-character" v2: motions (name, frames, first node,
                      colour as in `dynsurf play`), fps, up axis, units, sizes, the bounding-box
-                     diagonal, the decoder kind and sizes, the Player's per-motion figures, and
-                     for every array in character.bin its dtype, shape, byte offset and length
+                     diagonal, the decoder kind and sizes, the Player's per-motion figures, the
+                     output rates the page takes (`ui.fps` {min, max, default}: the CLI's
+                     `--fps` range, `values.OUTPUT_FPS`), and for every array in character.bin
+                     its dtype, shape, byte offset and length
     character.bin    little-endian arrays, each 8-byte aligned:
                      latents (total, d) float32 (the bundle's latents, bit for bit)
                      roots (total, 3) float32 (the bundle's root trajectories)
