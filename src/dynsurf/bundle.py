@@ -23,13 +23,15 @@ from __future__ import annotations
 import hashlib
 import re
 import shutil
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
+from dynsurf.artifacts import CHARACTER, GRAPH
+from dynsurf.atomic import atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.codec.base import Codec
 from dynsurf.codec.registry import CODECS
 from dynsurf.errors import FormatError, InputError, InvalidValueError, TopologyMismatchError
@@ -38,9 +40,14 @@ from dynsurf.graph.store import load_graph
 from dynsurf.identity import model_content_hash
 from dynsurf.manifest import (
     FPS,
+    UNITS,
+    UP_AXIS,
     Anything,
+    CaptureFacade,
+    CaptureManifest,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
     Name,
     Nullable,
@@ -62,12 +69,10 @@ from dynsurf.rig.store import MANIFEST as RIG_MANIFEST
 from dynsurf.rig.store import load_rig, read_rig_manifest
 from dynsurf.version import __version__
 
-CHARACTER_FORMAT = "dynsurf.character"
-CHARACTER_VERSION = 1
-MANIFEST = "character.json"
+CHARACTER_VERSION = CHARACTER.version
+MANIFEST = CHARACTER.manifest
 #: what `overwrite` may replace: only another character (or an empty directory)
-KIND = artifact_kind("dynsurf character", MANIFEST, CHARACTER_FORMAT,
-                     ("codec", "latents.npz", "roots.npz", "faces.npy", "graph", "rig"))
+KIND = replaceable(CHARACTER)
 
 #: payload files every bundle has (besides the codec's files under codec/)
 REQUIRED_FILES = ("latents.npz", "roots.npz", "faces.npy", "graph/graph.json", "graph/graph.npz")
@@ -79,7 +84,7 @@ SCHEMA = Obj(
         "motions": ListOf(Obj(required={"name": Name, "frames": Int(lo=1), "offset": Int()}),
                           lo=1, unique="name"),
         "fps": FPS,
-        "up_axis": Str(choices=("x", "y", "z")),
+        "up_axis": UP_AXIS,
         "codec": Obj(required={"name": Str(max_len=100)}, optional={"config": DictOf()}),
         "files": DictOf(Obj(required={"sha256": _SHA256, "bytes": Int(hi=2**62)},
                             optional={"role": Str(max_len=100)}), key=RelPath),
@@ -90,7 +95,7 @@ SCHEMA = Obj(
     optional={
         "written_by": Str(max_len=200),
         "name": Str(max_len=1000),
-        "units": Str(max_len=100),
+        "units": UNITS,
         "num_faces": Int(),
         "graph": DictOf(Anything),
         "source": DictOf(Anything),
@@ -131,14 +136,37 @@ class _FileRecord(TypedDict):
     role: str
 
 
+@dataclass(frozen=True, eq=False)
+class CharacterMeta(CaptureManifest):
+    """character.json after its check (`read_manifest`), typed. The capture rate is `fps`
+    alone: the copies beside it must agree (`load_character`)."""
+
+    name: str
+    codec_name: str
+    codec_config: Mapping[str, Any]
+    latent_dim: int
+    #: payload path -> {"sha256", "bytes", "role"}
+    files: Mapping[str, Mapping[str, Any]]
+    #: bytes per role (decoder, latents, graph, ...; `total_bytes`), as recorded
+    sizes: Mapping[str, int | None]
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any], path: Path) -> CharacterMeta:
+        """From a character.json whose every field the schema checked (`path`: its bundle,
+        whose folder name is the name of a bundle that records none)."""
+        return cls(**cls.capture_fields(d), name=str(d.get("name") or path.name),
+                   codec_name=str(d["codec"]["name"]), codec_config=d["codec"].get("config", {}),
+                   latent_dim=int(d["latent_dim"]), files=d["files"], sizes=d.get("sizes", {}))
+
+
 @dataclass
-class Character:
+class Character(CaptureFacade):
     """A loaded bundle: everything the Player needs (it implements
     `dynsurf.contracts.PlayableCharacter`, the contract the Player, viewer and exporters
     read)."""
 
     path: Path
-    meta: dict[str, Any]
+    meta: CharacterMeta
     codec: Codec
     latents: dict[str, np.ndarray]  # motion -> (T, d) float32
     roots: dict[str, np.ndarray]  # motion -> (T, 3) float32
@@ -148,34 +176,11 @@ class Character:
 
     @property
     def motions(self) -> list[str]:
-        return [m["name"] for m in self.meta["motions"]]
-
-    @property
-    def fps(self) -> float:
-        return float(self.meta["fps"])
-
-    @property
-    def up_axis(self) -> str:
-        return str(self.meta["up_axis"])
-
-    @property
-    def units(self) -> str:
-        return str(self.meta.get("units", "m"))
-
-    @property
-    def num_vertices(self) -> int:
-        return int(self.meta["num_vertices"])
+        return self.meta.motion_names
 
     @property
     def latent_dim(self) -> int:
-        return int(self.meta["latent_dim"])
-
-    @property
-    def topology_hash(self) -> str:
-        return str(self.meta["topology_hash"])
-
-    def frame_offsets(self) -> dict[str, int]:
-        return {m["name"]: int(m["offset"]) for m in self.meta["motions"]}
+        return self.meta.latent_dim
 
     def frames(self, motion: str) -> int:
         return int(self.latents[motion].shape[0])
@@ -219,7 +224,7 @@ def check_graph_matches(model: Model, graph: MotionGraph, graph_path: Path) -> N
     loaded graph (its graph.json already checked by `load_graph`); the model's content hash
     is read from its files (`identity.model_content_hash`), nothing is loaded again."""
     recorded = graph.meta.get("source")
-    src: dict[str, Any] = recorded if isinstance(recorded, dict) else {}
+    src: Mapping[str, Any] = recorded if isinstance(recorded, dict) else {}
     topo = src.get("topology_hash") or graph.meta.get("topology_hash")
     if topo and topo != model.topology_hash:
         raise TopologyMismatchError(
@@ -241,6 +246,10 @@ def check_graph_matches(model: Model, graph: MotionGraph, graph_path: Path) -> N
             f"this graph was built from another dataset ({src.get('path')}, content "
             f"{content}) than model {model.path} was trained on (content "
             f"{trained_hash}): rebuild the graph from this model", path=graph_path)
+    if not _same_rate(float(graph.fps), float(model.fps)):
+        raise InputError(
+            f"this graph is at {graph.fps:g} fps, model {model.path} at {model.fps:g} fps: "
+            "rebuild the graph from this model", path=graph_path)
     names = list(graph.motions)
     if names != list(model.motion_names):
         raise InputError(
@@ -400,8 +409,8 @@ def write_bundle(model: Model, graph: MotionGraph, graph_path: str | Path, out: 
             - by_role.get("encoder", 0))
         mj = model.meta
         manifest = {
-            "format": CHARACTER_FORMAT,
-            "version": CHARACTER_VERSION,
+            "format": CHARACTER.format,
+            "version": CHARACTER.version,
             "written_by": f"dynsurf {__version__}",
             "name": out.name,
             "motions": [
@@ -436,23 +445,21 @@ def write_bundle(model: Model, graph: MotionGraph, graph_path: str | Path, out: 
 
 
 # ---------------------------------------------------------------------------- reading
-def read_manifest(path: str | Path) -> dict[str, Any]:
-    """character.json, with format, version and every field checked (nothing else loaded)."""
+def read_manifest(path: str | Path) -> CharacterMeta:
+    """character.json, with format, version and every field checked (nothing else loaded),
+    as the typed `CharacterMeta` (which also reads as the JSON object)."""
     path = Path(path)
-    m = _read_manifest(
-        path, MANIFEST, fmt=CHARACTER_FORMAT, version=CHARACTER_VERSION, kind="character",
-        rebuild="dynsurf bundle", schema=SCHEMA,
-    )
+    m = _read_manifest(path, CHARACTER, schema=SCHEMA)
     check_offsets(m["motions"], "motions", path / MANIFEST)
-    return m
+    return CharacterMeta.from_json(m, path)
 
 
-def verify_files(path: Path, manifest: dict[str, Any], *, hashes: bool = True) -> None:
+def verify_files(path: Path, manifest: CharacterMeta, *, hashes: bool = True) -> None:
     """The bundle holds exactly the payload its manifest lists, each file inside the bundle
     (no `..`, absolute path or symbolic link), with the recorded size and (with `hashes`)
     SHA-256. A file present but not listed, or one the loader needs but the manifest does not
     list, is refused: nothing is loaded unverified."""
-    files: dict[str, dict[str, Any]] = manifest["files"]
+    files = manifest.files
     present = set(check_tree(path)) - {MANIFEST}
     unlisted = sorted(present - set(files))
     if unlisted:
@@ -485,13 +492,13 @@ def load_character(path: str | Path, *, verify: bool = True) -> Character:
     path = Path(path)
     m = read_manifest(path)
     verify_files(path, m, hashes=verify)
-    names = [x["name"] for x in m["motions"]]
-    frames = {x["name"]: int(x["frames"]) for x in m["motions"]}
-    d, n_v = int(m["latent_dim"]), int(m["num_vertices"])
-    if m["codec"]["name"] not in CODECS:
-        raise FormatError(f"{path / MANIFEST}: codec {m['codec']['name'][:100]!r} is not one "
+    names = m.motion_names
+    frames = {x.name: x.frames for x in m.motions}
+    d, n_v = m.latent_dim, m.num_vertices
+    if m.codec_name not in CODECS:
+        raise FormatError(f"{path / MANIFEST}: codec {m.codec_name[:100]!r} is not one "
                           f"this dynsurf has (available: {', '.join(CODECS)})")
-    codec = load_codec_dir(m["codec"]["name"], contained(path, "codec"))
+    codec = load_codec_dir(m.codec_name, contained(path, "codec"))
     if codec.latent_dim != d or codec.num_vertices != n_v:
         raise FormatError(f"{path / 'codec'}: decoder (latent {codec.latent_dim}, "
                           f"{codec.num_vertices} vertices) disagrees with {MANIFEST}")
@@ -506,53 +513,75 @@ def load_character(path: str | Path, *, verify: bool = True) -> Character:
     if list(graph.motions) != names or int(graph.num_nodes) != sum(frames.values()):
         raise FormatError(f"{path / 'graph'}: graph motions/nodes disagree with {MANIFEST}")
     rig = _load_bundled_rig(path, m, frames)
+    _check_one_rate(path, m, graph, rig)
     return Character(path, m, codec, latents, roots, faces, graph, rig)
 
 
-def _load_bundled_rig(path: Path, m: dict[str, Any], frames: dict[str, int]) -> Rig | None:
+def _same_rate(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-9 * max(abs(a), abs(b))
+
+
+def _check_one_rate(path: Path, m: CharacterMeta, graph: MotionGraph, rig: Rig | None) -> None:
+    """A bundle has one capture rate, character.json's `fps`: the copies written beside it
+    (`graph.fps` in character.json, graph/graph.json's, rig/rig.json's) must all be it, or
+    the Player, the page and an export would each play a different clock."""
+    fps = m.fps
+    copies = [(f"{MANIFEST} graph.fps", (m.get("graph") or {}).get("fps")),
+              (f"graph/{GRAPH.manifest}", graph.fps)]
+    if rig is not None:
+        copies.append((f"rig/{RIG_MANIFEST}", rig.meta.get("fps")))
+    for where, other in copies:
+        if other is None:  # an older bundle may not carry that copy
+            continue
+        if (isinstance(other, bool) or not isinstance(other, int | float)
+                or not _same_rate(float(other), fps)):
+            raise FormatError(f"{path / MANIFEST}: fps {fps:g} disagrees with {where} "
+                              f"({other!r:.40}): a bundle has one capture rate")
+
+
+def _load_bundled_rig(path: Path, m: CharacterMeta, frames: dict[str, int]) -> Rig | None:
     """The bundle's `rig/` (None for a bundle without one): loaded and checked like any rig
     (its files were verified with the bundle's), and required to be the bundle's: topology,
     vertices, motions and frame counts."""
-    if f"rig/{RIG_MANIFEST}" not in m["files"]:
-        if any(rel.startswith("rig/") for rel in m["files"]):
+    if f"rig/{RIG_MANIFEST}" not in m.files:
+        if any(rel.startswith("rig/") for rel in m.files):
             raise FormatError(f"{path / MANIFEST}: lists rig files but no rig/{RIG_MANIFEST}")
         return None
     rig_dir = contained(path, "rig")
     rig = load_rig(rig_dir)
     theirs = {n: p.num_frames for n, p in rig.motions.items()}
-    if (rig.meta.get("topology_hash") != m["topology_hash"]
-            or rig.num_vertices != int(m["num_vertices"]) or theirs != frames
+    if (rig.meta.get("topology_hash") != m.topology_hash
+            or rig.num_vertices != m.num_vertices or theirs != frames
             or list(theirs) != list(frames)):
         raise FormatError(f"{rig_dir}: the rig's topology, vertices or motions disagree with "
                           f"{MANIFEST}")
     return rig
 
 
-def describe(path: str | Path) -> dict[str, Any]:
+def describe(path: str | Path) -> JsonObject:
     """`dynsurf info CHARACTER`: motions and the size broken down. The bundle is opened by
     `load_character`, the one check that `render`, `play`, `web` and `export` rely on
     (containment, sizes, SHA-256 of every file, then the codec, arrays and graph against the
     manifest; a bundle is a few MB), so `info` never calls "verified" a bundle they refuse."""
     path = Path(path)
     m = load_character(path).meta
-    s = m.get("sizes", {})
+    s = m.sizes
     return {
         "kind": "character",
         "path": str(path),
-        "format_version": m["version"],
+        "format_version": m.version,
         "written_by": m.get("written_by"),
-        "codec": m["codec"]["name"],
-        "latent_dim": m["latent_dim"],
-        "vertices": m["num_vertices"],
+        "codec": m.codec_name,
+        "latent_dim": m.latent_dim,
+        "vertices": m.num_vertices,
         "faces": m.get("num_faces"),
-        "topology_hash": m["topology_hash"],
-        "fps": m["fps"],
-        "up_axis": m["up_axis"],
-        "units": m.get("units", "m"),
-        "frames": sum(int(x["frames"]) for x in m["motions"]),
-        "motions": [{"name": x["name"], "frames": x["frames"],
-                     "seconds": round(int(x["frames"]) / float(m["fps"]), 3)}
-                    for x in m["motions"]],
+        "topology_hash": m.topology_hash,
+        "fps": m.fps,
+        "up_axis": m.up_axis,
+        "units": m.units,
+        "frames": m.total_frames,
+        "motions": [{"name": x.name, "frames": x.frames, "seconds": round(x.frames / m.fps, 3)}
+                    for x in m.motions],
         "sizes": {
             "decoder_bytes": s.get("decoder_bytes"),
             "latent_bytes": s.get("latent_bytes"),

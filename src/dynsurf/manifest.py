@@ -16,27 +16,31 @@ import math
 import re
 import zipfile
 import zlib
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import IO, Any
+from types import MappingProxyType
+from typing import IO, Any, TypedDict
 
 import numpy as np
 
+from dynsurf.artifacts import ArtifactSpec
 from dynsurf.errors import FormatError
+from dynsurf.values import CAPTURE_FPS, MAX_UNITS_CHARS, UP_AXES, NumberSpec
+from dynsurf.values import NAME_RE as NAME_RE  # re-exported: the schemas' name rule
+from dynsurf.values import valid_name as valid_name
 from dynsurf.version import __version__
 
-#: a motion / motion name: it becomes a file or folder name, so no separators, no leading
-#: dot (hence no `..`), at most 200 characters
-NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,199}")  # used with fullmatch
 #: largest manifest read (real ones are a few KB; refuse a multi-GB file before reading it)
 MAX_MANIFEST_BYTES = 64 << 20
 #: bound on counts (frames, vertices, ...): beyond this a shape check would overflow
 MAX_COUNT = 2**31 - 1
 
-
-def valid_name(name: object) -> bool:
-    return isinstance(name, str) and NAME_RE.fullmatch(name) is not None
+#: a JSON object whose keys no schema fixes: a manifest as parsed, before its kind's typed
+#: object is built from it; free-form fields (user extras, provenance, figures); and JSON
+#: output being built (`dynsurf info`, reports, glTF documents). What a schema knows is typed
+#: instead (the `Manifest` subclasses, TypedDicts, dataclasses)
+JsonObject = dict[str, Any]
 
 
 class SchemaError(Exception):
@@ -87,8 +91,20 @@ class Num:
             raise SchemaError(where, f"{v} is out of range {self.lo:g}..{self.hi:g}")
 
 
-#: frames per second: positive, finite and not absurd (a player stepping at 1e9 fps freezes)
-FPS = Num(positive=True, hi=10_000.0)
+@dataclass(frozen=True)
+class Value:
+    """A value with its one spec (dynsurf.values): a manifest field refused as every other
+    entry refuses it."""
+
+    spec: NumberSpec
+
+    def __call__(self, v: Any, where: str) -> None:
+        if not self.spec.ok(v):
+            raise SchemaError(where, f"must be {self.spec.wanted()}, got {_kind(v)} {v!r:.40}")
+
+
+#: a capture frame rate (`values.CAPTURE_FPS`: an `fps` of 0, NaN, "30" or 1e9 is refused)
+FPS = Value(CAPTURE_FPS)
 
 
 @dataclass(frozen=True)
@@ -111,10 +127,16 @@ class Str:
 
 
 def Name(v: Any, where: str) -> None:  # noqa: N802  (a spec, used like the classes)
-    """A motion / motion name (`NAME_RE`): safe as a file name."""
+    """A motion name (`values.NAME_RE`): safe as a file name."""
     if not valid_name(v):
         raise SchemaError(where, f"{v!r:.60} is not a valid name (letters, digits, '_', '-', "
                                  "'.', starting with a letter or digit)")
+
+
+#: an up axis ("x", "y", "z": `values.UP_AXES`)
+UP_AXIS = Str(choices=UP_AXES)
+#: a length unit as recorded
+UNITS = Str(max_len=MAX_UNITS_CHARS)
 
 
 def Bool(v: Any, where: str) -> None:  # noqa: N802
@@ -222,7 +244,7 @@ def check(doc: Any, spec: Spec, jpath: Path) -> None:
         raise FormatError(f"{jpath}: malformed {jpath.name}: {e}") from None
 
 
-def check_offsets(items: list[dict[str, Any]], where: str, jpath: Path) -> None:
+def check_offsets(items: Iterable[Mapping[str, Any]], where: str, jpath: Path) -> None:
     """`offset` of each entry is the sum of the frames before it (global node numbering)."""
     o = 0
     for i, m in enumerate(items):
@@ -268,19 +290,18 @@ def check_tree(root: str | Path) -> list[str]:
 # ------------------------------------------------------------------ reading
 def read_manifest(
     directory: str | Path,
-    filename: str,
+    artifact: ArtifactSpec,
     *,
-    fmt: str,
-    version: int,
-    kind: str,
-    rebuild: str,
     required: Iterable[str] = (),
     schema: Spec | None = None,
-) -> dict[str, Any]:
-    """`directory/filename` parsed, with its `format` and `version` checked, then `schema`.
+) -> JsonObject:
+    """The manifest of the `artifact` kind (dynsurf.artifacts) heading `directory`, parsed,
+    with its `format` and `version` checked, then `schema`.
 
-    `kind` names the artifact in messages ("dataset", "model", ...); `rebuild` is the command
-    that makes a fresh one, suggested when the version is older than this dynsurf reads."""
+    Messages name the kind (`artifact.kind`); a version older than this dynsurf reads
+    suggests `artifact.rebuild`, the command that makes a fresh one."""
+    filename, fmt, version = artifact.manifest, artifact.format, artifact.version
+    kind, rebuild = artifact.kind, artifact.rebuild
     directory = Path(directory)
     jpath = directory / filename
     if not jpath.is_file():
@@ -315,6 +336,131 @@ def read_manifest(
     if schema is not None:
         check(d, schema, jpath)
     return d
+
+
+# ------------------------------------------------------------------ typed manifests
+@dataclass(frozen=True)
+class MotionEntry:
+    """One motion as a manifest lists it: its name, frame count and first global frame (the
+    sum of the frames before it: node numbering in a graph, frame order in a model)."""
+
+    name: str
+    frames: int
+    offset: int
+
+
+def motion_entries(items: Iterable[Mapping[str, Any]]) -> tuple[MotionEntry, ...]:
+    """The checked `motions` (or, in dataset.json / model.json, `sequences`) list, typed; an
+    entry without `offset` (model.json) gets the running sum."""
+    out, o = [], 0
+    for x in items:
+        out.append(MotionEntry(str(x["name"]), int(x["frames"]), int(x.get("offset", o))))
+        o = out[-1].offset + out[-1].frames
+    return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class Manifest(Mapping[str, Any]):
+    """A manifest after its check, typed: each kind's subclass (ModelMeta, GraphMeta,
+    CharacterMeta, RigMeta) is built once by its store from the checked JSON and trusted
+    afterwards. `raw` is that JSON object, read-only, for the free-form fields (provenance,
+    statistics); `meta["field"]` still reads it, as readers written before the typed fields do.
+    """
+
+    raw: Mapping[str, Any]
+
+    def __getitem__(self, key: str) -> Any:
+        return self.raw[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.raw)
+
+    def __len__(self) -> int:
+        return len(self.raw)
+
+    @property
+    def version(self) -> int:
+        return int(self.raw["version"])
+
+
+class CaptureFields(TypedDict):
+    """The keyword arguments of the shared `CaptureManifest` fields (`capture_fields`)."""
+
+    raw: Mapping[str, Any]
+    fps: float
+    up_axis: str
+    units: str
+    motions: tuple[MotionEntry, ...]
+    num_vertices: int
+    topology_hash: str
+
+
+@dataclass(frozen=True, eq=False)
+class CaptureManifest(Manifest):
+    """The fields every artifact made from a dataset carries (model, character, rig): the
+    capture's rate, up axis, units, motions and mesh identity."""
+
+    fps: float
+    up_axis: str
+    units: str
+    motions: tuple[MotionEntry, ...]
+    num_vertices: int
+    topology_hash: str
+
+    @classmethod
+    def capture_fields(cls, d: Mapping[str, Any], motions: str = "motions") -> CaptureFields:
+        """The shared fields of the checked manifest `d` (its motion list under `motions`)."""
+        return {"raw": MappingProxyType(dict(d)), "fps": float(d["fps"]),
+                "up_axis": str(d.get("up_axis", "y")), "units": str(d.get("units", "m")),
+                "motions": motion_entries(d[motions]), "num_vertices": int(d["num_vertices"]),
+                "topology_hash": str(d["topology_hash"])}
+
+    @property
+    def motion_names(self) -> list[str]:
+        return [m.name for m in self.motions]
+
+    def frame_offsets(self) -> dict[str, int]:
+        """First global frame of each motion (manifest order)."""
+        return {m.name: m.offset for m in self.motions}
+
+    @property
+    def total_frames(self) -> int:
+        return sum(m.frames for m in self.motions)
+
+
+class CaptureFacade:
+    """What a loaded model and a loaded character say about their capture, read from their
+    typed manifest `meta` (one façade, not one per artifact)."""
+
+    meta: CaptureManifest
+
+    @property
+    def motion_names(self) -> list[str]:
+        return self.meta.motion_names
+
+    @property
+    def fps(self) -> float:
+        return self.meta.fps
+
+    @property
+    def up_axis(self) -> str:
+        return self.meta.up_axis
+
+    @property
+    def units(self) -> str:
+        return self.meta.units
+
+    @property
+    def num_vertices(self) -> int:
+        return self.meta.num_vertices
+
+    @property
+    def topology_hash(self) -> str:
+        return self.meta.topology_hash
+
+    def frame_offsets(self) -> dict[str, int]:
+        """Global frame index of each motion's first frame."""
+        return self.meta.frame_offsets()
 
 
 # ------------------------------------------------------------------ arrays inside an artifact

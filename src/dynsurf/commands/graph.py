@@ -124,6 +124,6 @@ def register(app: typer.Typer) -> None:
             info("motion families: none")
         info(f"built in {st.total_s:.1f} s -> {output}")
         for p in st.problems:
-            warn(problem_line(dict(p)))
+            warn(problem_line(p))
         if report is not None:
             info(f"report: {', '.join(str(f) for f in result.report)}")

@@ -19,7 +19,7 @@ import hashlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -27,12 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import DIR_MODE, artifact_kind, atomic_dir, atomic_write_json, prepare_output
-from dynsurf.data.axes import UP_AXES
+from dynsurf.artifacts import DATASET
+from dynsurf.atomic import DIR_MODE, atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.errors import (
     FormatError,
     InputError,
-    InvalidValueError,
     OutputError,
     TopologyMismatchError,
     UnknownNameError,
@@ -41,11 +40,13 @@ from dynsurf.identity import hash_files
 from dynsurf.locking import writer_lock
 from dynsurf.manifest import (
     FPS,
-    NAME_RE,
+    UNITS,
+    UP_AXIS,
     Anything,
     Bool,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
     Name,
     Obj,
@@ -54,17 +55,16 @@ from dynsurf.manifest import (
     contained,
     load_npy,
     read_manifest,
-    valid_name,
 )
+from dynsurf.values import CAPTURE_FPS, check_units, check_up_axis
+from dynsurf.values import check_motion_name as check_motion_name  # the importers' entry
 
-FORMAT_NAME = "dynsurf.dataset"
-FORMAT_VERSION = 1
-_NAME_RE = NAME_RE
+FORMAT_NAME = DATASET.format
+FORMAT_VERSION = DATASET.version
 #: what `overwrite` may replace: only another dataset (or an empty directory)
-KIND = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME,
-                     ("faces.npy", "sequences"))
+KIND = replaceable(DATASET)
 #: what `extend` replaces: the dataset itself (its linked copy carries any other files along)
-_SELF = artifact_kind("dynsurf dataset", "dataset.json", FORMAT_NAME)
+_SELF = replaceable(DATASET, with_payload=False)
 
 #: every dataset.json field, checked on open (dynsurf.manifest): names become folder names
 SCHEMA = Obj(
@@ -82,8 +82,8 @@ SCHEMA = Obj(
         ), unique="name"),
     },
     optional={
-        "units": Str(max_len=100),
-        "up_axis": Str(choices=UP_AXES),
+        "units": UNITS,
+        "up_axis": UP_AXIS,
         "warnings": ListOf(Str()),
         "extra": DictOf(Anything),
     },
@@ -101,15 +101,6 @@ def topology_hash(faces: np.ndarray, num_vertices: int) -> str:
     return h.hexdigest()[:16]
 
 
-def check_motion_name(name: str) -> str:
-    if not valid_name(name):
-        raise InputError(
-            f"invalid motion name {name!r}: use letters, digits, '_', '-', '.' "
-            "(starting with a letter or digit)"
-        )
-    return name
-
-
 @dataclass
 class MotionMeta:
     name: str
@@ -117,7 +108,7 @@ class MotionMeta:
     source: str = ""
     centred: bool = True
     root: str = "centroid"  # "centroid", "vertices", or "none" (--no-centre)
-    extra: dict[str, Any] = field(default_factory=dict)
+    extra: JsonObject = field(default_factory=dict)
 
 
 @dataclass
@@ -131,16 +122,16 @@ class DatasetMeta:
     up_axis: str = "y"
     motions: list[MotionMeta] = field(default_factory=list)  # on disk: "sequences"
     warnings: list[str] = field(default_factory=list)
-    extra: dict[str, Any] = field(default_factory=dict)
+    extra: JsonObject = field(default_factory=dict)
 
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self) -> JsonObject:
         """dataset.json's fields; the motions are stored under their historical key
         `sequences` (file format unchanged, docs/formats.md)."""
         d = {("sequences" if k == "motions" else k): v for k, v in asdict(self).items()}
         return {"format": FORMAT_NAME, "version": FORMAT_VERSION, **d}
 
     @classmethod
-    def from_json(cls, d: dict[str, Any], path: Path) -> DatasetMeta:
+    def from_json(cls, d: Mapping[str, Any], path: Path) -> DatasetMeta:
         """From a manifest whose format and version `read_manifest` already checked."""
         try:
             seqs = [MotionMeta(**s) for s in d["sequences"]]
@@ -226,11 +217,8 @@ class Dataset:
     @classmethod
     def open(cls, path: str | Path) -> Dataset:
         path = Path(path)
-        jpath = path / "dataset.json"
-        d = read_manifest(
-            path, "dataset.json", fmt=FORMAT_NAME, version=FORMAT_VERSION, kind="dataset",
-            rebuild="dynsurf import", schema=SCHEMA,
-        )
+        jpath = path / DATASET.manifest
+        d = read_manifest(path, DATASET, schema=SCHEMA)
         meta = DatasetMeta.from_json(d, jpath)
         fpath = contained(path, "faces.npy")
         faces = load_npy(fpath)
@@ -334,21 +322,16 @@ class Dataset:
         units: str = "m",
         up_axis: str = "y",
         overwrite: bool = False,
-        extra: dict[str, Any] | None = None,
+        extra: JsonObject | None = None,
     ) -> Iterator[Dataset]:
         """Create a new dataset atomically: it appears at `path` only if the block succeeds.
 
         `faces` `(F, 3)` integer vertex indices of the one mesh every motion shares."""
         path = Path(path)
+        fps = CAPTURE_FPS.check(fps, "fps")
+        up_axis = check_up_axis(up_axis)
+        units = check_units(units)
         prepare_output(path, overwrite=overwrite, kind=KIND)
-        try:
-            ok = not isinstance(fps, bool | str) and 0 < float(fps) <= 10_000
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:  # NaN fails the comparison too
-            raise InvalidValueError(f"fps must be a positive finite number, got {fps}")
-        if up_axis not in UP_AXES:
-            raise InputError(f"up axis must be one of {UP_AXES}, got {up_axis!r}")
         faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int32))
         if faces.ndim != 2 or faces.shape[1] != 3:
             raise InputError(f"faces must be (F, 3), got {faces.shape}")
@@ -424,7 +407,7 @@ class Dataset:
         source: str = "",
         centred: bool = True,
         root_mode: str = "centroid",
-        extra: dict[str, Any] | None = None,
+        extra: JsonObject | None = None,
         replace: bool = False,
     ) -> MotionMeta:
         """Add one motion: the arrays land on disk before dataset.json lists them.
@@ -489,7 +472,7 @@ class Dataset:
                 hi = np.maximum(hi, block.max(axis=(0, 1)))
         return lo, hi
 
-    def info(self) -> dict[str, Any]:
+    def info(self) -> JsonObject:
         """Summary used by `dynsurf info --json` (schema in docs/formats.md)."""
         lo, hi = self.bounding_box()
         return {
@@ -537,6 +520,6 @@ def _link_tree(src: Path, dst: Path) -> None:
             shutil.copy2(p, target)
 
 
-def describe(path: str | Path) -> dict[str, Any]:
+def describe(path: str | Path) -> JsonObject:
     """`dynsurf info` for a dataset directory."""
     return Dataset.open(path).info()

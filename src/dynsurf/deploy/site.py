@@ -20,16 +20,16 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
+from dynsurf.artifacts import SITE
+from dynsurf.atomic import atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.deploy import check_outside_bundle
 from dynsurf.errors import InputError
 
-SITE_FORMAT = "dynsurf.site"
-SITE_VERSION = 1
-SITE_MARKER = "dynsurf-site.json"
+SITE_FORMAT = SITE.format
+SITE_VERSION = SITE.version
+SITE_MARKER = SITE.manifest
 #: what `overwrite` may replace: a folder holding only what `write_site` writes, marker included
-SITE_KIND = artifact_kind("dynsurf web site", SITE_MARKER, SITE_FORMAT,
-                          ("index.html", "js", "vendor", "character"))
+SITE_KIND = replaceable(SITE)
 
 #: the page's own files, shipped as package data beside this module
 WEB_DIR = Path(__file__).resolve().parent / "web"
@@ -114,14 +114,14 @@ def write_site(character: str | Path, out: str | Path, *, overwrite: bool = Fals
             page_bytes=sum((tmp / f).stat().st_size for f in files
                            if not f.startswith("vendor/")),
             vendor_bytes=_dir_bytes(tmp / "vendor"),
-            bundle_bytes=int(ch.meta["sizes"]["total_bytes"]),
+            bundle_bytes=int(ch.meta.sizes.get("total_bytes") or 0),
         )
         atomic_write_json(tmp / SITE_MARKER, {
             "format": SITE_FORMAT,
             "version": SITE_VERSION,
             "written_by": f"dynsurf {__version__}",
-            "character": ch.meta.get("name", character.name),
-            "codec": ch.meta["codec"]["name"],
+            "character": ch.meta.name,
+            "codec": ch.meta.codec_name,
             "three": (WEB_DIR / "vendor/three/VERSION").read_text().strip(),
             "bytes": {"character": sizes.character_bytes, "page": sizes.page_bytes,
                       "vendor": sizes.vendor_bytes, "bundle": sizes.bundle_bytes},

@@ -6,8 +6,10 @@ rebuilds the decoder from `decoder_structure(codec)` (never the codec's files):
     character.json   format "dynsurf.web-character" v3: motions (name, frames, first node,
                      colour as in `dynsurf play`), fps, up axis, units, sizes, the bounding-box
                      diagonal, the decoder kind and sizes, the Player's per-motion figures, the
-                     UI rules (`ui`, below), and for every array in character.bin its dtype,
-                     shape, byte offset and length
+                     UI rules (`ui`, below: follow camera, circles, path motion, readout period
+                     and the output rates the page takes, `ui.fps` {min, max, default}, the
+                     CLI's `--fps` range `values.OUTPUT_FPS`), and for every array in
+                     character.bin its dtype, shape, byte offset and length
     character.bin    little-endian arrays, each 8-byte aligned:
                      latents (total, d) float32 (the bundle's latents, bit for bit)
                      roots (total, 3) float32 (the bundle's root trajectories)
@@ -229,7 +231,7 @@ def write_web_character(character: Character, directory: str | Path) -> dict[str
     manifest = {
         "format": WEB_FORMAT,
         "version": WEB_VERSION,
-        "name": str(character.meta.get("name") or character.path.name),
+        "name": character.meta.name,
         "motions": [{"name": m, "frames": character.frames(m), "offset": int(offsets[m]),
                      "color": _hex(motion_colour(i)), **figures[m]}
                     for i, m in enumerate(motions)],
@@ -248,7 +250,7 @@ def write_web_character(character: Character, directory: str | Path) -> dict[str
         "payload": {"file": PAYLOAD, "bytes": len(payload),
                     "sha256": hashlib.sha256(payload).hexdigest()},
         "arrays": pack.table,
-        "bundle_bytes": int(character.meta.get("sizes", {}).get("total_bytes", 0)),
+        "bundle_bytes": int(character.meta.sizes.get("total_bytes") or 0),
     }
     atomic_write_bytes(directory / PAYLOAD, payload)
     atomic_write_json(directory / MANIFEST, manifest)

@@ -18,13 +18,16 @@ This module is the format itself, in terms of the plain `GraphFile` record; the
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json, prepare_output
+from dynsurf.artifacts import GRAPH
+from dynsurf.atomic import atomic_dir, atomic_write_json, prepare_output, replaceable
 from dynsurf.errors import FormatError
 from dynsurf.graph.edges import EDGE_FIELDS, KINDS, STEP, EdgeArrays
 from dynsurf.graph.families import Family, families_from_json, families_to_json
@@ -34,7 +37,10 @@ from dynsurf.manifest import (
     Bool,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
+    Manifest,
+    MotionEntry,
     Name,
     Nullable,
     Num,
@@ -43,16 +49,35 @@ from dynsurf.manifest import (
     check_offsets,
     contained,
     load_npz,
+    motion_entries,
     save_npz,
 )
 from dynsurf.manifest import read_manifest as _read_manifest
 
-GRAPH_FORMAT = "dynsurf.graph"
-GRAPH_VERSION = 1
+GRAPH_VERSION = GRAPH.version
 #: what `overwrite` may replace: only another graph (or an empty directory)
-KIND = artifact_kind("dynsurf graph", "graph.json", GRAPH_FORMAT, ("graph.npz",))
+KIND = replaceable(GRAPH)
 
 _MAYBE_NUM = Nullable(Num())
+
+
+class ClipRecord(TypedDict, total=False):
+    """One entry of graph.json `clips` (SCHEMA checks it): a motion's loop, if it has one."""
+
+    motion: str
+    cyclic: bool | None
+    #: [start, end) frames of its loop cycle
+    loop: list[int] | None
+
+
+class ReachabilityProblem(TypedDict):
+    """One entry of graph.json `reachability.problems` (SCHEMA checks it)."""
+
+    motion: str
+    why: str
+    stranded: NotRequired[bool]
+    unreachable_from: NotRequired[list[str]]
+
 #: every graph.json field the code reads, checked on open (dynsurf.manifest)
 SCHEMA = Obj(
     required={
@@ -85,6 +110,28 @@ SCHEMA = Obj(
 )
 
 
+@dataclass(frozen=True, eq=False)
+class GraphMeta(Manifest):
+    """graph.json after its check (`read_manifest`), typed. `fps` is the capture rate of the
+    model or dataset it was built from."""
+
+    fps: float
+    motions: tuple[MotionEntry, ...]
+    num_nodes: int
+    #: as recorded (None: not recorded; the arrays then give it)
+    num_edges: int | None
+    #: what it was built from: kind, path, name, topology_hash, content_hash ({}: unknown)
+    source: Mapping[str, Any]
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any]) -> GraphMeta:
+        """From a graph.json whose every field the schema checked."""
+        motions = motion_entries(d["motions"])
+        return cls(raw=MappingProxyType(dict(d)), fps=float(d["fps"]), motions=motions,
+                   num_nodes=int(d.get("num_nodes", sum(m.frames for m in motions))),
+                   num_edges=d.get("num_edges"), source=d.get("source", {}))
+
+
 @dataclass
 class GraphFile:
     """What a graph directory holds, as arrays and plain data (N nodes, M motions, E edges)."""
@@ -96,7 +143,7 @@ class GraphFile:
     default_next: np.ndarray  # (N,) int64 edge index of each node's default continuation
     next_edge: np.ndarray  # (N, M) int64 first edge of the cheapest route into each motion
     dist_to_motion: np.ndarray  # (N, M) float64 cost of that route (inf: unreachable)
-    meta: dict[str, Any] = field(default_factory=dict)  # the rest of graph.json
+    meta: JsonObject = field(default_factory=dict)  # the rest of graph.json: the build record
     families: list[Family] = field(default_factory=list)  # motion families (none: [])
 
     def offsets(self) -> list[int]:
@@ -109,8 +156,8 @@ def write_graph_file(data: GraphFile, path: str | Path, *, overwrite: bool = Fal
     path = Path(path)
     prepare_output(path, overwrite=overwrite, kind=KIND)
     doc = {
-        "format": GRAPH_FORMAT,
-        "version": GRAPH_VERSION,
+        "format": GRAPH.format,
+        "version": GRAPH.version,
         "fps": data.fps,
         "num_nodes": int(sum(data.frames)),
         "num_edges": len(data.edges),
@@ -146,12 +193,13 @@ def jsonable(x: Any) -> Any:
     return x
 
 
-def read_manifest(path: str | Path) -> dict[str, Any]:
-    """graph.json of the graph directory `path`, format, version and schema checked."""
-    return _read_manifest(
-        path, "graph.json", fmt=GRAPH_FORMAT, version=GRAPH_VERSION, kind="graph",
-        rebuild="dynsurf graph", schema=SCHEMA,
-    )
+def read_manifest(path: str | Path) -> GraphMeta:
+    """graph.json of the graph directory `path`, format, version and schema checked, and its
+    motions' offsets (the running sum of frames), as the typed `GraphMeta`."""
+    path = Path(path)
+    doc = _read_manifest(path, GRAPH, schema=SCHEMA)
+    check_offsets(doc["motions"], "motions", path / GRAPH.manifest)
+    return GraphMeta.from_json(doc)
 
 
 def read_graph_file(path: str | Path) -> GraphFile:
@@ -160,21 +208,20 @@ def read_graph_file(path: str | Path) -> GraphFile:
     graph is a FormatError here, never a crash in the Player."""
     path = Path(path)
     doc = read_manifest(path)
-    jpath = path / "graph.json"
-    check_offsets(doc["motions"], "motions", jpath)
-    motions = [m["name"] for m in doc["motions"]]
-    frames = [int(m["frames"]) for m in doc["motions"]]
-    fps = float(doc["fps"])
+    jpath = path / GRAPH.manifest
+    motions = [m.name for m in doc.motions]
+    frames = [m.frames for m in doc.motions]
+    fps = doc.fps
     N, M = sum(frames), len(motions)
-    if doc.get("num_nodes", N) != N:
-        raise FormatError(f"{jpath}: malformed graph.json: num_nodes {doc['num_nodes']} is not "
+    if doc.num_nodes != N:
+        raise FormatError(f"{jpath}: malformed graph.json: num_nodes {doc.num_nodes} is not "
                           f"the sum of the motions' frames ({N})")
     npz = contained(path, "graph.npz")
     z = load_npz(npz, [f"edge_{k}" for k in EDGE_FIELDS]
                  + ["default_next", "next_edge", "dist_to_motion"])
     edges = EdgeArrays.from_npz(z)
     default_next, nxt, dist = z["default_next"], z["next_edge"], z["dist_to_motion"]
-    _check_arrays(npz, edges, default_next, nxt, dist, N, M, doc.get("num_edges"))
+    _check_arrays(npz, edges, default_next, nxt, dist, N, M, doc.num_edges)
     families: list[Family] = []
     if doc.get("families"):  # graphs written before families have none
         phase = load_npz(npz, ["family_phase"])["family_phase"]

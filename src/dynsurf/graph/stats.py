@@ -4,13 +4,14 @@ record itself (graph.json `alpha`, `edges_before`, ...) is written from the same
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from dynsurf.graph.edges import EdgeArrays, EdgeKind
+from dynsurf.graph.graph_file import ReachabilityProblem
 from dynsurf.graph.motion_graph import MotionGraph
 from dynsurf.graph.prune import motion_reachability
 
@@ -54,7 +55,7 @@ class GraphStats:
     edges_after: EdgeCounts
     cyclic: tuple[str, ...]
     total_s: float
-    problems: tuple[Mapping[str, Any], ...]
+    problems: tuple[ReachabilityProblem, ...]
 
 
 def reachability_report(g: MotionGraph) -> dict[str, Any]:
@@ -63,7 +64,7 @@ def reachability_report(g: MotionGraph) -> dict[str, Any]:
     reach = motion_reachability(g.dist_to_motion, node_motion)
     np.fill_diagonal(reach, True)
     cheapest = g.cheapest_transitions()
-    problems: list[dict[str, str | bool | list[str]]] = []
+    problems: list[ReachabilityProblem] = []
     for b, mb in enumerate(g.motions):
         unreached_from = [g.motions[a] for a in range(len(g.motions)) if not reach[a, b]]
         if unreached_from:

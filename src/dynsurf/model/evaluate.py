@@ -24,7 +24,8 @@ dataset motions the model has no latents for are encoded on the fly and count as
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 
@@ -79,24 +80,56 @@ def spread(idx: np.ndarray, count: int) -> np.ndarray:
     return idx[np.linspace(0, len(idx) - 1, count).round().astype(np.int64)]
 
 
+class SplitFigures(TypedDict):
+    """One split's error figures (the eval report's `sequences.<motion>.<split>` and
+    `overall.<split>`): data units and % of the bounding-box diagonal."""
+
+    frames: int
+    mean_error: float
+    max_error: float
+    kg: float
+    hausdorff: float | None
+    hausdorff_max: float | None
+    hausdorff_frames: int
+    mean_error_pct_diag: float
+    max_error_pct_diag: float
+    hausdorff_pct_diag: float | None
+    hausdorff_max_pct_diag: float | None
+
+
+@dataclass(frozen=True)
+class _Sums:
+    """What pooling a split over motions needs beside its figures: the KG sums and the
+    Hausdorff distances of the frames measured."""
+
+    kg_num: float
+    kg_den: float
+    hausdorff: list[float]
+
+
 def _split_figures(per_frame: dict[str, np.ndarray], hd: dict[int, float], idx: np.ndarray,
-                   diag: float) -> dict[str, Any]:
+                   diag: float) -> tuple[SplitFigures, _Sums]:
     kg_num = float(per_frame["kg_num"][idx].sum())
     kg_den = float(per_frame["kg_den"][idx].sum())
     h = np.array([hd[int(i)] for i in idx if int(i) in hd])
-    out = {
+    mean_e = float(per_frame["mean"][idx].mean())
+    max_e = float(per_frame["max"][idx].max())
+    hd_mean = float(h.mean()) if len(h) else None
+    hd_max = float(h.max()) if len(h) else None
+    fig: SplitFigures = {
         "frames": int(len(idx)),
-        "mean_error": float(per_frame["mean"][idx].mean()),
-        "max_error": float(per_frame["max"][idx].max()),
+        "mean_error": mean_e,
+        "max_error": max_e,
         "kg": metrics.kg_from_sums(kg_num, kg_den),
-        "hausdorff": float(h.mean()) if len(h) else None,
-        "hausdorff_max": float(h.max()) if len(h) else None,
+        "hausdorff": hd_mean,
+        "hausdorff_max": hd_max,
         "hausdorff_frames": int(len(h)),
-        "_kg_num": kg_num, "_kg_den": kg_den, "_h": h.tolist(),
+        "mean_error_pct_diag": metrics.pct(mean_e, diag),
+        "max_error_pct_diag": metrics.pct(max_e, diag),
+        "hausdorff_pct_diag": None if hd_mean is None else metrics.pct(hd_mean, diag),
+        "hausdorff_max_pct_diag": None if hd_max is None else metrics.pct(hd_max, diag),
     }
-    for k in ("mean_error", "max_error", "hausdorff", "hausdorff_max"):
-        out[f"{k}_pct_diag"] = None if out[k] is None else metrics.pct(out[k], diag)
-    return out
+    return fig, _Sums(kg_num, kg_den, h.tolist())
 
 
 def frame_figures(
@@ -125,20 +158,21 @@ def frame_figures(
     return per, hd, float(np.linalg.norm(hi.astype(np.float64) - lo))
 
 
-def _pooled(parts: list[tuple[dict[str, Any], float]]) -> dict[str, Any] | None:
+def _pooled(parts: list[tuple[SplitFigures, _Sums, float]]) -> SplitFigures | None:
     """Frame-weighted aggregate of one split over several motions (diag per motion)."""
-    parts = [(p, d) for p, d in parts if p is not None and p["frames"] > 0]
+    parts = [(p, s, d) for p, s, d in parts if p["frames"] > 0]
     if not parts:
         return None
-    n = sum(p["frames"] for p, _ in parts)
-    hs = [(h, d) for p, d in parts for h in p["_h"]]
-    num, den = sum(p["_kg_num"] for p, _ in parts), sum(p["_kg_den"] for p, _ in parts)
+    n = sum(p["frames"] for p, _, _ in parts)
+    hs = [(h, d) for _, s, d in parts for h in s.hausdorff]
+    num, den = sum(s.kg_num for _, s, _ in parts), sum(s.kg_den for _, s, _ in parts)
     return {
         "frames": n,
-        "mean_error": sum(p["mean_error"] * p["frames"] for p, _ in parts) / n,
-        "mean_error_pct_diag": sum(p["mean_error_pct_diag"] * p["frames"] for p, _ in parts) / n,
-        "max_error": max(p["max_error"] for p, _ in parts),
-        "max_error_pct_diag": max(p["max_error_pct_diag"] for p, _ in parts),
+        "mean_error": sum(p["mean_error"] * p["frames"] for p, _, _ in parts) / n,
+        "mean_error_pct_diag": sum(p["mean_error_pct_diag"] * p["frames"]
+                                   for p, _, _ in parts) / n,
+        "max_error": max(p["max_error"] for p, _, _ in parts),
+        "max_error_pct_diag": max(p["max_error_pct_diag"] for p, _, _ in parts),
         "kg": metrics.kg_from_sums(num, den),
         "hausdorff": float(np.mean([h for h, _ in hs])) if hs else None,
         "hausdorff_pct_diag": float(np.mean([metrics.pct(h, d) for h, d in hs])) if hs else None,
@@ -148,11 +182,24 @@ def _pooled(parts: list[tuple[dict[str, Any], float]]) -> dict[str, Any] | None:
     }
 
 
-def _strip_private(d: dict[str, Any] | None) -> dict[str, Any] | None:
-    return None if d is None else {k: v for k, v in d.items() if not k.startswith("_")}
+class SizeFigures(TypedDict):
+    """The eval report's `sizes` (bytes, ratios, bits per vertex and frame)."""
+
+    frames: int
+    raw_float32_bytes: int
+    obj_bytes: int
+    decoder_bytes: int
+    latent_bytes: int
+    root_bytes: int
+    faces_bytes: int
+    total_bytes: int
+    ratio_raw: float
+    ratio_obj: float
+    bpvf: float
+    latent_bytes_per_frame: int
 
 
-def size_figures(model: Model, dataset: Dataset, names: list[str]) -> dict[str, Any]:
+def size_figures(model: Model, dataset: Dataset, names: list[str]) -> SizeFigures:
     """Sizes in bytes. `total_bytes` = decoder (as stored) + latents (float32, as stored) +
     root trajectories: everything needed to replay the captured surfaces except the faces,
     which raw float32 vertex data does not contain either. `ratio_raw` = raw float32 vertices
@@ -314,14 +361,31 @@ def gap_midpoint_errors(mix: MixFn, vertices: np.ndarray, z: np.ndarray, gap: in
             float(metrics.vertex_errors(truth, lerp).mean()))
 
 
+class GapFigures(TypedDict):
+    """The blend measure at one frame gap k (the eval report's `gaps.<k>`)."""
+
+    pairs: int
+    mean_error: float
+    mean_error_pct_diag: float
+    vertex_lerp_mean_error: float
+    vertex_lerp_mean_error_pct_diag: float
+
+
+class BlendFigures(TypedDict):
+    """A sequence's (or the pooled) blend measures: far-pair edge deviation, per-gap errors."""
+
+    far_edge_deviation_pct: float | None
+    gaps: dict[str, GapFigures]
+
+
 def blend_figures(mix: MixFn, vertices: np.ndarray, faces: np.ndarray, z: np.ndarray,
-                  diag: float, pairs: int = 64) -> dict[str, Any]:
+                  diag: float, pairs: int = 64) -> BlendFigures:
     """One sequence's blend measures (`vertices` `(T, N, 3)` centred, latents `(T, d)`):
     `far_edge_deviation_pct` and `gaps.<k>` = {pairs, mean_error(_pct_diag),
     vertex_lerp_mean_error(_pct_diag)} for k in `BLEND_GAPS`."""
     v = np.asarray(vertices, np.float32)
     far = far_edge_deviation(mix, z, mesh_edges(faces, v), far_latent_pairs(z))
-    gaps: dict[str, Any] = {}
+    gaps: dict[str, GapFigures] = {}
     for k in BLEND_GAPS:
         n, e, el = gap_midpoint_errors(mix, v, z, k, pairs)
         if n == 0:
@@ -332,19 +396,33 @@ def blend_figures(mix: MixFn, vertices: np.ndarray, faces: np.ndarray, z: np.nda
     return {"far_edge_deviation_pct": None if far is None else 100.0 * far, "gaps": gaps}
 
 
-def pooled_blend_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Blend measures pooled over sequences: `far_edge_deviation_pct` the mean of the
-    sequences', each gap's errors weighted by its pairs."""
+_GapError = Literal["mean_error", "mean_error_pct_diag", "vertex_lerp_mean_error",
+                    "vertex_lerp_mean_error_pct_diag"]
+
+
+def _pooled_gap(got: list[GapFigures]) -> GapFigures:
+    """One gap's figures over sequences, each weighted by its pairs (some pairs in all)."""
+    n = sum(g["pairs"] for g in got)
+
+    def mean(f: _GapError) -> float:
+        return sum(g[f] * g["pairs"] for g in got) / n
+
+    return {"pairs": n, "mean_error": mean("mean_error"),
+            "mean_error_pct_diag": mean("mean_error_pct_diag"),
+            "vertex_lerp_mean_error": mean("vertex_lerp_mean_error"),
+            "vertex_lerp_mean_error_pct_diag": mean("vertex_lerp_mean_error_pct_diag")}
+
+
+def pooled_blend_figures(rows: list[dict[str, Any]]) -> BlendFigures:
+    """Blend measures pooled over sequences (`rows`: their interpolation records, each with
+    its `blend_figures`): `far_edge_deviation_pct` the mean of the sequences', each gap's
+    errors weighted by its pairs."""
     far = [r["far_edge_deviation_pct"] for r in rows if r["far_edge_deviation_pct"] is not None]
-    gaps: dict[str, Any] = {}
+    gaps: dict[str, GapFigures] = {}
     for k in map(str, BLEND_GAPS):
-        got = [r["gaps"][k] for r in rows if k in r["gaps"]]
-        n = sum(g["pairs"] for g in got)
-        if n:
-            gaps[k] = {"pairs": n, **{
-                f: sum(g[f] * g["pairs"] for g in got) / n
-                for f in ("mean_error", "mean_error_pct_diag", "vertex_lerp_mean_error",
-                          "vertex_lerp_mean_error_pct_diag")}}
+        got: list[GapFigures] = [r["gaps"][k] for r in rows if k in r["gaps"]]
+        if sum(g["pairs"] for g in got):
+            gaps[k] = _pooled_gap(got)
     return {"far_edge_deviation_pct": float(np.mean(far)) if far else None, "gaps": gaps}
 
 
@@ -362,7 +440,7 @@ def evaluate(
     model.check_dataset(dataset)
     names = dataset.motion_names
     seqs: dict[str, Any] = {}
-    parts: dict[str, list] = {s: [] for s in SPLITS}
+    parts: dict[str, list[tuple[SplitFigures, _Sums, float]]] = {s: [] for s in SPLITS}
     interp_rows = []
     for i, name in enumerate(names):
         seq = dataset.motion(name)
@@ -378,8 +456,8 @@ def evaluate(
             if len(idx[s]) == 0:
                 entry[s] = None
                 continue
-            fig = _split_figures(per, hd, idx[s], diag)
-            parts[s].append((fig, diag))
+            fig, sums = _split_figures(per, hd, idx[s], diag)
+            parts[s].append((fig, sums, diag))
             entry[s] = fig
         it = _interpolation(model, seq, z, interpolation_pairs, diag)
         if it is not None:
@@ -392,9 +470,6 @@ def evaluate(
             progress(i + 1, len(names), name)
 
     overall = {s: _pooled(parts[s]) for s in SPLITS}
-    for entry in seqs.values():
-        for s in SPLITS:
-            entry[s] = _strip_private(entry[s])
     interp = None
     if interp_rows:
         n = sum(r["pairs"] for r in interp_rows)

@@ -24,18 +24,25 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dynsurf.atomic import artifact_kind, atomic_dir, atomic_write_json
+from dynsurf.artifacts import RIG
+from dynsurf.atomic import atomic_dir, atomic_write_json, replaceable
 from dynsurf.errors import DynsurfError, FormatError
 from dynsurf.manifest import (
     FPS,
+    UNITS,
+    UP_AXIS,
     Anything,
+    CaptureManifest,
     DictOf,
     Int,
+    JsonObject,
     ListOf,
     Name,
     Nullable,
@@ -51,9 +58,9 @@ from dynsurf.manifest import (
     read_manifest,
     save_npz,
 )
-from dynsurf.rig.corrective import MAX_COMPONENTS, PoseCorrective
+from dynsurf.rig.corrective import MAX_COMPONENTS, CorrectiveParams, PoseCorrective
 from dynsurf.rig.corrective import STORED_KINDS as CORRECTIVE_KINDS
-from dynsurf.rig.rig import Rig
+from dynsurf.rig.rig import Rig, RigFields
 from dynsurf.rig.skeleton import (
     HUMANOID_LABELS,
     MAX_INFLUENCES,
@@ -64,13 +71,13 @@ from dynsurf.rig.skeleton import (
 )
 from dynsurf.version import __version__
 
-RIG_FORMAT = "dynsurf.rig"
-RIG_VERSION = 1
-MANIFEST = "rig.json"
-PAYLOAD = ("skeleton.npz", "skin.npz", "rest.npy", "rotations.npz", "roots.npz")
+MANIFEST = RIG.manifest
+#: the optional payload file (a rig fitted without a corrective has none)
 CORRECTIVE_FILE = "corrective.npz"
+#: the payload files every rig has
+PAYLOAD = tuple(f for f in RIG.payload if f != CORRECTIVE_FILE)
 #: what `overwrite` may replace: only another rig (or an empty directory)
-KIND = artifact_kind("dynsurf rig", MANIFEST, RIG_FORMAT, (*PAYLOAD, CORRECTIVE_FILE))
+KIND = replaceable(RIG)
 
 _SHA256 = Str(pattern=re.compile(r"^[0-9a-f]{64}$"))
 #: a joint name: printable, no control characters (it is a glTF node name, never a path)
@@ -87,8 +94,8 @@ SCHEMA = Obj(
         "num_vertices": Int(lo=1),
         "influences": Int(lo=1, hi=MAX_INFLUENCES),
         "fps": FPS,
-        "up_axis": Str(choices=("x", "y", "z")),
-        "units": Str(max_len=100),
+        "up_axis": UP_AXIS,
+        "units": UNITS,
         "topology_hash": Str(max_len=200),
         "corrective": Nullable(Obj(required={
             "kind": Str(choices=CORRECTIVE_KINDS), "components": Int(lo=1, hi=MAX_COMPONENTS),
@@ -103,6 +110,26 @@ SCHEMA = Obj(
         "figures": DictOf(Anything),
     },
 )
+
+
+@dataclass(frozen=True, eq=False)
+class RigMeta(CaptureManifest):
+    """rig.json after its check (`read_rig_manifest`), typed."""
+
+    #: one {"name", "parent", "label"} per joint, parents first
+    joints: tuple[Mapping[str, Any], ...]
+    influences: int
+    #: the corrective's parameters (kind, components, sigma, fades), None without one
+    corrective: CorrectiveParams | None
+    #: payload file -> {"sha256", "bytes"}
+    files: Mapping[str, Mapping[str, Any]]
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any]) -> RigMeta:
+        """From a rig.json whose every field the schema checked."""
+        return cls(**cls.capture_fields(d), joints=tuple(d["joints"]),
+                   influences=int(d["influences"]), corrective=d["corrective"],
+                   files=d["files"])
 
 
 def _sha256(path: Path) -> str:
@@ -141,8 +168,8 @@ def save_rig(rig: Rig, out: str | Path, *, overwrite: bool = False) -> Path:
             motions.append({"name": n, "frames": rig.motions[n].num_frames, "offset": offsets})
             offsets += rig.motions[n].num_frames
         manifest = {
-            "format": RIG_FORMAT,
-            "version": RIG_VERSION,
+            "format": RIG.format,
+            "version": RIG.version,
             "written_by": f"dynsurf {__version__}",
             "joints": [{"name": sk.names[j], "parent": int(sk.parents[j]),
                         "label": sk.labels[j]} for j in range(sk.num_joints)],
@@ -179,11 +206,11 @@ def _json_safe(v: Any) -> Any:
 
 
 # ---------------------------------------------------------------------------- reading
-def read_rig_manifest(path: str | Path) -> dict[str, Any]:
-    """rig.json with format, version and every field checked (nothing else read)."""
+def read_rig_manifest(path: str | Path) -> RigMeta:
+    """rig.json with format, version and every field checked (nothing else read), as the
+    typed `RigMeta` (which also reads as the JSON object)."""
     path = Path(path)
-    m = read_manifest(path, MANIFEST, fmt=RIG_FORMAT, version=RIG_VERSION, kind="rig",
-                      rebuild="dynsurf rig", schema=SCHEMA)
+    m = read_manifest(path, RIG, schema=SCHEMA)
     check_offsets(m["motions"], "motions", path / MANIFEST)
     jpath = path / MANIFEST
     for j, joint in enumerate(m["joints"]):
@@ -191,19 +218,19 @@ def read_rig_manifest(path: str | Path) -> dict[str, Any]:
             raise FormatError(f"{jpath}: malformed {MANIFEST}: joints[{j}].parent is "
                               f"{joint['parent']}: joints must be in topological order (only "
                               "the first is the root, each parent before its children)")
-    return m
+    return RigMeta.from_json(m)
 
 
-def verify_rig_files(path: Path, manifest: dict[str, Any]) -> None:
+def verify_rig_files(path: Path, manifest: RigMeta) -> None:
     """The rig holds exactly the payload its manifest lists (no link, nothing unlisted), each
     file with the recorded size and SHA-256."""
-    files: dict[str, dict[str, Any]] = manifest["files"]
+    files = manifest.files
     present = set(check_tree(path)) - {MANIFEST}
     unlisted = sorted(present - set(files))
     if unlisted:
         raise FormatError(f"{path / unlisted[0]}: not listed in {MANIFEST} (refused: an "
                           "unlisted file would be loaded unverified)")
-    needed = [*PAYLOAD, *([CORRECTIVE_FILE] if manifest["corrective"] is not None else [])]
+    needed = [*PAYLOAD, *([CORRECTIVE_FILE] if manifest.corrective is not None else [])]
     for rel in needed:
         if rel not in files:
             raise FormatError(f"{path / MANIFEST}: does not list {rel!r}, a file this rig needs")
@@ -237,7 +264,7 @@ def load_rig(path: str | Path) -> Rig:
     path = Path(path)
     m = read_rig_manifest(path)
     verify_rig_files(path, m)
-    J, N, K = len(m["joints"]), int(m["num_vertices"]), int(m["influences"])
+    J, N, K = len(m.joints), m.num_vertices, m.influences
     f = contained(path, "skeleton.npz")
     offsets = _array(load_npz(f, ["offsets"]), "offsets", f, (J, 3), "f")
     try:
@@ -271,14 +298,14 @@ def load_rig(path: str | Path) -> Rig:
         except FormatError as e:
             raise FormatError(f"{fr}: motion {n!r}: {e}") from None
     corrective = None
-    if m["corrective"] is not None:
+    if m.corrective is not None:
         f = contained(path, CORRECTIVE_FILE)
         arrays = load_npz(f)
         # the parts (region, masks, scales) are absent from a rig of one part (older files)
         for k in ("basis", "centres", "rbf_weights", "linear_weights", "lo", "hi"):
             if k not in arrays:
                 raise FormatError(f"{f}: no array {k!r}")
-        kc = int(m["corrective"]["components"])
+        kc = int(m.corrective["components"])
         _array(arrays, "basis", f, (kc, N, 3), "f")
         feats = 9 * (J - 1)
         c = arrays["centres"]
@@ -286,19 +313,19 @@ def load_rig(path: str | Path) -> Rig:
             raise FormatError(f"{f}: 'centres' is {c.shape}, expected (M, {feats}) for {J} "
                               "joints")
         try:
-            corrective = PoseCorrective.from_arrays(arrays, m["corrective"])
+            corrective = PoseCorrective.from_arrays(arrays, m.corrective)
         except FormatError as e:
             raise FormatError(f"{f}: {e}") from None
-    meta = {k: m[k] for k in ("fps", "up_axis", "units", "topology_hash")}
-    meta["source"] = m.get("source", {})
-    meta["figures"] = m.get("figures", {})
+    meta: RigFields = {"fps": m.fps, "up_axis": m.up_axis, "units": m.units,
+                       "topology_hash": m.topology_hash, "source": dict(m.get("source", {})),
+                       "figures": dict(m.get("figures", {}))}
     try:
         return Rig(skeleton, skin, rest, motions, corrective, meta)
     except FormatError as e:
         raise FormatError(f"{path}: {e}") from None
 
 
-def describe_rig(path: str | Path) -> dict[str, Any]:
+def describe_rig(path: str | Path) -> JsonObject:
     """`dynsurf info RIG`: joints with hierarchy and labels, motions, vertices, influences,
     corrective size and kind, fit figures. The whole rig is loaded (so `info` on a corrupt
     rig fails like loading it would)."""

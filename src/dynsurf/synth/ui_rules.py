@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dynsurf.synth.player import MAX_FPS
+from dynsurf.values import OUTPUT_FPS
 
 #: the follow camera's time constant (s): 0.5 averages a gait's sway (about 1 Hz, kept to a
 #: third) where 0.15 shook with it; aiming ahead keeps a moving character centred anyway
@@ -43,9 +43,9 @@ LAP_ACTION = (0.5, "jump")
 PATH_MOTION = "walk"
 #: seconds between refreshes of the readouts (the fps text; also when a finished lap restarts)
 READOUT_PERIOD_S = 0.25
-#: the web page's output rates (`?fps=F`, whole numbers): the Player's bound is the upper end
-OUTPUT_FPS_MIN = 1
-OUTPUT_FPS_MAX = MAX_FPS
+#: the web page's output rates (`?fps=F`, whole numbers): the CLI's `--fps` range, one spec
+OUTPUT_FPS_MIN = int(OUTPUT_FPS.lo)
+OUTPUT_FPS_MAX = int(OUTPUT_FPS.hi)
 #: the web page's output rate when `?fps` is not given (latent upsampling of 30 fps captures)
 OUTPUT_FPS_DEFAULT = 60
 

@@ -35,6 +35,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from dynsurf.errors import InputError
+from dynsurf.values import CAPTURE_FPS
 
 FRAME_WIDTH = 44
 # (joint name, first column, kind) of every rotation stored in a frame, in file order
@@ -220,8 +221,7 @@ def _close_loop(raw: RawClip) -> tuple[list[Rotation], np.ndarray, float]:
 def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
     """Read a clip and resample it to `fps` (slerp for rotations, linear for positions); a
     `TURNING` name is derived from its straight clip (`turning_motion`)."""
-    if fps <= 0:
-        raise InputError(f"fps must be positive, got {fps}")
+    fps = CAPTURE_FPS.check(fps, "fps")
     if path is None and name in TURNING:
         base, side = TURNING[name]
         return turning_motion(load_motion(base, fps), name, side * TURN_DEG_S)

@@ -5,7 +5,8 @@
 // the display loop and api.js the test API. The UI rules (follow camera, circles, path motion,
 // fps range) come from the assets (ui_rules.js). URL options: ?count=N draws a crowd of N
 // characters with independent players; ?fps=F sets the players' output rate (the assets' fps
-// range and default: 60, latent upsampling); ?shadows=0 turns the shadow off (cheaper on slow
+// range and default: 60, latent upsampling; a rate outside the range, the CLI's --fps, is
+// refused, never clamped); ?shadows=0 turns the shadow off (cheaper on slow
 // or software GL). A bad value stops the page with one message naming it (no stack: that goes
 // to the console).
 //
@@ -58,13 +59,31 @@ function intParam(params, name, fallback, lo, hi) {
   return Math.min(hi, Math.max(lo, Math.round(v)));
 }
 
+/** `?fps=F`: any rate in the assets' output range `fps` {min, max, default} (the CLI's --fps
+ *  range, dynsurf.values.OUTPUT_FPS), whole or not; outside it refused with the CLI's words,
+ *  never clamped. */
+function fpsParam(params, fps) {
+  const raw = params.get("fps");
+  if (raw === null || raw === "") return fps.default;
+  const v = Number(raw);
+  if (!Number.isFinite(v)) {
+    throw new AddressError(`?fps=${raw} is not a number: use a rate from ${fps.min} to `
+      + `${fps.max}, e.g. ?fps=${fps.default}, or leave it out`);
+  }
+  if (v < fps.min || v > fps.max) {
+    throw new AddressError(`?fps=${raw} is refused: fps must be between ${fps.min} and `
+      + `${fps.max}, got ${v} (as dynsurf play --fps)`);
+  }
+  return v;
+}
+
 /** The page's URL options, all checked before the page is built; `fps` is the assets' output
  *  rate rule {min, max, default}. */
 function readOptions(search, fps) {
   const params = new URLSearchParams(search);
   return {
     count: intParam(params, "count", 1, 1, MAX_COUNT),
-    fps: intParam(params, "fps", fps.default, fps.min, fps.max),
+    fps: fpsParam(params, fps),
     shadows: intParam(params, "shadows", 1, 0, 1) === 1,
   };
 }

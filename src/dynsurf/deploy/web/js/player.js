@@ -47,14 +47,17 @@ export class Player {
   constructor(character, { fps = null, motion = null, headingCorrection = true } = {}) {
     this.character = character;
     this.graph = new MotionGraph(character);
-    // as Python: null/undefined is the capture rate; 0 is not "the default", NaN would stop
-    // the clock and Infinity (or a string) would make a script of unbounded length
-    this.fps = fps === null || fps === undefined ? +character.fps : fps;
-    // the highest output rate is Python's Player.MAX_FPS, shipped in the assets' fps range
-    const maxFps = character.ui.fps.max;
-    if (typeof this.fps !== "number" || !Number.isFinite(this.fps) || !(this.fps > 0)
-        || this.fps > maxFps) {
-      throw new PlayerError(`player fps must be in (0, ${maxFps}], got ${fps}`);
+    // as Python: null/undefined (or the capture rate itself) is the capture rate; another is
+    // an output rate in the assets' range (dynsurf.values.OUTPUT_FPS, the CLI's --fps): 0 is
+    // not "the default", NaN would stop the clock and Infinity (or a string) would make a
+    // script of unbounded length
+    const { min, max } = character.ui.fps;
+    if (fps === null || fps === undefined || fps === +character.fps) {
+      this.fps = +character.fps;
+    } else if (typeof fps === "number" && Number.isFinite(fps) && fps >= min && fps <= max) {
+      this.fps = fps;
+    } else {
+      throw new PlayerError(`player fps must be between ${min} and ${max}, got ${fps}`);
     }
     this.sourceFps = +character.fps;
     this.upAxis = character.upAxis;
