@@ -351,28 +351,34 @@ class StageBudget:
 
 
 def train_in_budget(dataset: Path, path: Path, c: DemoConfig, report: Reporter,
-                    tail_sweeps: float = TAIL_SWEEPS) -> None:
-    """`train_model` with the demo's codec and seed, the whole stage (fit,
-    finalisation, encoding, writing) kept within `c.minutes` (`StageBudget`); the codec's own
-    deadline (`FitConfig.deadline`) is the end of the same budget, a backstop read inside a
-    sweep and the max-error scan too, so that past it only the bone PCA, encoding and writing
-    remain (docs/demo.md). A stop at the budget is recorded in model.json
+                    tail_sweeps: float | None = None) -> None:
+    """`train_model` with the demo's codec and seed, the whole stage (imports, fit,
+    finalisation, encoding, writing) kept within `c.minutes`: the end of the budget is the
+    codec's deadline (`FitConfig.deadline`), which the default codec keeps itself, reserving
+    its finishing work from its own measured durations (`keeps_deadline`,
+    codec/skin/reserve.py); for other codecs, or with an explicit `tail_sweeps`,
+    `StageBudget` stops the fit after a sweep too (docs/demo.md). A stop at the budget is recorded in model.json
     as the codec records its own (`training.stopped: "minutes"`), with `budget_s` and
     `stopped_by: "dynsurf demo"`; a real Ctrl-C stays an interruption."""
+    seconds = 60.0 * float(c.minutes or MINUTES)
+    deadline = time.monotonic() + seconds  # first: the imports below count too
+    budget = StageBudget(seconds, TAIL_SWEEPS if tail_sweeps is None else tail_sweeps)
+
     from dynsurf.atomic import atomic_write_json
     from dynsurf.codec.base import FitConfig
+    from dynsurf.codec.registry import get_codec_class
     from dynsurf.model.store import read_model_json
     from dynsurf.model.train import train_model
 
-    seconds = 60.0 * float(c.minutes or MINUTES)
-    budget = StageBudget(seconds, tail_sweeps)
-    deadline = time.monotonic() + seconds
+    # a codec that keeps the deadline itself reserves its finishing work from its own
+    # measured durations (codec/skin/reserve.py); the sweep-count estimate is for the others
+    watch = tail_sweeps is not None or not get_codec_class(str(c.codec)).keeps_deadline
 
     def trained(rec: dict[str, Any]) -> None:
         err = rec.get("val_error") or rec.get("train_error")
         note = f"epoch {rec.get('epoch')}" + (f", error {err:.3g}" if err else "")
         report.stage_progress(min(budget.elapsed(), seconds), seconds, note)
-        if rec.get("stage") != "final":
+        if watch and rec.get("stage") != "final":
             budget.after_sweep()
 
     train_model(

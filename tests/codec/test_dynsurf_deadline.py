@@ -15,6 +15,7 @@ import pytest
 import dynsurf.codec.skin.codec as dynsurf_mod
 from dynsurf.codec.base import FitConfig
 from dynsurf.codec.skin.codec import DynsurfCodec, _cut_dim
+from dynsurf.codec.skin.reserve import FinishReserve
 from tests.synthetic import synthetic_capture
 
 OPTS = {"bones": 16, "target": 0.005, "max_error": 0.02, "min_ratio": 0, "corrective": 0}
@@ -83,6 +84,9 @@ def test_a_deadline_inside_a_sweep_drops_that_sweep(capture, monkeypatch):
         return deadline is not None and reads["n"] >= 6
 
     monkeypatch.setattr(dynsurf_mod, "_past", past)
+    # the sweeps ask the reserve whether a step and the finishing work still fit
+    monkeypatch.setattr(FinishReserve, "may_start",
+                        lambda self, *kinds: not past(self.deadline))
     cut = _fit(capture, epochs=3, deadline=0.0)
     monkeypatch.undo()
     assert cut.fit_info["sweeps"] == 1 and cut.fit_info["stopped"] == "minutes"

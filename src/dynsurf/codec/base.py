@@ -280,6 +280,10 @@ class Codec(ABC):
     name: ClassVar[str]
     #: `fit` trains data-parallel under torchrun (the torch codecs: docs/codecs.md)
     data_parallel: ClassVar[bool] = False
+    #: `fit` keeps `FitConfig.deadline` itself, the finishing work after its last step
+    #: included (the dynsurf codec: `codec/skin/reserve.py`); the demo's budget watch then
+    #: leaves the stopping to it
+    keeps_deadline: ClassVar[bool] = False
     #: what the last `fit` reported (empty for a codec loaded from disk). Codecs assign a new
     #: FitInfo (in `__init__` and at the end of `fit`), never change one in place.
     fit_info: FitInfo = {}

@@ -30,6 +30,7 @@ from dynsurf.codec.base import Codec, FitConfig, ProgressFn, encode_chunked, res
 from dynsurf.codec.frames import FrameSource, FrameView
 from dynsurf.codec.mapped import encode_mapped
 from dynsurf.codec.registry import CODECS, get_codec_class
+from dynsurf.codec.skin.reserve import deadline_threads
 from dynsurf.data.dataset import Dataset
 from dynsurf.errors import DynsurfError, InputError, OutputError
 from dynsurf.model.store import KIND as MODEL_KIND
@@ -299,7 +300,8 @@ def train_model(
         history = [{k: h.get(k) for k in ("epoch", "elapsed_s", "train_error", "val_error")}
                    for h in fit_info.pop("history", None) or history]
 
-        latents = encode_motions(codec, ds, config.runner)
+        with deadline_threads(fit_config.deadline):  # the budget holds through encoding too
+            latents = encode_motions(codec, ds, config.runner)
         roots = {seq.name: np.asarray(seq.root, np.float32) for seq in ds}
 
         vals = [h["val_error"] for h in history if h.get("val_error") is not None]

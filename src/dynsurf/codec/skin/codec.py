@@ -82,9 +82,12 @@ from dynsurf.codec.skin.decompose import (
 from dynsurf.codec.skin.kernel import SkinDecoder
 from dynsurf.codec.skin.linear import (
     StoredSkin,
+    bone_features,
     dense_basis,
+    moments_of,
     pca_from_moments,
     pca_metric,
+    quantise_weights,
     quantised_skin,
     weighted_pca,
 )
@@ -97,6 +100,7 @@ from dynsurf.codec.skin.mapped import (
     worst_errors_block,
     worst_errors_mapped,
 )
+from dynsurf.codec.skin.reserve import FinishReserve, deadline_threads
 from dynsurf.codec.structure import SkinStructure
 from dynsurf.errors import FormatError, InputError
 from dynsurf.progress import warn
@@ -146,6 +150,7 @@ def auto_bones(num_vertices: int, num_frames: int = 0) -> int:
 
 class DynsurfCodec(Codec):
     name: ClassVar[str] = "dynsurf"
+    keeps_deadline: ClassVar[bool] = True
 
     def __init__(self, stored: StoredSkin, num_bones: int, x0: np.ndarray, basis: np.ndarray,
                  corrective: Corrective | None = None):
@@ -363,11 +368,12 @@ class DynsurfCodec(Codec):
         `config.runner`, or frames given as `FrameView`s (read from disk, chunk by chunk):
         the passes over all training and validation frames run as tasks over frame chunks
         of `--opt chunk` frames (`dynsurf_mapped.py`); only the fit frames are held."""
-        if config.runner is not None or isinstance(train, FrameView) or isinstance(
-                val, FrameView):
-            return cls._fit(_Mapped(train, val, config.runner or SerialRunner()),
-                            config, progress)
-        return cls._fit(_Local(train, val), config, progress)
+        with deadline_threads(config.deadline):
+            if config.runner is not None or isinstance(train, FrameView) or isinstance(
+                    val, FrameView):
+                return cls._fit(_Mapped(train, val, config.runner or SerialRunner()),
+                                config, progress)
+            return cls._fit(_Local(train, val), config, progress)
 
     @classmethod
     def fit_view(
@@ -393,7 +399,12 @@ class DynsurfCodec(Codec):
         deadline = None if config.minutes is None else float(config.minutes) * 60.0
         until = config.deadline  # read inside the sweeps and the max-error scan too
 
+        reserve = FinishReserve(until, train_frames=F, val_frames=data.val_frames,
+                                all_frames=F + data.val_frames,
+                                fit_frames=min(F, opts["fit_frames"]))
+        t_read = time.monotonic()
         fit_idx = data.select(opts["fit_frames"], config.seed, opts["chunk"])
+        reserve.read_per_frame = (time.monotonic() - t_read) / F  # the scan read every frame
         frames = data.take(fit_idx)
         fingerprint = {
             "frames": F, "vertices": N, "seed": int(config.seed), "fit_frames": len(fit_idx),
@@ -404,35 +415,46 @@ class DynsurfCodec(Codec):
         if state is not None:
             skin, best, best_err, done, elapsed0, history = state
         else:
-            skin = init_skin(frames, opts["bones"], opts["weights"], config.seed)
+            with reserve.timed("init"):
+                skin = init_skin(frames, opts["bones"], opts["weights"], config.seed)
             best, best_err, done, elapsed0, history = skin, math.inf, 0, 0.0, []
         stopped = "epochs"
         try:
             stalls = 0
             while done < sweeps:
-                if _past(until) or (deadline is not None
-                              and elapsed0 + time.monotonic() - t0 >= deadline):
+                if not reserve.may_start("solve") or (
+                        deadline is not None and elapsed0 + time.monotonic() - t0 >= deadline):
                     stopped = "minutes"
                     break
-                # the deadline is read between the solves: a sweep it cuts is dropped (`best`
-                # is the last finished one, or the initial skin)
-                X = solve_bones(skin, frames)
-                if _past(until):
+                # a step starts only when it and the finishing work after it end by the
+                # deadline (`FinishReserve`, from this run's measured durations): a sweep it
+                # cuts is dropped (`best` is the last finished one, or the initial skin)
+                with reserve.timed("solve"):
+                    X = solve_bones(skin, frames)
+                if until is not None and not reserve.rehearsed:
+                    _rehearse_finish(reserve, skin, frames, X, config.latent_dim)
+                if not reserve.may_start("weights"):
                     stopped = "minutes"
                     break
-                skin = update_weights(skin, frames, X, opts["candidates"])
-                if _past(until):
+                with reserve.timed("weights"):
+                    skin = update_weights(skin, frames, X, opts["candidates"])
+                if not reserve.may_start("solve", "rest"):
                     stopped = "minutes"
                     break
-                X = solve_bones(skin, frames)
-                skin = Skin(update_rest(skin, frames, X), skin.index, skin.weight, skin.num_bones)
-                if _past(until):
+                with reserve.timed("solve"):
+                    X = solve_bones(skin, frames)
+                with reserve.timed("rest"):
+                    skin = Skin(update_rest(skin, frames, X), skin.index, skin.weight,
+                                skin.num_bones)
+                if not reserve.may_start("solve", "val"):
                     stopped = "minutes"
                     break
-                X = solve_bones(skin, frames)
+                with reserve.timed("solve"):
+                    X = solve_bones(skin, frames)
                 done += 1
                 train_err = float(skin_error(skin, frames, X).mean())
-                val_err = data.val_skin_error(skin, opts["chunk"])
+                with reserve.timed("val"):
+                    val_err = data.val_skin_error(skin, opts["chunk"])
                 monitored = train_err if val_err is None else val_err
                 # errors of the skin with per-frame free bones (the floor the latent then
                 # approaches); the codec's own errors come with the final record
@@ -458,7 +480,7 @@ class DynsurfCodec(Codec):
         except KeyboardInterrupt:
             stopped = "interrupted"
             interrupt_handled()  # it ends here: the best model is still written
-        codec = cls._finalise(best, frames, data, opts, config.latent_dim, until)
+        codec = cls._finalise(best, frames, data, opts, config.latent_dim, reserve)
         train_error, val_error = data.round_trip_errors(codec, opts["chunk"])
         final = {
             "epoch": done, "epochs": sweeps, "elapsed_s": elapsed0 + time.monotonic() - t0,
@@ -481,11 +503,12 @@ class DynsurfCodec(Codec):
 
     @classmethod
     def _finalise(cls, skin: Skin, frames: np.ndarray, data: _Frames, opts: dict[str, Any],
-                  latent_dim: int, deadline: float | None = None) -> DynsurfCodec:
+                  latent_dim: int, reserve: FinishReserve | None = None) -> DynsurfCodec:
         """Quantise the skin, solve every training frame's bones, compress them to the latent;
         the latent size from the RMS target, then grown toward the max-error target (checked
         on the training and validation frames) within the `min_ratio` byte budget, that
-        growth cut at `deadline` (a `time.monotonic()` value; None: none)."""
+        growth cut where the fit's deadline less the errors' and encoding's estimate is
+        (`reserve.post_deadline()`; None: no deadline)."""
         stored = quantised_skin(skin, frames)
         skin_q = stored.to_skin(skin.num_bones)
         F, N, _ = data.shape
@@ -502,6 +525,7 @@ class DynsurfCodec(Codec):
             ok = np.nonzero(rms[1:] <= goal)[0]
             d = int(ok[0]) + 1 if len(ok) else d
         full = cls(stored, skin.num_bones, x0.astype(np.float32), basis.astype(np.float16))
+        deadline = None if reserve is None else reserve.post_deadline()
         info: FitInfo = {"latent_dim_rms": d}
         corr = False
         if opts["max_error"] > 0 and opts["target"] > 0:
@@ -728,9 +752,41 @@ def _worst_basis(codec: DynsurfCodec) -> tuple[np.ndarray, np.ndarray]:
 _TAU = 0.95
 
 
-def _past(deadline: float | None) -> bool:
-    """Whether `deadline` (a `time.monotonic()` value; None: none) has passed."""
-    return deadline is not None and time.monotonic() >= deadline
+def _rehearse_finish(reserve: FinishReserve, skin: Skin, frames: np.ndarray, X: np.ndarray,
+                     latent_dim: int) -> None:
+    """Time the finishing work's fixed costs and per-frame rates once, on the fit frames
+    `frames (n, N, 3)` with their bones `X (n, 4K, 3)` (`FinishReserve`): the bone PCA, and
+    a provisional codec of the largest latent size the fit may keep (its encoder's set-up,
+    encoding and decoding a few frames). The decoder's compiled kernels are loaded here on
+    their first use (the real passes need them anyway), outside the timings."""
+    n = len(frames)
+    t = time.monotonic()
+    M = skin.matrix()
+    L = pca_metric(M)
+    max_dim = max(1, min(int(latent_dim), n - 1, 4 * skin.num_bones * 3))
+    x0, basis, _ = pca_from_moments(L, moments_of(bone_features(L, X)), max_dim)
+    reserve.pca_s = time.monotonic() - t
+    stored = StoredSkin.from_skin(skin, quantise_weights(skin.weight))
+    codec = DynsurfCodec(stored, skin.num_bones, x0.astype(np.float32),
+                         basis.astype(np.float16))
+    t = time.monotonic()
+    codec._projection()
+    reserve.projection_s = time.monotonic() - t
+    few = frames[: min(n, 16)]
+    codec.decode(np.zeros((1, codec.latent_dim), np.float32))  # the kernels' first call
+    t = time.monotonic()
+    z = codec.encode(few)
+    reserve.encode_per_frame = (time.monotonic() - t) / len(few)
+    t = time.monotonic()
+    codec.decode(z)
+    reserve.decode_per_frame = (time.monotonic() - t) / len(few)
+    reserve.rehearsed = True
+
+
+def _past(deadline: float | None, ahead: float = 0.0) -> bool:
+    """Whether `deadline` (a `time.monotonic()` value; None: none) has passed, or will have
+    after `ahead` more seconds (the step about to start)."""
+    return deadline is not None and time.monotonic() + ahead >= deadline
 
 
 def _max_error_dim(codec: DynsurfCodec, data: _Frames, d_rms: int, opts: dict[str, Any],
@@ -774,14 +830,20 @@ def _max_error_dim(codec: DynsurfCodec, data: _Frames, d_rms: int, opts: dict[st
     dims = np.arange(d_rms, d_max + 1)
     # coarse-to-fine scan: errors at a few sizes, then every size in the first passing bracket
     coarse = np.unique(np.r_[dims[:: max(1, len(dims) // 8)], d_budget, d_max])
+    per_size = 0.0  # measured seconds of the scan per latent size (the first step's)
     if deadline is None:
         stats = data.worst_errors(codec, coarse, chunk, tau)
     else:
+        # the first step checks one size, which times a step: a later step starts only
+        # when, at that rate per size (an upper bound: sizes share a pass), it ends in time
         parts: list[np.ndarray] = []
-        for step in np.array_split(coarse, min(len(coarse), 3)):
-            if _past(deadline):
+        steps = [coarse[:1], *np.array_split(coarse[1:], min(len(coarse) - 1, 2))]
+        for step in (s for s in steps if len(s)):
+            if _past(deadline, per_size * len(step)):
                 break
+            t = time.monotonic()
             parts.append(data.worst_errors(codec, step, chunk, tau))
+            per_size = max(per_size, (time.monotonic() - t) / len(step))
         stats = np.concatenate(parts, axis=1) if parts else np.zeros((3, 0))
         if stats.shape[1] < len(coarse):
             return _cut_dim(coarse[: stats.shape[1]], stats, d_rms, d_budget, limit,
@@ -794,7 +856,8 @@ def _max_error_dim(codec: DynsurfCodec, data: _Frames, d_rms: int, opts: dict[st
     if passing:
         below = [c for c in coarse.tolist() if c < passing[0]]
         fine = np.arange(below[-1] + 1 if below else d_rms, passing[0])
-        if len(fine) and _past(deadline):  # no fine scan: the first passing coarse size
+        if len(fine) and _past(deadline, per_size * len(fine)):  # no time for a fine scan:
+            # the first passing coarse size
             cut = True
         elif len(fine):
             worst.update(zip(fine.tolist(), data.worst_errors(codec, fine, chunk, tau)[0]
@@ -805,7 +868,8 @@ def _max_error_dim(codec: DynsurfCodec, data: _Frames, d_rms: int, opts: dict[st
     options: list[tuple[int, int, bool]] = []
     if d_pure is not None:
         options.append((bytes_at(d_pure), d_pure, False))
-    if opts["corrective"] and (d_pure is None or d_pure > d_budget) and _past(deadline):
+    if opts["corrective"] and (d_pure is None or d_pure > d_budget) and _past(
+            deadline, 7 * per_size):
         cut = True  # no time for the residual pass: the latent alone
     elif opts["corrective"] and (d_pure is None or d_pure > d_budget):
         # the sizes just inside the budget too: there a small corrective may keep both
