@@ -125,3 +125,56 @@ def test_two_exports_to_one_target_without_overwrite_do_not_both_succeed(
     assert isinstance(errors[0], OutputExistsError)
     assert str(out) in str(errors[0]) and "another dynsurf process" in str(errors[0])
     assert ".tmp" not in str(errors[0])
+
+
+def _legacy_pair(char: object, folder: Path) -> tuple[Path, bytes]:
+    """A .gltf as dynsurf wrote it before the pair fix: its buffer at `x.bin` (the JSON's
+    uri "x.bin"), the same bytes. Returns (x.bin, its bytes)."""
+    export_gltf(char, folder / "x.gltf")  # type: ignore[arg-type]
+    doc = json.loads((folder / "x.gltf").read_text())
+    named = folder / unquote(doc["buffers"][0]["uri"])
+    named.rename(folder / "x.bin")
+    doc["buffers"][0]["uri"] = "x.bin"
+    (folder / "x.gltf").write_text(json.dumps(doc))
+    return folder / "x.bin", (folder / "x.bin").read_bytes()
+
+
+def test_overwrite_removes_the_x_bin_an_old_dynsurf_gltf_referenced(
+        pca_character: Path, tmp_path: Path) -> None:
+    """Regression (issue 16, weak): a `.gltf` from before the pair fix referenced `x.bin`;
+    re-exporting it with --overwrite left that `x.bin` behind, unreferenced."""
+    char = load_character(pca_character)
+    legacy, _ = _legacy_pair(char, tmp_path)
+    export_gltf(char, tmp_path / "x.gltf", targets="int16", overwrite=True)
+    assert not legacy.exists()
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(["x.gltf", json.loads((tmp_path / "x.gltf").read_text())
+                            ["buffers"][0]["uri"]])
+
+
+@pytest.mark.parametrize("case", ["link", "hard link", "other size", "not dynsurf's",
+                                  "other uri"])
+def test_an_x_bin_not_provably_the_old_gltfs_own_stays(
+        pca_character: Path, tmp_path: Path, case: str) -> None:
+    char = load_character(pca_character)
+    legacy, data = _legacy_pair(char, tmp_path)
+    keep = legacy
+    if case == "link":
+        target = tmp_path / "elsewhere.bin"
+        legacy.rename(target)
+        legacy.symlink_to(target)
+        keep = target
+    elif case == "hard link":
+        os.link(legacy, tmp_path / "shared.bin")
+    elif case == "other size":
+        legacy.write_bytes(data + b"\0\0\0\0")
+    else:
+        doc = json.loads((tmp_path / "x.gltf").read_text())
+        if case == "not dynsurf's":
+            doc["asset"]["generator"] = "someone else"
+        else:
+            doc["buffers"][0]["uri"] = "y.bin"
+        (tmp_path / "x.gltf").write_text(json.dumps(doc))
+    before = keep.read_bytes()
+    export_gltf(char, tmp_path / "x.gltf", targets="int16", overwrite=True)
+    assert os.path.lexists(legacy) and keep.read_bytes() == before

@@ -10,10 +10,11 @@ import hashlib
 import json
 import os
 import re
+import stat
 import struct
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
+from urllib.parse import quote, unquote
 
 import numpy as np
 
@@ -162,7 +163,8 @@ class GltfBuilder:
         old JSON over a new buffer: the buffer goes under a new, content-derived name
         (`gltf_buffer_name`) that only the new JSON references, the JSON is committed last (one
         rename), and only then is the buffer the old JSON referenced removed -- if it is ours
-        (`_our_buffer`). Buffers that an interrupted export left are removed the same way.
+        (`_our_buffer`, or `_legacy_buffers` for a .gltf written before buffers were named by
+        their bytes). Buffers that an interrupted export left are removed the same way.
         Returns `[path, buffer]`."""
         binary = self.binary
         bin_path = path.with_name(gltf_buffer_name(path.name, binary))
@@ -178,9 +180,14 @@ class GltfBuilder:
             # '#' or '%' is percent-encoded, or engines fetch another file (and the validator
             # warns)
             text = json.dumps(self._json(quote(bin_path.name)), indent=1).encode()
+            legacy = _legacy_buffers(path)  # read before the commit replaces the old JSON
             atomic_write_bytes(path, text + b"\n")  # the commit: old pair -> new pair
             for old in _buffers_beside(path):  # the replaced pair's, an interrupted write's
                 if old != bin_path and _our_buffer(old, path.name):
+                    with contextlib.suppress(FileNotFoundError):
+                        old.unlink()
+            for old in legacy:  # the replaced pair's, from a writer before the pair fix
+                if old != bin_path and _legacy_unchanged(old, legacy[old]):
                     with contextlib.suppress(FileNotFoundError):
                         old.unlink()
         return [path, bin_path]
@@ -213,6 +220,54 @@ def _buffers_beside(path: Path) -> list[Path]:
     except OSError:
         return []
     return sorted(path.parent / n for n in names if pat.fullmatch(n))
+
+
+#: the largest .gltf JSON read to find the buffers an old export referenced (ours are a few
+#: kB: the arrays live in the buffer)
+_MAX_OLD_JSON = 16 << 20
+
+
+def _legacy_buffers(path: Path) -> dict[Path, os.stat_result]:
+    """The buffers of the .gltf at `path` that dynsurf wrote before buffers were named by
+    their bytes, provably ours, with their `stat` now: the old .gltf is a regular file
+    (not a link) whose JSON says `"generator": "dynsurf"` and has one buffer, whose uri
+    names `<stem>.bin` in the same folder (as that writer named it), a regular file, not a
+    link, with one hard link and exactly the byte length that JSON records. Anything else
+    -- a user's `x.bin` no dynsurf .gltf references, a link, a file of another size -- is
+    never listed, so never removed."""
+    try:
+        st = os.lstat(path)
+        if not os.path.isfile(path) or os.path.islink(path) or st.st_size > _MAX_OLD_JSON:
+            return {}
+        doc = json.loads(path.read_bytes())
+        buffers = doc["buffers"]
+        if doc["asset"]["generator"] != "dynsurf" or len(buffers) != 1:
+            return {}
+        uri, length = buffers[0]["uri"], buffers[0]["byteLength"]
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        return {}
+    if not isinstance(uri, str) or not isinstance(length, int) or isinstance(length, bool):
+        return {}
+    if unquote(uri) != path.with_suffix(".bin").name or path.suffix == ".bin":
+        return {}
+    old = path.with_suffix(".bin")
+    try:
+        ost = os.lstat(old)
+    except OSError:
+        return {}
+    if not stat.S_ISREG(ost.st_mode) or ost.st_nlink != 1 or ost.st_size != length:
+        return {}
+    return {old: ost}
+
+
+def _legacy_unchanged(p: Path, before: os.stat_result) -> bool:
+    """Whether `p` is still the file `_legacy_buffers` found (same inode, size, mtime)."""
+    try:
+        st = os.lstat(p)
+    except OSError:
+        return False
+    return (stat.S_ISREG(st.st_mode) and (st.st_ino, st.st_dev, st.st_size, st.st_mtime_ns)
+            == (before.st_ino, before.st_dev, before.st_size, before.st_mtime_ns))
 
 
 def _our_buffer(p: Path, gltf_name: str) -> bool:
