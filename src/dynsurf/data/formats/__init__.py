@@ -34,6 +34,7 @@ from dynsurf.data.formats.base import (
     no_progress,
 )
 from dynsurf.data.formats.meshes import write_mesh_file
+from dynsurf.data.formats.pair import write_pair
 from dynsurf.errors import DynsurfError, InputError
 
 __all__ = [
@@ -206,11 +207,21 @@ def write_sequence(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
     if form.needs_template and template:
         targets.append(template_path(path))
     check_targets(targets, overwrite, form.name)
+    if len(targets) > 1:  # a cache and its template: old pair or new after any interruption
+        write = form.write
+        try:
+            write_pair(targets[0], targets[1], lambda s: write(s, v, f, opts),
+                       lambda s: write_mesh_file(s, v[0], f),
+                       lambda: check_targets(targets, overwrite, form.name))
+        except DynsurfError:
+            raise
+        except OSError as e:
+            raise InputError(f"cannot write ({e.strerror or e})", path=path) from None
+        progress(len(v))
+        return targets
     staged = [_staged(t) for t in targets]
     try:
         form.write(staged[0], v, f, opts)
-        if len(targets) > 1:
-            write_mesh_file(staged[1], v[0], f)
         for s, t in zip(staged, targets, strict=True):
             os.replace(s, t)
     except DynsurfError:

@@ -29,6 +29,7 @@ from dynsurf.data.formats.base import (
     default_frame_names,
     no_progress,
 )
+from dynsurf.data.formats.pair import finish_pair
 from dynsurf.errors import InputError, TopologyMismatchError
 
 PC2_MAGIC = b"POINTCACHE2\0"
@@ -180,6 +181,7 @@ def read_pc2(path: Path, template: Path | None = None, progress: Progress = no_p
              ) -> RawSequence:
     """A PC2 cache: vertices `(T, N, 3)` float32, faces `(F, 3)` from `template`."""
     path = Path(path)
+    finish_pair(path)  # an export interrupted mid-pair is finished first: never a mix
     size, head = _size_and_head(path)
     samples, points = _pc2_header(head, size, path)
     v = _read_floats(path, "<f4", samples * points * 3, _PC2_HEADER.size)
@@ -193,6 +195,7 @@ def read_mdd(path: Path, template: Path | None = None, progress: Progress = no_p
     """An MDD cache: vertices `(T, N, 3)` float32, faces `(F, 3)` from `template`, fps from
     its frame times when they are evenly spaced."""
     path = Path(path)
+    finish_pair(path)  # an export interrupted mid-pair is finished first: never a mix
     size, head = _size_and_head(path)
     frames, points, offset = _mdd_layout(head, size, path)
     times = _read_floats(path, ">f4", frames, _MDD_HEADER.size).astype(np.float64)
