@@ -49,6 +49,7 @@ def test_a_past_deadline_ends_with_a_valid_model_that_says_the_budget_cut_it(cap
     info = c.fit_info
     assert info["stopped"] == "minutes" and info["sweeps"] == 0
     assert info["max_error_cut"] is True and "max_error_met" not in info
+    assert info["refit_cut"] is True  # no time to refit the rest to the quantised weights
     assert c.latent_dim == info["latent_dim_rms"]  # the RMS choice, not grown
     z = c.encode(val)
     out = c.decode(z)
@@ -79,14 +80,15 @@ def test_a_deadline_inside_a_sweep_drops_that_sweep(capture, monkeypatch):
     first sweep's skin, exactly (a one-sweep fit with the same latent choice)."""
     reads = {"n": 0}
 
-    def past(deadline: float | None) -> bool:  # the clock, read in order: 5th read inside
+    def past(deadline: float | None, ahead: float = 0.0) -> bool:  # read in order: 6th inside
         reads["n"] += 1  # sweep 2 (1-4: sweep 1's start and its three checks)
         return deadline is not None and reads["n"] >= 6
 
     monkeypatch.setattr(dynsurf_mod, "_past", past)
     # the sweeps ask the reserve whether a step and the finishing work still fit
+    # (the finishing work's own check, no kinds, is left true: the rest refit runs)
     monkeypatch.setattr(FinishReserve, "may_start",
-                        lambda self, *kinds: not past(self.deadline))
+                        lambda self, *kinds: not kinds or not past(self.deadline))
     cut = _fit(capture, epochs=3, deadline=0.0)
     monkeypatch.undo()
     assert cut.fit_info["sweeps"] == 1 and cut.fit_info["stopped"] == "minutes"

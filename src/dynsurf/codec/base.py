@@ -98,6 +98,7 @@ class FitInfo(TypedDict, total=False):
     max_error_fit: float  # worst vertex error reached, fraction of the diagonal
     max_error_met: bool
     max_error_cut: bool  # the deadline (`FitConfig.deadline`) cut the max-error scan short
+    refit_cut: bool  # the deadline left no time to refit the rest pose to quantised weights
     ratio_fit: float  # raw float32 / (decoder + float32 latents) over the train + val frames
     ratio_floor_met: bool  # ratio_fit >= min_ratio
     kept: str  # "both", "max_error" or "min_ratio": which target held when not both could

@@ -509,7 +509,11 @@ class DynsurfCodec(Codec):
         on the training and validation frames) within the `min_ratio` byte budget, that
         growth cut where the fit's deadline less the errors' and encoding's estimate is
         (`reserve.post_deadline()`; None: no deadline)."""
-        stored = quantised_skin(skin, frames)
+        # the rest pose refitted to the quantised weights (a bone solve and a rest update over
+        # the fit frames), unless the deadline leaves no time for it and what follows
+        refit = reserve is None or reserve.may_start()
+        stored = (quantised_skin(skin, frames) if refit
+                  else StoredSkin.from_skin(skin, quantise_weights(skin.weight)))
         skin_q = stored.to_skin(skin.num_bones)
         F, N, _ = data.shape
         max_dim = max(1, min(int(latent_dim), F - 1, 4 * skin.num_bones * 3))
@@ -550,6 +554,8 @@ class DynsurfCodec(Codec):
             info["corrective_frames"] = 0 if c is None else c.frames
             info["corrective_entries"] = 0 if c is None else c.entries
             info["corrective_bytes"] = 0 if c is None else c.nbytes()
+        if not refit:
+            info["refit_cut"] = True
         codec.fit_info = info
         return codec
 
