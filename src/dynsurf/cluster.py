@@ -31,10 +31,13 @@ Rules for tasks (what makes a map give the same result on every runner):
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
+import re
 import shutil
+import stat
 import tempfile
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -255,7 +258,7 @@ class DaskRunner:
                     _close_cluster(self._cluster)
             finally:
                 if self._scratch is not None:
-                    shutil.rmtree(self._scratch, ignore_errors=True)
+                    release_scratch(self._scratch)
 
 
 def _close_cluster(cluster: LocalCluster) -> None:
@@ -312,6 +315,142 @@ def _sigint_held() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
+#: the local workers' scratch folders: `dynsurf-dask-` + mkdtemp's 8 characters, in the
+#: temporary folder, each holding an owner file that its driver keeps locked
+#: (`claim_scratch`)
+_SCRATCH_PREFIX = "dynsurf-dask-"
+_SCRATCH_NAME = re.compile(re.escape(_SCRATCH_PREFIX) + r"[a-z0-9_]{8}")
+_SCRATCH_OWNER = ".dynsurf-owner.lock"
+_SCRATCH_MARK = "dynsurf-dask-scratch"  # the owner file's "kind": what makes a folder ours
+_MAX_OWNER_BYTES = 4096
+_scratch_locks: dict[Path, int] = {}  # scratch folder -> the descriptor holding its lock
+
+
+def claim_scratch(base: Path | None = None) -> Path:
+    """A new scratch folder for local Dask workers, in `base` (default: the temporary
+    folder), held by this process: an exclusive `flock` on its owner file, which the kernel
+    drops when the process dies, even by `kill -9`. The owner file names dynsurf, this pid
+    and its start time (for a person reading it; the lock is what proves a live owner).
+    Stale folders of dead drivers are removed first (`remove_stale_scratch`)."""
+    root = Path(tempfile.gettempdir() if base is None else base)
+    remove_stale_scratch(root)
+    for _ in range(8):
+        scratch = Path(tempfile.mkdtemp(prefix=_SCRATCH_PREFIX, dir=root))
+        fd = os.open(scratch / _SCRATCH_OWNER,
+                     os.O_CREAT | os.O_EXCL | os.O_RDWR | os.O_CLOEXEC | os.O_NOFOLLOW, 0o600)
+        try:
+            # blocks only while another run's sweep holds it: that sweep saw the new folder
+            # before it was locked, took it for a dead driver's and removed it; start over
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            if not _same_file(fd, scratch / _SCRATCH_OWNER):
+                os.close(fd)
+                continue
+            os.write(fd, json.dumps({"kind": _SCRATCH_MARK, "pid": os.getpid(),
+                                     "started": _process_start()}).encode())
+        except BaseException:
+            os.close(fd)
+            shutil.rmtree(scratch, ignore_errors=True)
+            raise
+        _scratch_locks[scratch] = fd
+        return scratch
+    raise ClusterError(f"cannot make a Dask scratch folder in {root}: another process keeps "
+                       "removing them")
+
+
+def release_scratch(scratch: Path) -> None:
+    """Remove a scratch folder `claim_scratch` made, then drop its lock."""
+    shutil.rmtree(scratch, ignore_errors=True)
+    fd = _scratch_locks.pop(scratch, None)
+    if fd is not None:
+        os.close(fd)
+
+
+def remove_stale_scratch(base: Path | None = None) -> list[Path]:
+    """Remove the scratch folders in `base` (default: the temporary folder) that are
+    provably ours and whose driver is dead; returns them. Provably ours: named as
+    `claim_scratch` names them, a real folder (not a link) of this user, holding a regular
+    owner file of this user with dynsurf's mark; dead: that file's lock is free (a live
+    driver holds it). Anything else -- another user's folder, a folder without that owner
+    file (Dask's own, or one from before this rule), a link, a live driver's -- is left
+    alone."""
+    root = Path(tempfile.gettempdir() if base is None else base)
+    removed: list[Path] = []
+    try:
+        names = [e.name for e in os.scandir(root)]
+    except OSError:
+        return removed
+    for name in names:
+        if _SCRATCH_NAME.fullmatch(name) and _remove_if_stale(root, name):
+            removed.append(root / name)
+    return removed
+
+
+def _remove_if_stale(root: Path, name: str) -> bool:
+    """Remove scratch folder `root/name` if it is ours and its owner is dead (holding its
+    lock meanwhile, so a driver that just made it and has not locked it yet sees it gone)."""
+    try:
+        dfd = os.open(root / name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:  # gone, a link, not a folder, not ours to read
+        return False
+    try:
+        if os.fstat(dfd).st_uid != os.getuid():
+            return False
+        try:
+            fd = os.open(_SCRATCH_OWNER, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC,
+                         dir_fd=dfd)
+        except OSError:
+            return False
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
+                return False
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return False  # its driver is alive
+            if not _marked_ours(fd):
+                return False
+            # the folder we opened is still the one under that name (not swapped meanwhile)
+            if not _same_file(dfd, root / name):
+                return False
+            shutil.rmtree(root / name, ignore_errors=True)
+            return True
+        finally:
+            os.close(fd)
+    finally:
+        os.close(dfd)
+
+
+def _marked_ours(fd: int) -> bool:
+    """The owner file open at `fd` is one `claim_scratch` wrote."""
+    try:
+        text = os.pread(fd, _MAX_OWNER_BYTES + 1, 0)
+        mark = json.loads(text) if len(text) <= _MAX_OWNER_BYTES else None
+    except (OSError, ValueError):
+        return False
+    return isinstance(mark, dict) and mark.get("kind") == _SCRATCH_MARK
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """`path` (not followed if a link) is the file open at `fd`."""
+    try:
+        a, b = os.fstat(fd), os.lstat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _process_start() -> float | None:
+    """This process's start time (seconds since the epoch) where /proc tells it."""
+    try:
+        fields = Path(f"/proc/{os.getpid()}/stat").read_text().rsplit(")", 1)[1].split()
+        boot = next(float(line.split()[1]) for line in Path("/proc/stat").read_text()
+                    .splitlines() if line.startswith("btime "))
+        return boot + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError, StopIteration):
+        return None
+
+
 def _local_runner(workers: int, *, memory_limit: str | int, dashboard: bool,
                   allowed_failures: int) -> DaskRunner:
     distributed = _distributed()
@@ -320,7 +459,7 @@ def _local_runner(workers: int, *, memory_limit: str | int, dashboard: bool,
     # the workers' scratch space in a folder of our own, removed when the runner closes
     # (also on Ctrl-C or SIGTERM; Dask's default, dask-scratch-space in the temporary
     # folder, kept one worker folder per start)
-    scratch = Path(tempfile.mkdtemp(prefix="dynsurf-dask-"))
+    scratch = claim_scratch()
     cluster: LocalCluster | None = None
     client: Client | None = None
     try:
@@ -354,7 +493,7 @@ def _local_runner(workers: int, *, memory_limit: str | int, dashboard: bool,
             if cluster is not None:
                 _close_cluster(cluster)
         finally:
-            shutil.rmtree(scratch, ignore_errors=True)
+            release_scratch(scratch)
         raise
     assert cluster is not None and client is not None
     return DaskRunner(client, cluster, memory_limit=memory_limit, dashboard=dashboard,
