@@ -271,6 +271,21 @@ def test_deepmimic_clip_reads_onto_the_labelled_humanoid() -> None:
     ('{"Loop": "wrap", "Frames": [[0.1, 0, 0]]}', r"frame 0: expected 44 numbers per frame"),
     ('{"Loop": "wrap"', r"not a readable humanoid motion clip"),
     ('{"Loop": "sometimes", "Frames": []}', r"Loop must be 'wrap' or 'none'"),
+    # regressions of issue 16's probe: each was a traceback (RecursionError, ValueError) or
+    # accepted (true as a frame's duration; a root at 1e308 m drove an infinite surface)
+    ("[" * 100_000 + "]" * 100_000, r"nested too deeply"),
+    ('[1, 2]', r"expected a JSON object with Loop and Frames"),
+    ('{"Loop": "wrap", "Frames": {"a": 1}}', r"Frames must be a list of frames"),
+    ('{"Loop": "wrap", "Frames": [["0.1"' + ", 0" * 43 + "]]}",
+     r"frame 0: expected 44 numbers per frame"),
+    ('{"Loop": "wrap", "Frames": [[true' + ", 0" * 43 + "]]}",
+     r"frame 0: expected 44 numbers per frame"),
+    ('{"Loop": "wrap", "Frames": [[' + "1" * 5000 + ", 0" * 43 + "]]}",
+     r"not a readable humanoid motion clip"),
+    ('{"Loop": "wrap", "Frames": [[0.1, 1' + "0" * 400 + ", 0" * 42 + "]]}",
+     r"frame 0: a value is out of range"),
+    ('{"Loop": "wrap", "Frames": [[0.1, 1e308' + ", 0" * 42 + "], [0.1" + ", 0" * 43 + "]]}",
+     r"frame 0: a value is out of range"),
 ])
 def test_malformed_deepmimic_clips_are_one_clear_error(tmp_path: Path, text: str,
                                                        pattern: str) -> None:

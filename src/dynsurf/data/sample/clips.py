@@ -24,6 +24,9 @@ from scipy.spatial.transform import Rotation, Slerp
 from dynsurf.errors import InputError
 
 FRAME_WIDTH = 44
+#: largest magnitude of any number in a clip (seconds, metres, quaternion parts, radians):
+#: beyond it the surface a clip drives leaves float32's range
+MAX_VALUE = 1e7
 # (joint name, first column, kind) of every rotation stored in a frame, in file order
 CHANNELS: list[tuple[str, int, str]] = [
     ("root", 4, "quat"),
@@ -114,21 +117,38 @@ def read_clip(name: str, path: Path | None = None) -> RawClip:
     path = path or clip_path(name)
     try:
         data = json.loads(path.read_text())
+        if not isinstance(data, dict):
+            raise TypeError("expected a JSON object with Loop and Frames")
         loop = data["Loop"]
         frames = data["Frames"]
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+    except RecursionError:  # `[[[[...` nested deeper than the parser recurses
+        raise InputError("not a readable humanoid motion clip (nested too deeply)",
+                         path=path) from None
+    # ValueError: a number of more digits than Python converts (and JSONDecodeError)
+    except (OSError, ValueError, KeyError, TypeError) as e:
         raise InputError(f"not a readable humanoid motion clip ({e})", path=path) from e
     if loop not in ("wrap", "none"):
         raise InputError(f"Loop must be 'wrap' or 'none', got {loop!r}", path=path)
+    if not isinstance(frames, list):
+        raise InputError("Frames must be a list of frames", path=path)
     for i, f in enumerate(frames):
-        if not isinstance(f, list) or len(f) != FRAME_WIDTH:
+        # numbers only: not a string (numpy would parse "1.5"), not true/false (ints to it)
+        if (not isinstance(f, list) or len(f) != FRAME_WIDTH
+                or not all(type(x) in (int, float) for x in f)):
             raise InputError(f"expected {FRAME_WIDTH} numbers per frame", path=path, frame=i)
-    a = np.asarray(frames, dtype=np.float64)
+        if any(type(x) is int and abs(x) > MAX_VALUE for x in f):  # maybe beyond float64
+            raise InputError(f"a value is out of range (|value| <= {MAX_VALUE:g})", path=path,
+                             frame=i)
+    a = np.asarray(frames, dtype=np.float64).reshape(len(frames), FRAME_WIDTH)
     if a.shape[0] < 2:
         raise InputError("a clip needs at least 2 frames", path=path)
     bad = ~np.isfinite(a).all(axis=1)
     if bad.any():
         raise InputError("non-finite value", path=path, frame=int(np.nonzero(bad)[0][0]))
+    big = (np.abs(a) > MAX_VALUE).any(axis=1)
+    if big.any():
+        raise InputError(f"a value is out of range (|value| <= {MAX_VALUE:g})", path=path,
+                         frame=int(np.nonzero(big)[0][0]))
     dt = a[:-1, 0]
     if (dt <= 0).any():
         raise InputError("frame duration must be positive", path=path,
