@@ -148,6 +148,9 @@ def test_drive_verb_refuses_bad_requests_with_one_clear_error(tmp_path: Path) ->
          "no dataset at"),
         ([str(art.character), walk, "--export", str(tmp_path / "x.npz")],
          "the character has no rig"),
+        # regression (issue 16's probe): an empty --name was replaced by the file's name
+        ([str(art.character), walk, "--add-to", str(art.dataset), "--name", ""],
+         "invalid motion name ''"),
     ]
     for args, message in cases:
         res = runner.invoke(app, ["drive", *args])

@@ -68,8 +68,10 @@ def run_drive(character: Path, motion_file: Path, *, joint_map: Path | None,
     if output is not None or export is not None:
         kind = check_outputs(RenderOptions(output=output, export=export, size=(w, h),
                                            overwrite=overwrite))
+    # the file's name only where --name is not given: an explicit --name "" is refused
+    motion_name = motion_file.stem if name is None else name
     if add_to is not None:
-        check_motion_name(name or motion_file.stem)
+        check_motion_name(motion_name)
         if not (add_to / "dataset.json").is_file():
             raise InputError(f"no dataset at {add_to} to add the motion to")
     format_of(motion_file)  # an unknown file type fails before the character loads
@@ -104,8 +106,8 @@ def run_drive(character: Path, motion_file: Path, *, joint_map: Path | None,
         info(f"wrote {output}: {frames} frame{'s' if frames != 1 else ''} at "
              f"{driven.fps:g} fps, {rw}x{rh}{note}, {clip.name} driven from {motion_file.name}")
     if add_to is not None:
-        add_driven_motion(add_to, name or motion_file.stem, driven, ch.faces)
-        info(f"appended to {add_to}: motion {name or motion_file.stem!r}, {n} frames")
+        add_driven_motion(add_to, motion_name, driven, ch.faces)
+        info(f"appended to {add_to}: motion {motion_name!r}, {n} frames")
 
 
 def render_driven(vertices: np.ndarray, faces: np.ndarray, up_axis: str, fps: float,
