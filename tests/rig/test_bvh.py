@@ -328,3 +328,29 @@ def test_mutated_files_parse_or_give_one_input_error(tmp_path: Path, data: st.Da
         assert str(e).startswith(f"{p}: ")
     else:
         assert clip.num_frames >= 1
+
+
+def test_a_deepmimic_clip_is_opened_once_by_its_checked_reader(tmp_path: Path) -> None:
+    """Regression (issue 16's probe): the clip was checked (a regular file, no link), then
+    opened twice more by name to parse it, so a file swapped in between -- a link to
+    anything -- was what got read. Now the checked bytes are what is parsed."""
+    import sys
+
+    from dynsurf.data.sample.clips import clip_path
+
+    p = tmp_path / "humanoid3d_walk.txt"
+    p.write_bytes(clip_path("walk").read_bytes())
+    opened: list[str] = []
+    watching = [True]
+
+    def hook(event: str, args: tuple[object, ...]) -> None:
+        if watching[0] and event == "open" and str(args[0]) == str(p):
+            opened.append(event)
+
+    sys.addaudithook(hook)  # hooks stay for the process: this one only counts while watching
+    try:
+        clip = read_motion(p)
+    finally:
+        watching[0] = False
+    assert clip.num_frames > 2
+    assert len(opened) == 1, f"the clip was opened {len(opened)} times"

@@ -112,11 +112,13 @@ class RawClip:
     hinge: dict[str, np.ndarray]  # hinge channel -> (F,) angles
 
 
-def read_clip(name: str, path: Path | None = None) -> RawClip:
-    """Parse one clip file; malformed content is an InputError naming the file and frame."""
+def read_clip(name: str, path: Path | None = None, *, text: str | None = None) -> RawClip:
+    """Parse one clip file (or `text`, its content already read: an untrusted file is read
+    once, by its checked reader); malformed content is an InputError naming the file and
+    frame."""
     path = path or clip_path(name)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text() if text is None else text)
         if not isinstance(data, dict):
             raise TypeError("expected a JSON object with Loop and Frames")
         loop = data["Loop"]
@@ -204,11 +206,13 @@ def _close_loop(raw: RawClip) -> tuple[list[Rotation], np.ndarray, float]:
     return rots, pos, worst
 
 
-def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
-    """Read a clip and resample it to `fps` (slerp for rotations, linear for positions)."""
+def load_motion(name: str, fps: float, *, path: Path | None = None,
+                raw: RawClip | None = None) -> Motion:
+    """Read a clip (or take `raw`, one `read_clip` parsed) and resample it to `fps` (slerp
+    for rotations, linear for positions)."""
     if fps <= 0:
         raise InputError(f"fps must be positive, got {fps}")
-    raw = read_clip(name, path)
+    raw = read_clip(name, path) if raw is None else raw
     duration = float(raw.times[-1])
     source_fps = (len(raw.times) - 1) / duration
     if raw.loop == "wrap":

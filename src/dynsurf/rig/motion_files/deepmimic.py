@@ -50,13 +50,20 @@ def read_deepmimic(path: str | Path) -> MotionClip:
     """Read a DeepMimic humanoid clip file into a `MotionClip` at the clip's own rate (a
     cyclic clip has its end-to-start mismatch spread over the cycle, as the sample does)."""
     path = Path(path)
-    read_checked(path, MAX_BYTES)  # a regular file of bounded size, no link
-    raw = read_clip(path.stem, path)
+    # read once, as a regular file of bounded size, no link: what is parsed is what was
+    # checked (a second read by name could meet another file swapped in meanwhile)
+    data = read_checked(path, MAX_BYTES)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(f"not a readable humanoid motion clip (not UTF-8: {e.reason} at "
+                         f"byte {e.start})", path=path) from None
+    raw = read_clip(path.stem, path, text=text)
     duration = float(raw.times[-1])
     fps = (len(raw.times) - 1) / duration
     if not 1.0 <= fps <= 10_000.0:
         raise InputError(f"frame rate {fps:g} fps is out of range (1 to 10000)", path=path)
-    m = load_motion(path.stem, fps, path=path)
+    m = load_motion(path.stem, fps, path=path, raw=raw)
     skeleton = humanoid_skeleton()
     T, J = len(m), skeleton.num_joints
     q = np.zeros((T, J, 4))
