@@ -354,3 +354,22 @@ def test_a_deepmimic_clip_is_opened_once_by_its_checked_reader(tmp_path: Path) -
         watching[0] = False
     assert clip.num_frames > 2
     assert len(opened) == 1, f"the clip was opened {len(opened)} times"
+
+
+def test_a_file_of_blank_lines_or_one_endless_line_is_refused_cheaply(tmp_path: Path) -> None:
+    """Regression (issue 16's probe): 50 MB of newlines took 142 s and 850 MB (every line
+    kept, each visited), so a 1 GB file would take most of an hour and some 17 GB; one long
+    line was split into every token it holds. Now the lines are counted first and a line is
+    split no further than it may hold."""
+    blank = tmp_path / "blank.bvh"
+    blank.write_bytes(b"\n" * bvh.MAX_LINES)  # MAX_LINES + 1 lines, the last one empty
+    with pytest.raises(InputError, match=f"{bvh.MAX_LINES + 1} lines, more than the"):
+        read_motion(blank)
+    long_line = tmp_path / "long.bvh"
+    long_line.write_text("HIERARCHY\n" + "ab " * 2_000_000 + "\n")
+    with pytest.raises(InputError, match="line 2: unexpected 'ab'"):
+        read_motion(long_line)
+    wide = _write(tmp_path, GOOD.replace(GOOD_ROWS.splitlines()[0],
+                                         GOOD_ROWS.splitlines()[0] + " 0" * 1_000_000))
+    with pytest.raises(InputError, match="frame 0: more than 12 numbers"):
+        read_motion(wide)

@@ -47,6 +47,11 @@ MAX_NAME = 200
 MIN_FRAME_TIME, MAX_FRAME_TIME = 1e-4, 60.0
 #: largest magnitude of an offset or a position value (file units)
 MAX_COORD = 1e7
+#: most lines a file may have: a line per frame (and as many blank ones), a dozen per joint
+#: and some to spare; more lines (a file of newlines) would only cost memory and minutes
+MAX_LINES = 2 * MAX_FRAMES + 16 * MAX_JOINTS + 1000
+#: most tokens a hierarchy line holds ("CHANNELS 6" and six channel names)
+_MAX_HIERARCHY_TOKENS = 8
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 _CHANNEL_RE = re.compile(r"^([XYZ])(position|rotation)$", re.IGNORECASE)
@@ -70,7 +75,9 @@ class _Lines:
         while self.i < len(self.lines):
             line = self.lines[self.i]
             self.i += 1
-            toks = line.replace("{", " { ").replace("}", " } ").split()
+            # split at most so far: a longer line is an error below, whatever its length
+            toks = line.replace("{", " { ").replace("}", " } ").split(
+                maxsplit=_MAX_HIERARCHY_TOKENS)
             if toks:
                 return toks
         raise self.error(f"the file ends where {what} was expected (truncated?)")
@@ -92,6 +99,10 @@ def _read_text(path: Path) -> str:
     """The file's text (`read_checked`: a regular file of at most `MAX_BYTES`), UTF-8 (a
     byte-order mark allowed); a bad byte is an error naming its line."""
     data = read_checked(path, MAX_BYTES)
+    count = data.count(b"\n") + 1
+    if count > MAX_LINES:
+        raise InputError(f"{count} lines, more than the {MAX_LINES} a BVH file of at most "
+                         f"{MAX_FRAMES} frames and {MAX_JOINTS} joints needs", path=path)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
@@ -250,10 +261,11 @@ def _parse_motion(lines: _Lines, channels: int) -> tuple[np.ndarray, float]:
         lines.i += 1
         if not line.strip():
             continue
-        toks = line.split()
+        toks = line.split(maxsplit=channels)  # one more than allowed is already an error
         if len(toks) != channels:
-            raise lines.error(f"frame {t}: {len(toks)} numbers, the hierarchy declares "
-                              f"{channels} channels")
+            got = f"more than {channels}" if len(toks) > channels else str(len(toks))
+            raise lines.error(f"frame {t}: {got} numbers, the hierarchy declares {channels} "
+                              "channels")
         try:
             row = np.array([float(x) for x in toks])
         except ValueError:
