@@ -295,3 +295,18 @@ def test_steering_again_while_leaving_drops_the_request(character, family):
     p.follow(np.array([start, start + [4.0, 0.0]]), motion=family.members[0])
     frames = [p.step() for _ in range(int(3 * p.fps))]
     assert "jump" not in {f.motion for f in frames}
+
+
+def test_a_clamped_speed_is_said_once_per_character_when_a_script_replays(
+        sample_character, family, capsys):
+    """Regression (issue 16's probe): a render plays its script twice (the camera survey,
+    then the frames) and the clamped-speed warning was printed twice, since a Character is
+    unhashable and the once-only record could not key it."""
+    character = load_character(sample_character)  # its own: nothing said for it yet
+    lo, _ = family.speed_range
+    acts = parse_script(f"steer {0.5 * lo:.3f} 0 1s", character.motions)
+    capsys.readouterr()
+    for _ in range(2):
+        list(script_frames(Player(character, motion=family.members[0]), acts))
+    err = capsys.readouterr().err
+    assert err.count("clamped") == 1, err

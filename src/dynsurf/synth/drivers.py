@@ -19,16 +19,22 @@ from dynsurf.synth.script import Action
 
 #: the longest run one render makes (seconds of output)
 MAX_SECONDS = 600.0
-#: steer notes already said per character (a render plays its script twice: survey, frames)
-_SAID: weakref.WeakKeyDictionary[object, set[str]] = weakref.WeakKeyDictionary()
+#: steer notes already said per character (a render plays its script twice: survey, frames),
+#: by the character's id (a Character is a dataclass: unhashable, so no WeakKeyDictionary),
+#: each entry dropped when its character is collected
+_SAID: dict[int, set[str]] = {}
 
 
 def _say_once(character: object, message: str) -> None:
     """Warn `message` (stderr) unless it was already said for this character."""
-    try:
-        said = _SAID.setdefault(character, set())
-    except TypeError:  # not weak-referenceable: say it
+    said = _SAID.get(id(character))
+    if said is None:
         said = set()
+        try:
+            weakref.finalize(character, _SAID.pop, id(character), None)
+            _SAID[id(character)] = said
+        except TypeError:  # not weak-referenceable: nothing to key it by, say it
+            pass
     if message not in said:
         said.add(message)
         warn(message)
