@@ -85,6 +85,8 @@ class _Lines:
 
 def _number(lines: _Lines, tok: str, what: str) -> float:
     try:
+        if "_" in tok:  # Python's float() takes "1_0" as 10; a BVH number has no "_"
+            raise ValueError
         v = float(tok)
     except ValueError:
         raise lines.error(f"{what}: {tok!r} is not a number") from None
@@ -234,10 +236,9 @@ def _header_value(lines: _Lines, pattern: str, what: str) -> str:
 def _parse_motion(lines: _Lines, channels: int) -> tuple[np.ndarray, float]:
     """The frames `(T, C)` float64 and the frame time."""
     text = _header_value(lines, r"Frames\s*:\s*(\S+)", "Frames: N")
-    try:
-        n = int(text)
-    except ValueError:
-        raise lines.error(f"Frames: {text!r} is not a whole number") from None
+    if not re.fullmatch(r"[-+]?[0-9]+", text):  # int() takes "1_0" and other digits too
+        raise lines.error(f"Frames: {text!r} is not a whole number")
+    n = int(text)
     if not 1 <= n <= MAX_FRAMES:
         raise lines.error(f"Frames: {n} is out of range (1 to {MAX_FRAMES})")
     if n * channels > MAX_VALUES:
@@ -245,6 +246,8 @@ def _parse_motion(lines: _Lines, channels: int) -> tuple[np.ndarray, float]:
                           "numbers")
     text = _header_value(lines, r"Frame\s+Time\s*:\s*(\S+)", "Frame Time: SECONDS")
     try:
+        if "_" in text:
+            raise ValueError
         dt = float(text)
     except ValueError:
         raise lines.error(f"Frame Time: {text!r} is not a number") from None
@@ -261,6 +264,9 @@ def _parse_motion(lines: _Lines, channels: int) -> tuple[np.ndarray, float]:
         lines.i += 1
         if not line.strip():
             continue
+        if "_" in line:  # float() takes "1_0" as 10
+            bad = next(x for x in line.split() if "_" in x)
+            raise lines.error(f"frame {t}: {bad[:40]!r} is not a number")
         toks = line.split(maxsplit=channels)  # one more than allowed is already an error
         if len(toks) != channels:
             got = f"more than {channels}" if len(toks) > channels else str(len(toks))
