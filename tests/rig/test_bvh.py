@@ -173,6 +173,15 @@ HOSTILE: list[tuple[str, str | bytes, str]] = [
      r"line 26: Frames: \d+ is out of range"),
     ("negative frames", _motion(GOOD_ROWS, "Frames: -2\nFrame Time: 0.04\n"),
      r"line 26: Frames: -2 is out of range"),
+    # regressions of issue 16's probe: Python's int() and float() read "1_0" as 10
+    ("underscore frames", _motion(GOOD_ROWS, "Frames: 0_2\nFrame Time: 0.04\n"),
+     r"line 26: Frames: '0_2' is not a whole number"),
+    ("underscore frame time", _motion(GOOD_ROWS, "Frames: 2\nFrame Time: 0.0_4\n"),
+     r"line 27: Frame Time: '0.0_4' is not a number"),
+    ("underscore in data", _motion(GOOD_ROWS.replace("5 90", "5 9_0")),
+     r"line 29: frame 1: '9_0' is not a number"),
+    ("underscore offset", GOOD.replace("OFFSET 0 100 0", "OFFSET 0 1_00 0"),
+     r"line 4: OFFSET: '1_00' is not a number"),
     ("zero frame time", _motion(GOOD_ROWS, "Frames: 2\nFrame Time: 0\n"),
      r"line 27: Frame Time: 0 is out of range"),
     ("nan frame time", _motion(GOOD_ROWS, "Frames: 2\nFrame Time: nan\n"),
@@ -271,6 +280,21 @@ def test_deepmimic_clip_reads_onto_the_labelled_humanoid() -> None:
     ('{"Loop": "wrap", "Frames": [[0.1, 0, 0]]}', r"frame 0: expected 44 numbers per frame"),
     ('{"Loop": "wrap"', r"not a readable humanoid motion clip"),
     ('{"Loop": "sometimes", "Frames": []}', r"Loop must be 'wrap' or 'none'"),
+    # regressions of issue 16's probe: each was a traceback (RecursionError, ValueError) or
+    # accepted (true as a frame's duration; a root at 1e308 m drove an infinite surface)
+    ("[" * 100_000 + "]" * 100_000, r"nested too deeply"),
+    ('[1, 2]', r"expected a JSON object with Loop and Frames"),
+    ('{"Loop": "wrap", "Frames": {"a": 1}}', r"Frames must be a list of frames"),
+    ('{"Loop": "wrap", "Frames": [["0.1"' + ", 0" * 43 + "]]}",
+     r"frame 0: expected 44 numbers per frame"),
+    ('{"Loop": "wrap", "Frames": [[true' + ", 0" * 43 + "]]}",
+     r"frame 0: expected 44 numbers per frame"),
+    ('{"Loop": "wrap", "Frames": [[' + "1" * 5000 + ", 0" * 43 + "]]}",
+     r"not a readable humanoid motion clip"),
+    ('{"Loop": "wrap", "Frames": [[0.1, 1' + "0" * 400 + ", 0" * 42 + "]]}",
+     r"frame 0: a value is out of range"),
+    ('{"Loop": "wrap", "Frames": [[0.1, 1e308' + ", 0" * 42 + "], [0.1" + ", 0" * 43 + "]]}",
+     r"frame 0: a value is out of range"),
 ])
 def test_malformed_deepmimic_clips_are_one_clear_error(tmp_path: Path, text: str,
                                                        pattern: str) -> None:
@@ -313,3 +337,48 @@ def test_mutated_files_parse_or_give_one_input_error(tmp_path: Path, data: st.Da
         assert str(e).startswith(f"{p}: ")
     else:
         assert clip.num_frames >= 1
+
+
+def test_a_deepmimic_clip_is_opened_once_by_its_checked_reader(tmp_path: Path) -> None:
+    """Regression (issue 16's probe): the clip was checked (a regular file, no link), then
+    opened twice more by name to parse it, so a file swapped in between -- a link to
+    anything -- was what got read. Now the checked bytes are what is parsed."""
+    import sys
+
+    from dynsurf.data.sample.clips import clip_path
+
+    p = tmp_path / "humanoid3d_walk.txt"
+    p.write_bytes(clip_path("walk").read_bytes())
+    opened: list[str] = []
+    watching = [True]
+
+    def hook(event: str, args: tuple[object, ...]) -> None:
+        if watching[0] and event == "open" and str(args[0]) == str(p):
+            opened.append(event)
+
+    sys.addaudithook(hook)  # hooks stay for the process: this one only counts while watching
+    try:
+        clip = read_motion(p)
+    finally:
+        watching[0] = False
+    assert clip.num_frames > 2
+    assert len(opened) == 1, f"the clip was opened {len(opened)} times"
+
+
+def test_a_file_of_blank_lines_or_one_endless_line_is_refused_cheaply(tmp_path: Path) -> None:
+    """Regression (issue 16's probe): 50 MB of newlines took 142 s and 850 MB (every line
+    kept, each visited), so a 1 GB file would take most of an hour and some 17 GB; one long
+    line was split into every token it holds. Now the lines are counted first and a line is
+    split no further than it may hold."""
+    blank = tmp_path / "blank.bvh"
+    blank.write_bytes(b"\n" * bvh.MAX_LINES)  # MAX_LINES + 1 lines, the last one empty
+    with pytest.raises(InputError, match=f"{bvh.MAX_LINES + 1} lines, more than the"):
+        read_motion(blank)
+    long_line = tmp_path / "long.bvh"
+    long_line.write_text("HIERARCHY\n" + "ab " * 2_000_000 + "\n")
+    with pytest.raises(InputError, match="line 2: unexpected 'ab'"):
+        read_motion(long_line)
+    wide = _write(tmp_path, GOOD.replace(GOOD_ROWS.splitlines()[0],
+                                         GOOD_ROWS.splitlines()[0] + " 0" * 1_000_000))
+    with pytest.raises(InputError, match="frame 0: more than 12 numbers"):
+        read_motion(wide)

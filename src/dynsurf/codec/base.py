@@ -98,6 +98,7 @@ class FitInfo(TypedDict, total=False):
     max_error_fit: float  # worst vertex error reached, fraction of the diagonal
     max_error_met: bool
     max_error_cut: bool  # the deadline (`FitConfig.deadline`) cut the max-error scan short
+    refit_cut: bool  # the deadline left no time to refit the rest pose to quantised weights
     ratio_fit: float  # raw float32 / (decoder + float32 latents) over the train + val frames
     ratio_floor_met: bool  # ratio_fit >= min_ratio
     kept: str  # "both", "max_error" or "min_ratio": which target held when not both could
@@ -280,6 +281,10 @@ class Codec(ABC):
     name: ClassVar[str]
     #: `fit` trains data-parallel under torchrun (the torch codecs: docs/codecs.md)
     data_parallel: ClassVar[bool] = False
+    #: `fit` keeps `FitConfig.deadline` itself, the finishing work after its last step
+    #: included (the dynsurf codec: `codec/skin/reserve.py`); the demo's budget watch then
+    #: leaves the stopping to it
+    keeps_deadline: ClassVar[bool] = False
     #: what the last `fit` reported (empty for a codec loaded from disk). Codecs assign a new
     #: FitInfo (in `__init__` and at the end of `fit`), never change one in place.
     fit_info: FitInfo = {}

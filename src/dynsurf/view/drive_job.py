@@ -90,7 +90,8 @@ def drive_to_files(character: str | Path, motion_file: str | Path, options: Driv
     if options.output is not None or options.export is not None:
         kind = check_outputs(RenderOptions(output=options.output, export=options.export,
                                            size=options.size, overwrite=options.overwrite))
-    name = options.name or motion_file.stem
+    # the file's name only where --name is not given: an explicit --name "" is refused
+    name = motion_file.stem if options.name is None else options.name
     if options.add_to is not None:
         check_motion_name(name)
         if not (options.add_to / "dataset.json").is_file():

@@ -38,6 +38,9 @@ from dynsurf.errors import InputError
 from dynsurf.values import CAPTURE_FPS
 
 FRAME_WIDTH = 44
+#: largest magnitude of any number in a clip (seconds, metres, quaternion parts, radians):
+#: beyond it the surface a clip drives leaves float32's range
+MAX_VALUE = 1e7
 # (joint name, first column, kind) of every rotation stored in a frame, in file order
 CHANNELS: list[tuple[str, int, str]] = [
     ("root", 4, "quat"),
@@ -143,26 +146,45 @@ class RawClip:
     hinge: dict[str, np.ndarray]  # hinge channel -> (F,) angles
 
 
-def read_clip(name: str, path: Path | None = None) -> RawClip:
-    """Parse one clip file; malformed content is an InputError naming the file and frame."""
+def read_clip(name: str, path: Path | None = None, *, text: str | None = None) -> RawClip:
+    """Parse one clip file (or `text`, its content already read: an untrusted file is read
+    once, by its checked reader); malformed content is an InputError naming the file and
+    frame."""
     path = path or clip_path(name)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text() if text is None else text)
+        if not isinstance(data, dict):
+            raise TypeError("expected a JSON object with Loop and Frames")
         loop = data["Loop"]
         frames = data["Frames"]
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+    except RecursionError:  # `[[[[...` nested deeper than the parser recurses
+        raise InputError("not a readable humanoid motion clip (nested too deeply)",
+                         path=path) from None
+    # ValueError: a number of more digits than Python converts (and JSONDecodeError)
+    except (OSError, ValueError, KeyError, TypeError) as e:
         raise InputError(f"not a readable humanoid motion clip ({e})", path=path) from e
     if loop not in ("wrap", "none"):
         raise InputError(f"Loop must be 'wrap' or 'none', got {loop!r}", path=path)
+    if not isinstance(frames, list):
+        raise InputError("Frames must be a list of frames", path=path)
     for i, f in enumerate(frames):
-        if not isinstance(f, list) or len(f) != FRAME_WIDTH:
+        # numbers only: not a string (numpy would parse "1.5"), not true/false (ints to it)
+        if (not isinstance(f, list) or len(f) != FRAME_WIDTH
+                or not all(type(x) in (int, float) for x in f)):
             raise InputError(f"expected {FRAME_WIDTH} numbers per frame", path=path, frame=i)
-    a = np.asarray(frames, dtype=np.float64)
+        if any(type(x) is int and abs(x) > MAX_VALUE for x in f):  # maybe beyond float64
+            raise InputError(f"a value is out of range (|value| <= {MAX_VALUE:g})", path=path,
+                             frame=i)
+    a = np.asarray(frames, dtype=np.float64).reshape(len(frames), FRAME_WIDTH)
     if a.shape[0] < 2:
         raise InputError("a clip needs at least 2 frames", path=path)
     bad = ~np.isfinite(a).all(axis=1)
     if bad.any():
         raise InputError("non-finite value", path=path, frame=int(np.nonzero(bad)[0][0]))
+    big = (np.abs(a) > MAX_VALUE).any(axis=1)
+    if big.any():
+        raise InputError(f"a value is out of range (|value| <= {MAX_VALUE:g})", path=path,
+                         frame=int(np.nonzero(big)[0][0]))
     dt = a[:-1, 0]
     if (dt <= 0).any():
         raise InputError("frame duration must be positive", path=path,
@@ -218,17 +240,19 @@ def _close_loop(raw: RawClip) -> tuple[list[Rotation], np.ndarray, float]:
     return rots, pos, worst
 
 
-def load_motion(name: str, fps: float, *, path: Path | None = None) -> Motion:
-    """Read a clip and resample it to `fps` (slerp for rotations, linear for positions); a
-    `TURNING` name is derived from its straight clip (`turning_motion`)."""
+def load_motion(name: str, fps: float, *, path: Path | None = None,
+                raw: RawClip | None = None) -> Motion:
+    """Read a clip (or take `raw`, one `read_clip` parsed) and resample it to `fps` (slerp
+    for rotations, linear for positions); a `TURNING` or `STANDING` name is derived from its
+    straight clip (`turning_motion`, `standing_motion`)."""
     fps = CAPTURE_FPS.check(fps, "fps")
-    if path is None and name in TURNING:
+    if path is None and raw is None and name in TURNING:
         base, side = TURNING[name]
         return turning_motion(load_motion(base, fps), name, side * TURN_DEG_S)
-    if path is None and name in STANDING:
+    if path is None and raw is None and name in STANDING:
         base, frame = STANDING[name]
         return standing_motion(load_motion(base, fps), name, frame, STAND_SECONDS)
-    raw = read_clip(name, path)
+    raw = read_clip(name, path) if raw is None else raw
     duration = float(raw.times[-1])
     source_fps = (len(raw.times) - 1) / duration
     if raw.loop == "wrap":
