@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from dynsurf.data.sample.clips import load_motion, read_clip
 from dynsurf.data.sample.skeleton import JOINTS, SOLE_BELOW_ANKLE, load_skeleton
+from dynsurf.errors import InputError
 from dynsurf.rig.motion_files.base import MotionClip, MotionFormat, read_checked
 from dynsurf.rig.skeleton import Poses, Skeleton
 from dynsurf.values import CAPTURE_FPS
