@@ -1,8 +1,15 @@
 #!/usr/bin/env bash
 # Install dynsurf with its test dependencies into ./.venv and run the whole test suite.
 # This is the README's test command and exactly what CI (.ci/run) runs.
+# `--fast` (first argument): the same static checks, then only the fast tier of tests
+# (pytest -m "not slow", the inner loop); other arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+tier=()
+if [ "${1:-}" = "--fast" ]; then
+  shift
+  tier=(-m "not slow")
+fi
 
 # The viewer test drives Debian's Chromium headless (Playwright never downloads a browser).
 if ! command -v chromium >/dev/null 2>&1; then
@@ -45,7 +52,7 @@ check mypy .venv/bin/mypy --cache-dir .mypy_cache
 check import-linter .venv/bin/lint-imports --no-logo --cache-dir .import_linter_cache
 
 set +e
-.venv/bin/python -m pytest -q "$@"
+.venv/bin/python -m pytest -q ${tier[@]+"${tier[@]}"} "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then

@@ -1,6 +1,7 @@
-"""The architecture as a test: the import contracts of pyproject.toml ([tool.importlinter],
-described in docs/architecture.md) hold for the sources under test, and they do catch an
-arrow that runs upward or a cycle."""
+"""The import contracts of pyproject.toml ([tool.importlinter], described in
+docs/architecture.md) do catch what they are for: each test breaks a copy of the sources on
+purpose and expects its contract to fail. Whether the real tree keeps them is checked once,
+by `lint-imports` in scripts/test.sh (the check of record), not here again."""
 
 from __future__ import annotations
 
@@ -33,14 +34,6 @@ def _lint_imports(src: Path, *contracts: str) -> subprocess.CompletedProcess[str
 def _source_root() -> Path:
     """The folder holding the `dynsurf` package this test run imports."""
     return Path(dynsurf.__file__).resolve().parents[1]
-
-
-def test_import_contracts_hold() -> None:
-    r = _lint_imports(_source_root())
-    assert r.returncode == 0, "import contracts broken (pyproject.toml [tool.importlinter]):\n" + (
-        r.stdout + r.stderr
-    )
-    assert "BROKEN" not in r.stdout
 
 
 @pytest.fixture()

@@ -197,34 +197,13 @@ def _function_level_graph_imports(path: Path) -> list[str]:
     return found
 
 
-def _top_level_graph_imports(path: Path) -> set[str]:
-    out = set()
-    for node in ast.parse(path.read_text()).body:  # TYPE_CHECKING blocks are not run
-        module = node.module if isinstance(node, ast.ImportFrom) else None
-        if module is not None and module.startswith("dynsurf.graph."):
-            out.add(module.rsplit(".", 1)[1])
-    return out
-
-
-def test_graph_modules_import_one_way_with_no_lazy_imports() -> None:
+def test_graph_modules_have_no_lazy_imports() -> None:
     """No module of dynsurf.graph imports another inside a function (a lazy import dodging
-    a cycle), and the module-level imports form no cycle."""
+    a cycle). That the imports form no cycle is the `no-cycles` contract's, checked by
+    lint-imports; it does not tell a lazy import from a module-level one."""
     modules = sorted(GRAPH_SRC.glob("*.py"))
     lazy = [hit for p in modules for hit in _function_level_graph_imports(p)]
     assert lazy == []
-    deps = {p.stem: _top_level_graph_imports(p) for p in modules}
-    done: set[str] = set()
-
-    def visit(m: str, path: tuple[str, ...]) -> None:
-        assert m not in path, f"import cycle: {' -> '.join(path + (m,))}"
-        if m in done:
-            return
-        for d in deps.get(m, ()):
-            visit(d, path + (m,))
-        done.add(m)
-
-    for m in deps:
-        visit(m, ())
 
 
 def test_loading_a_graph_needs_no_higher_module(sample_builds, tmp_path):
