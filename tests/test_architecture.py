@@ -91,3 +91,10 @@ def test_a_private_module_stays_in_its_package(src_copy: Path) -> None:
     r = _lint_imports(src_copy, "private")
     assert r.returncode != 0
     assert "dynsurf.commands._options" in r.stdout
+
+
+def test_codec_families_do_not_import_each_other(src_copy: Path) -> None:
+    _append(src_copy / "dynsurf" / "codec" / "pca.py", "import dynsurf.codec.skin.linear  # noqa")
+    r = _lint_imports(src_copy, "codecs")
+    assert r.returncode != 0
+    assert "dynsurf.codec.pca is not allowed to import dynsurf.codec.skin" in r.stdout
