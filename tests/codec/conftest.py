@@ -7,6 +7,6 @@ from __future__ import annotations
 import pytest
 
 
-@pytest.fixture(scope="module", params=["real", "synthetic"])
+@pytest.fixture(scope="module", params=[pytest.param("real", marks=pytest.mark.slow), "synthetic"])
 def capture_source(request: pytest.FixtureRequest) -> str:
     return str(request.param)

@@ -18,6 +18,8 @@ from dynsurf.codec.bone_blend import (
 from dynsurf.codec.skin.codec import DynsurfCodec
 from dynsurf.errors import InputError
 
+pytestmark = pytest.mark.slow
+
 
 def _rotation(axis: np.ndarray | list[float], angle: float) -> np.ndarray:
     a = np.asarray(axis, np.float64) / np.linalg.norm(axis)

@@ -72,6 +72,7 @@ def test_decode_equals_the_references_for_every_weight_count(weights: int) -> No
     assert codec.decode(z[:0]).shape == (0, 500, 3)
 
 
+@pytest.mark.slow
 def test_single_and_batched_paths_agree_frame_by_frame() -> None:
     codec = _codec(1000, 40, 4, latent=12, seed=3)
     z = np.random.default_rng(2).normal(size=(130, 12)).astype(np.float32)
@@ -104,7 +105,7 @@ def test_the_parallel_single_frame_matches_and_yields_when_busy() -> None:
     np.testing.assert_allclose(codec.decode(z[1]), par, rtol=0, atol=_tol(par))
 
 
-@pytest.mark.parametrize("num_bones", [256, 257, 65535])
+@pytest.mark.parametrize("num_bones", [256, 257, pytest.param(65535, marks=pytest.mark.slow)])
 def test_bone_index_dtypes_up_to_65535_bones(num_bones: int) -> None:
     codec = _codec(300, num_bones, 4, latent=2, seed=num_bones)
     assert codec._stored.index.dtype == (np.uint8 if num_bones <= 256 else np.uint16)

@@ -18,7 +18,7 @@ from tests.synthetic import synthetic_capture
 SMALL = {"optimizer": "adam", "hidden": "64,32", "batch_size": 8}
 
 
-@pytest.fixture(scope="module", params=["real", "synthetic"])
+@pytest.fixture(scope="module", params=[pytest.param("real", marks=pytest.mark.slow), "synthetic"])
 def frames(request):
     """48 frames of chickenCrossing: the real capture (skipped without it) or its stand-in."""
     load = load_capture if request.param == "real" else synthetic_capture
@@ -31,6 +31,7 @@ def mean_shape_error(train, frames):
     return np.linalg.norm(frames - train.mean(axis=0), axis=-1).mean()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", [AECodec, PaperVAECodec])
 def test_training_beats_the_mean_shape(frames, cls, request):
     torch.set_num_threads(1)

@@ -18,7 +18,7 @@ def _centred(v: np.ndarray) -> np.ndarray:
     return v - v.mean(axis=1, keepdims=True)
 
 
-@pytest.fixture(scope="module", params=["real", "synthetic"])
+@pytest.fixture(scope="module", params=[pytest.param("real", marks=pytest.mark.slow), "synthetic"])
 def pdance(request: pytest.FixtureRequest
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """40 frames of pdance (the real capture, skipped without it, or its synthetic stand-in):
@@ -77,6 +77,7 @@ def test_save_load_round_trip_and_honest_nbytes(pdance, codec, tmp_path):
     assert codec.nbytes() < 0.25 * (codec.latent_dim * codec.num_vertices * 3 * 2)
 
 
+@pytest.mark.slow
 def test_deterministic_for_a_seed(pdance):
     train, _, _, faces = pdance
     cfg = FitConfig(latent_dim=8, epochs=1, seed=3, options={"bones": 12, "target": 0})
@@ -86,6 +87,7 @@ def test_deterministic_for_a_seed(pdance):
         np.testing.assert_array_equal(arr, b._arrays()[key], err_msg=key)
 
 
+@pytest.mark.slow
 def test_keyboard_interrupt_returns_usable_codec(pdance):
     train, val, _, faces = pdance
     seen: list[int] = []
@@ -102,6 +104,7 @@ def test_keyboard_interrupt_returns_usable_codec(pdance):
     assert _mean_err(c.decode(c.encode(val)), val) < 0.2 * baseline
 
 
+@pytest.mark.slow
 def test_checkpoint_resume_continues_the_count(pdance, tmp_path):
     train, _, _, faces = pdance
     ck = tmp_path / "ck.npz"
@@ -141,6 +144,7 @@ def test_midpoint_of_latents_is_closer_than_the_nearer_endpoint(pdance, codec):
     assert np.mean(mid_err < end_err) > 0.9
 
 
+@pytest.mark.slow
 def test_automatic_latent_size_stays_within_request(pdance):
     train, _, _, faces = pdance
     cfg = FitConfig(latent_dim=20, epochs=1, options={"bones": 12, "target": 0.01, "slack": 1})
@@ -220,6 +224,7 @@ def _worst_pct(codec: DynsurfCodec, frames: np.ndarray) -> float:
     return float(err.max()) / diag
 
 
+@pytest.mark.slow
 def test_max_error_option_bounds_the_worst_vertex(pdance):
     """A loose RMS target alone leaves the thin part's error large; `max_error` grows the
     latent until the worst vertex of the checked frames is within it; validation frames,
@@ -245,6 +250,7 @@ def test_max_error_option_bounds_the_worst_vertex(pdance):
     assert _worst_pct(with_val, both) <= 0.02 * 1.001  # validation frames held to it too
 
 
+@pytest.mark.slow
 def test_an_unreachable_ratio_floor_does_not_switch_off_max_error(pdance, capsys):
     """Regression (issue 20): with a ratio floor no latent size can reach (a short capture
     and 100:1, here 1e6:1) the max-error target used to be dropped (d stayed at the RMS
@@ -267,6 +273,7 @@ def test_an_unreachable_ratio_floor_does_not_switch_off_max_error(pdance, capsys
     assert err.count("warning: dynsurf: kept max_error") == 1 and "min_ratio 1e+06" in err
 
 
+@pytest.mark.slow
 def test_within_the_budget_the_latent_alone_meets_max_error(pdance):
     """Where a latent size inside the ratio floor meets the target, that is the choice (no
     corrective): the smallest such size, the ratio floor kept too."""
@@ -282,6 +289,7 @@ def test_within_the_budget_the_latent_alone_meets_max_error(pdance):
     assert T * N * 12 / (c.nbytes() + T * c.latent_dim * 4) >= 2.0
 
 
+@pytest.mark.slow
 def test_the_corrective_closes_the_max_error_gap(pdance, tmp_path):
     """A target the latent cannot reach inside the ratio floor: the residuals of the few
     vertex-frames above it are stored, every training and validation frame decodes within

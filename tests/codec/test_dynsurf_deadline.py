@@ -58,6 +58,7 @@ def test_a_past_deadline_ends_with_a_valid_model_that_says_the_budget_cut_it(cap
     assert err.count("the time budget cut the max-error") == 1
 
 
+@pytest.mark.slow
 def test_a_deadline_never_reached_changes_nothing(capture):
     """The scan runs in steps under a deadline; the sizes' errors do not depend on them."""
     plain = _fit(capture, epochs=1)
@@ -73,6 +74,7 @@ def test_a_deadline_never_reached_changes_nothing(capture):
             == {k: v for k, v in late.fit_info.items() if k not in drop})
 
 
+@pytest.mark.slow
 def test_a_deadline_inside_a_sweep_drops_that_sweep(capture, monkeypatch):
     """The deadline passes after the first solve of the second sweep: the model is the
     first sweep's skin, exactly (a one-sweep fit with the same latent choice)."""

@@ -25,6 +25,8 @@ from tests.codec._datasets import build_dataset
 from tests.conftest import load_capture
 from tests.synthetic import synthetic_capture
 
+pytestmark = pytest.mark.slow
+
 T = TypeVar("T")
 R = TypeVar("R")
 

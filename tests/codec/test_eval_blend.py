@@ -15,6 +15,8 @@ from dynsurf.model.evaluate import BLEND_GAPS, blend_figures
 from dynsurf.model.store import load_model
 from tests.codec._datasets import build_dataset
 
+pytestmark = pytest.mark.slow
+
 runner = CliRunner()
 
 

@@ -8,6 +8,7 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from dynsurf.codec.base import FitConfig
 from dynsurf.data.centre import centre
@@ -16,6 +17,8 @@ from dynsurf.model.evaluate import evaluate, far_latent_pairs
 from dynsurf.model.store import load_model
 from dynsurf.model.train import train_model
 from tests.synthetic import synthetic_capture
+
+pytestmark = pytest.mark.slow
 
 REPEATS = 20  # the 400-frame synthetic stand-in 20 times: 8,000 frames, 46 MB of float32
 

@@ -142,6 +142,7 @@ def test_full_rank_model_evaluates_to_zero_error(tmp_path, capture_source):
     assert r["overall"]["all"]["kg"] < 1e-3
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_training_still_writes_a_usable_model(dataset, tmp_path):
     def progress(rec):
         if rec["epoch"] == 2:

@@ -13,7 +13,7 @@ from tests.conftest import load_capture
 from tests.synthetic import synthetic_capture
 
 
-@pytest.fixture(scope="module", params=["real", "synthetic"])
+@pytest.fixture(scope="module", params=[pytest.param("real", marks=pytest.mark.slow), "synthetic"])
 def frames(request):
     """40 frames of chickenCrossing: the real capture (skipped without it) or its stand-in."""
     load = load_capture if request.param == "real" else synthetic_capture

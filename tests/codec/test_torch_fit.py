@@ -15,7 +15,7 @@ from tests.synthetic import synthetic_capture
 OPTS = {"optimizer": "adam", "hidden": "32,16", "batch_size": 8}
 
 
-@pytest.fixture(scope="module", params=["real", "synthetic"])
+@pytest.fixture(scope="module", params=[pytest.param("real", marks=pytest.mark.slow), "synthetic"])
 def frames(request):
     """36 frames of chickenCrossing: the real capture (skipped without it) or its stand-in."""
     torch.set_num_threads(1)
@@ -80,6 +80,7 @@ def test_ctrl_c_returns_the_best_model_so_far(frames, tmp_path):
     assert ck.is_file()  # the interrupted run can be resumed
 
 
+@pytest.mark.slow
 def test_minutes_budget_stops_training(frames):
     codec = fit(frames, minutes=0.02, epochs=100_000)
     assert codec.fit_info["stopped"] == "minutes"

@@ -21,6 +21,8 @@ from dynsurf.data.importer import import_motions
 from dynsurf.locking import stale_temporaries, writer_lock
 from tests.data.io_fixtures import leftovers, mesh, snapshot, write_obj_folder
 
+pytestmark = pytest.mark.slow
+
 FRAMES = 200  # OBJ frames of a 10,000-vertex mesh: most of a second of reading
 
 

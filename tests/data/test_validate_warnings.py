@@ -20,7 +20,7 @@ from tests.synthetic import synthetic_capture
 Clip = Callable[..., tuple[np.ndarray, np.ndarray]]
 
 
-@pytest.fixture(params=["real", "synthetic"])
+@pytest.fixture(params=[pytest.param("real", marks=pytest.mark.slow), "synthetic"])
 def clip(request: pytest.FixtureRequest) -> Clip:
     """Slices of the real captures (skipped without them) or of their synthetic stand-ins."""
     return real if request.param == "real" else mesh
