@@ -14,6 +14,8 @@ import pytest
 from dynsurf.demo import DemoConfig, run_demo
 from dynsurf.errors import InputError
 
+pytestmark = pytest.mark.slow
+
 SCRIPT = "walk 1s, run 1s, jump 10f"
 SIZE = (96, 72)
 

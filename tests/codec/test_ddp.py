@@ -29,9 +29,10 @@ EPOCHS, RESUMED_EPOCHS, BATCH, LATENT = 3, 5, 7, 4
 RTOL = 1e-4  # float summation order differs between one and two processes (seen: ~1e-7)
 TIMEOUT_S = 120  # a hang fails the test instead of the suite
 
-pytestmark = pytest.mark.skipif(not torch.distributed.is_available()
-                                or not torch.distributed.is_gloo_available(),
-                                reason="this torch build has no torch.distributed gloo backend")
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not torch.distributed.is_available()
+                                 or not torch.distributed.is_gloo_available(),
+                                 reason="this torch build has no torch.distributed gloo backend")]
 
 
 @pytest.fixture(scope="module")

@@ -8,9 +8,13 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from dynsurf.data.formats import write_sequence
 from dynsurf.data.importer import import_motions
 from tests.data.io_fixtures import leftovers, mesh, snapshot, write_obj_folder
+
+pytestmark = pytest.mark.slow
 
 
 def test_interrupted_append_keeps_dataset(tmp_path: Path) -> None:

@@ -73,7 +73,8 @@ def test_root_vertices_and_no_centre(tmp_path: Path) -> None:
     assert not seq.root.any() and seq.meta.root == "none"
 
 
-@pytest.mark.parametrize("fmt", ["npz", "pc2", "mdd", "usd", "obj", "ply"])
+@pytest.mark.parametrize(
+    "fmt", ["npz", "pc2", "mdd", pytest.param("usd", marks=pytest.mark.slow), "obj", "ply"])
 def test_import_export_round_trip(tmp_path: Path, fmt: str) -> None:
     v, f = mesh("pdance", 6, start=20)
     (p,) = write_sequence(tmp_path / "in.npz", v, f, "npz")

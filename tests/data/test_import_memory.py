@@ -14,6 +14,8 @@ from dynsurf.data.dataset import Dataset
 from dynsurf.data.importer import import_motions
 from tests.synthetic import tube_faces
 
+pytestmark = pytest.mark.slow
+
 RINGS, POINTS, FRAMES = 10, 25, 16000  # 250 vertices: 48 MB as float32, 96 MB as float64
 
 

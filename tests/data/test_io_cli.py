@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from dynsurf.cli import app
@@ -19,6 +20,7 @@ from tests.data.io_fixtures import leftovers, mesh, snapshot, write_obj_folder
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_import_append_export_cli(tmp_path: Path) -> None:
     v, f = mesh("samba", 10, start=30)
     write_obj_folder(tmp_path / "frames", v, f)
@@ -61,6 +63,7 @@ def test_cli_refusal_names_the_frame_and_writes_nothing(tmp_path: Path) -> None:
     assert not (tmp_path / "ds").exists() and leftovers(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_installed_entry_point_exit_code_and_message(tmp_path: Path) -> None:
     v, f = mesh("pdance", 3)
     (a,) = write_sequence(tmp_path / "a.npz", v, f, "npz")

@@ -26,6 +26,8 @@ from dynsurf.data.validate import check_errors, check_warnings
 from dynsurf.errors import DynsurfError
 from tests.data.synthetic import grid, mdd_bytes, pc2_bytes, trimesh_ply
 
+pytestmark = pytest.mark.slow
+
 MAX_BYTES = 64e6  # traced peak per read; the files are a few KiB
 NASTY_NUMBERS = [b"nan", b"-inf", b"1e308", b"-1", b"0", b"3.5", b"99999999999", b"2147483648",
                  b"-2147483649", b"1e-320", b"\xff", b"", b"0x10", b"1_0"]

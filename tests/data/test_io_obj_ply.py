@@ -72,6 +72,7 @@ def test_obj_bad_vertex_line_names_file(tmp_path: Path) -> None:
         read_obj(p)
 
 
+@pytest.mark.slow
 def test_natural_sort_of_frames(tmp_path: Path) -> None:
     v, f = real("samba", 12)
     write_obj_folder(tmp_path / "seq", v, f)
@@ -101,6 +102,7 @@ def test_ply_reader_keeps_order_matches_trimesh_export(tmp_path: Path) -> None:
     np.testing.assert_array_equal(f2, f)
 
 
+@pytest.mark.slow
 def test_pool_and_serial_reads_agree(tmp_path: Path) -> None:
     v, f = real("chickenCrossing", 60)
     write_obj_folder(tmp_path / "seq", v, f)

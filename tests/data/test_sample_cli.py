@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from dynsurf.cli import app
@@ -26,6 +27,7 @@ def test_sample_verb_writes_a_dataset_and_refuses_to_clobber(tmp_path) -> None:
     assert np.array_equal(Dataset.open(out).motion("run").vertices, before)
 
 
+@pytest.mark.slow
 def test_unknown_clip_fails_cleanly_with_the_valid_names(tmp_path) -> None:
     out = tmp_path / "s"
     p = subprocess.run(

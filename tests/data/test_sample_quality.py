@@ -127,6 +127,7 @@ def test_loop_wraps_without_duplicated_frame(sample, clip: str) -> None:
     assert 0.3 * typical < wrap < 2.0 * typical, (clip, wrap, typical)
 
 
+@pytest.mark.slow
 def test_several_bodies_are_deterministic_and_different(tmp_path) -> None:
     a = Dataset.open(build_sample(tmp_path / "a", clips="walk", resolution="low",
                                   bodies=2, seed=7))

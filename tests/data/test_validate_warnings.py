@@ -26,6 +26,7 @@ def clip(request: pytest.FixtureRequest) -> Clip:
     return real if request.param == "real" else mesh
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["samba", "pdance", "chickenCrossing"])
 def test_real_captures_raise_no_motion_warning(shared_data: Path, name: str) -> None:
     v, _ = load_capture(name)

@@ -16,6 +16,8 @@ from dynsurf.deploy.glb import export_gltf
 from dynsurf.errors import OutputError
 from tests.deploy.test_glb import _validate, assert_every_keyframe_exact
 
+pytestmark = pytest.mark.slow
+
 
 def test_gltf_buffer_uri_is_escaped_for_a_name_with_spaces_hash_and_percent(
         pca_character: Path, tmp_path: Path) -> None:

@@ -22,6 +22,8 @@ from dynsurf.deploy.glb import export_gltf
 from dynsurf.errors import DynsurfError
 from tests.deploy.gltf_reference import Gltf
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[2]
 VALIDATOR_DIR = REPO / ".tools" / "node"
 TOL = 1e-5  # of the bounding-box diagonal

@@ -34,6 +34,8 @@ from tests.deploy.glb_rig_helpers import (
 from tests.deploy.gltf_reference import Gltf
 from tests.deploy.test_glb import TO_Y_UP, _validate, diagonal
 
+pytestmark = pytest.mark.slow
+
 TOL_FLOAT = 1e-5  # of the bounding-box diagonal, float32 rotations
 TOL_INT16 = 1e-4  # int16 rotations (normalised, 1/32767 per component)
 TO_BLENDER = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # glTF (x, y, z) -> (x, -z, y)

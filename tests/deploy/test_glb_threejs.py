@@ -18,6 +18,8 @@ from dynsurf.synth.blend import plan_edge
 from tests.deploy.conftest import serve_directory
 from tests.deploy.test_glb import TO_Y_UP, TOL, diagonal, expected_frames
 
+pytestmark = pytest.mark.slow
+
 VENDOR = Path(__file__).resolve().parents[2] / "src" / "dynsurf" / "deploy" / "web" / "vendor"
 
 PAGE = """<!doctype html><meta charset="utf-8"><title>glb</title>

@@ -49,6 +49,7 @@ def _pair(gltf: Path) -> tuple[bytes, bytes]:
     return text, (gltf.parent / unquote(uri)).read_bytes()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kill_after", [1, 2])
 def test_a_gltf_export_killed_between_its_steps_leaves_the_old_pair_or_the_new(
         pca_character: Path, tmp_path: Path, kill_after: int) -> None:

@@ -16,6 +16,8 @@ from dynsurf.codec.structure import LinearStructure, SkinStructure, decoder_stru
 from dynsurf.deploy.web_assets import write_web_character
 from tests.deploy.conftest import serve_directory, write_module_site
 
+pytestmark = pytest.mark.slow
+
 
 def _arrays(directory: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """character.json and every array of character.bin, read independently with numpy."""

@@ -17,6 +17,8 @@ from dynsurf.bundle import MANIFEST
 from dynsurf.cli import app
 from dynsurf.errors import DynsurfError
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[2]
 runner = CliRunner()
 

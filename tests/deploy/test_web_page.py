@@ -15,6 +15,8 @@ import pytest
 
 from tests.deploy.conftest import serve_directory
 
+pytestmark = pytest.mark.slow
+
 READY_TIMEOUT_MS = 60_000
 PANEL_X = 550  # the control panel covers x >= 560 of the 800x600 page
 

@@ -15,6 +15,8 @@ import pytest
 
 from tests.deploy import test_web_page as _page
 
+pytestmark = pytest.mark.slow
+
 # test_web_page's fixtures: a site of the default codec's character, tabs on it
 ui_site = _page.ui_site
 open_ui_page = _page.open_ui_page

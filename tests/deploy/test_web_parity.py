@@ -20,6 +20,8 @@ from dynsurf.synth.player import Player, PlayerFrame
 from dynsurf.synth.script import parse_script
 from tests.deploy.conftest import serve_directory, write_module_site
 
+pytestmark = pytest.mark.slow
+
 #: long enough for several transitions and loop wraps (walk is 38 frames, 4 s wraps it thrice)
 LONG_SCRIPT = "walk 3s, run 2s, jump, walk 1s, dance_a, run 3s, walk 4s, jump 20f, dance_a 500ms"
 SHORT_SCRIPT = "walk 2s, run, jump, dance_a 1.5s, walk"

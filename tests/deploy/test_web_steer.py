@@ -18,6 +18,8 @@ from dynsurf.synth.player import Player, PlayerFrame
 from tests.deploy.conftest import serve_directory, write_module_site
 from tests.deploy.test_web_parity import VERTEX_STRIDE, assert_same_frames
 
+pytestmark = pytest.mark.slow
+
 #: steer into the family from the dance, change speed and heading inside it, ask for a speed
 #: outside its range, leave for the jump through the graph, come back, stop
 CALLS: list[tuple[str, Any]] = [

@@ -14,6 +14,8 @@ import pytest
 
 from tests.deploy.conftest import serve_directory
 
+pytestmark = pytest.mark.slow
+
 READY_TIMEOUT_MS = 60_000
 
 #: a fake gamepad whose left stick reads window.padAxes (set by the test)

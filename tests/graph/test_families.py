@@ -259,6 +259,7 @@ def test_bad_declared_families_fail_before_the_build(low_res_sample, families, n
         build_graph(open_input(low_res_sample), GraphParams(families=families))
 
 
+@pytest.mark.slow
 def test_cli_family_flag_and_info(low_res_sample, tmp_path):
     from dynsurf.cli import app
 
@@ -282,6 +283,7 @@ def test_cli_family_flag_and_info(low_res_sample, tmp_path):
     assert math.isfinite(g.families[0].match_cost)
 
 
+@pytest.mark.slow
 def test_tiled_build_finds_the_same_family(built, low_res_sample):
     """The families stage reads the graph's similarity scale, which the tiled build keeps
     bitwise equal to the in-memory one: the same members, cycles and phases."""
@@ -293,6 +295,7 @@ def test_tiled_build_finds_the_same_family(built, low_res_sample):
         np.testing.assert_array_equal(p, q)
 
 
+@pytest.mark.slow
 def test_graph_from_a_model_measures_families_on_its_roots_and_decoded_frames(
         low_res_sample, tmp_path):
     """A model input: speeds from the model's root trajectories (as the dataset's), phases

@@ -83,6 +83,7 @@ def test_windowed_loop_returns_one_period_back(low_res_sample, tmp_path):
     assert clip["loop_ratio"] < 0.5  # near-identical frames: far below ordinary playback
 
 
+@pytest.mark.slow
 def test_walk_loops_on_the_sample(low_res_sample):
     r = build_graph(open_input(low_res_sample))
     g = r.graph
@@ -156,6 +157,7 @@ def test_not_a_model_or_dataset(tmp_path):
         open_input(tmp_path)
 
 
+@pytest.mark.slow
 def test_stranded_motions_are_reported(low_res_sample, tmp_path):
     """With a cost bound nothing passes, the (cyclic) clips only loop: every motion is
     unreachable from the others, and the build says so, and why."""

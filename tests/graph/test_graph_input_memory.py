@@ -21,6 +21,8 @@ from dynsurf.model.store import load_model
 from dynsurf.model.train import train_model
 from tests.synthetic import synthetic_capture
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def long_model(tmp_path_factory: pytest.TempPathFactory) -> Path:

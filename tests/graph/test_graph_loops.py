@@ -44,6 +44,7 @@ def _random_similarity(rng: np.random.Generator, F: int, ties: bool) -> np.ndarr
     return S
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("blocks", ["one", "many"])
 def test_the_loop_search_is_the_exhaustive_one(monkeypatch, blocks):
     """Random similarities (some with many equal costs), clips of 5-70 frames, random
@@ -111,6 +112,7 @@ def _long_clip(frames: int, vertices: int = 8) -> tuple[np.ndarray, FrameIndex, 
     return S, FrameIndex.of([frames]), float(np.median(np.diag(S, 1)))
 
 
+@pytest.mark.slow
 def test_a_long_clip_takes_few_dtws_and_bounded_memory(monkeypatch):
     """A 900-frame clip (a loop region of 300 x 298 pairs): the exhaustive search's loop,
     from a small share of the region's DTWs, with the stage's memory a small multiple of one

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dynsurf.codec.base import FitConfig
 from dynsurf.graph.build import build_graph, open_input
 from dynsurf.graph.similarity import motion_features, similarity_matrix
 from dynsurf.model.store import load_model
 from dynsurf.model.train import train_model
+
+pytestmark = pytest.mark.slow
 
 
 def test_graph_from_model_uses_decoded_meshes(low_res_sample, tmp_path):

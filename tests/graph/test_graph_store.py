@@ -112,6 +112,7 @@ def test_corrupt_or_foreign_graph_is_a_format_error(built, tmp_path):
         MotionGraph.load(bad)
 
 
+@pytest.mark.slow
 def test_cli_graph_and_info(low_res_sample, tmp_path):
     from dynsurf.cli import app
 

@@ -47,6 +47,7 @@ def _backwards(src: GraphInput) -> GraphInput:
                                read=lambda m: np.ascontiguousarray(src.read(m)[::-1]))
 
 
+@pytest.mark.slow
 def test_another_inputs_tasks_and_features_are_never_reused(low_res_sample, tmp_path):
     """Every task file and the features of a build of another input with the same frame
     count and tiling, found under this input's work area (a shared scratch folder, a copied
@@ -71,6 +72,7 @@ def test_another_inputs_tasks_and_features_are_never_reused(low_res_sample, tmp_
     assert list(work.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_links_foreign_and_pickled_files_are_never_read_nor_removed(low_res_sample, tmp_path):
     """In this input's own work area: valid task files of this very build reached through a
     symbolic link or a hard link (the other name may be anyone's), a task file holding a

@@ -23,6 +23,8 @@ from dynsurf.graph.similarity import EAGER_TILE
 from dynsurf.graph.tiled import auto_tile, task_memory
 from tests.conftest import load_capture
 
+pytestmark = pytest.mark.slow
+
 T = TypeVar("T")
 R = TypeVar("R")
 FIELDS = ("src", "dst", "kind", "c_l", "b_u", "b_v", "warp_offsets", "warp_u", "warp_v")

@@ -14,6 +14,8 @@ from dynsurf.graph.build import GraphParams, build_graph, open_input
 from dynsurf.graph.similarity import EAGER_TILE
 from tests.graph.test_tiled_build import assert_same_graph
 
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("distributed", reason="the cluster extra (dask[distributed]) is needed")
 psutil = pytest.importorskip("psutil")  # a dependency of distributed
 

@@ -289,6 +289,7 @@ _PIECES = ["{", "}", "ROOT", "JOINT", "End", "Site", "OFFSET", "CHANNELS", "MOTI
            "Frame", "Time:", "3", "6", "-1", "nan", "1e9", "0", "Xrotation", "\n", " ", "\xff"]
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(st.data())

@@ -16,6 +16,8 @@ import pytest
 from dynsurf.rig.motion_files import read_motion
 from dynsurf.rig.skeleton import forward_kinematics
 
+pytestmark = pytest.mark.slow
+
 BLENDER = shutil.which("blender")
 
 SCRIPT = r'''

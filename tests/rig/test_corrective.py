@@ -86,6 +86,7 @@ def test_far_from_the_capture_it_fades_and_stays_bounded(fitted) -> None:
         assert np.abs(c[beyond]).max() <= np.abs(cor.coefficients(p)).max()
 
 
+@pytest.mark.slow
 def test_the_kind_is_chosen_by_measurement() -> None:
     c = chain()
     p = poses(80)
@@ -106,6 +107,7 @@ def test_the_kind_is_chosen_by_measurement() -> None:
     assert fit_corrective(c.skeleton, c.skin, c.rest, p, plain) is None
 
 
+@pytest.mark.slow
 def test_forced_kinds_and_bounds() -> None:
     c = chain()
     p = poses(60)
@@ -181,6 +183,7 @@ def _captured4(skel: Skeleton, skin: SkinWeights, rest: np.ndarray, p: Poses) ->
                      for t in range(p.num_frames)])
 
 
+@pytest.mark.slow
 def test_a_far_pose_in_one_limb_changes_the_surface_only_near_that_limb() -> None:
     # issue 18's kick: one limb far from anything captured, the rest near. The corrective is
     # local: away from the far joint the captured detail is kept exactly, and where the far

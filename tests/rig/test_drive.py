@@ -132,6 +132,7 @@ def test_a_character_without_a_rig_is_one_clear_error() -> None:
         rig_of(object())
 
 
+@pytest.mark.slow
 def test_drive_verb_refuses_bad_requests_with_one_clear_error(tmp_path: Path) -> None:
     from tests._artifacts import build_artifacts
 
@@ -156,6 +157,7 @@ def test_drive_verb_refuses_bad_requests_with_one_clear_error(tmp_path: Path) ->
     assert not (tmp_path / "x.npz").exists()
 
 
+@pytest.mark.slow
 def test_drive_verb_renders_exports_and_adds_on_a_rigged_bundle(low_res_sample: Path,
                                                                  tmp_path: Path) -> None:
     """The whole path through the CLI on the low-resolution sample: train, graph, rig from

@@ -155,6 +155,7 @@ def test_bad_input_is_one_clear_error(creature: Creature, change: str, message: 
         fit_skeleton(creature.frames, creature.faces, max_joints=0)
 
 
+@pytest.mark.slow
 def test_chicken_fits_and_is_not_humanoid() -> None:
     v, f = load_capture("chickenCrossing", slice(0, 400, 40))
     fit = fit_skeleton(v, f, max_joints=8)

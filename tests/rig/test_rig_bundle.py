@@ -23,6 +23,8 @@ from tests._artifacts import Artifacts, build_artifacts
 from tests.rig._chain import model_rig
 from tests.test_untrusted_artifacts import run_cli
 
+pytestmark = pytest.mark.slow
+
 runner = CliRunner()
 
 

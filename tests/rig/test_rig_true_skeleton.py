@@ -13,9 +13,9 @@ import pytest
 from dynsurf.rig.store import load_rig
 from tests.test_untrusted_artifacts import run_cli
 
-pytestmark = pytest.mark.skipif(
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(
     importlib.util.find_spec("dynsurf.rig.truth") is None,
-    reason="the sample's true skeleton (dynsurf.rig.truth, branch rigfit) is not merged")
+    reason="the sample's true skeleton (dynsurf.rig.truth, branch rigfit) is not merged")]
 
 
 @pytest.fixture(scope="module")

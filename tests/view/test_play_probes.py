@@ -14,6 +14,8 @@ import pytest
 
 from tests.view import test_render_probes as probes
 
+pytestmark = pytest.mark.slow
+
 idle_walk = probes.idle_walk
 
 

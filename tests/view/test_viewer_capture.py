@@ -25,6 +25,8 @@ from tests.view.conftest import (
     wait_until,
 )
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def capture_viewer(capture_dataset: Path):

@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from dynsurf.view.viewer import READOUT_PERIOD_S, Viewer
 from dynsurf.view.viewer_source import PlayerSource, open_source
@@ -16,6 +17,8 @@ from tests.view.conftest import (
     scene_pixels,
     wait_until,
 )
+
+pytestmark = pytest.mark.slow
 
 
 def test_character_in_the_browser(browser, small_character: Path) -> None:

@@ -9,10 +9,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from dynsurf.view.viewer import Viewer
 from dynsurf.view.viewer_source import open_source
 from tests.view.conftest import SCENE_BOX, coloured_mask, free_port, scene_pixels, wait_until
+
+pytestmark = pytest.mark.slow
 
 #: the page is recorded at half its 800x600 size
 REC_W, REC_H = 400, 300
