@@ -57,6 +57,7 @@ def test_an_upward_import_breaks_the_layers(src_copy: Path) -> None:
     assert "dynsurf.metrics is not allowed to import dynsurf.graph" in r.stdout
 
 
+@pytest.mark.slow
 def test_view_and_deploy_are_siblings(src_copy: Path) -> None:
     _append(src_copy / "dynsurf" / "view" / "video.py", "import dynsurf.deploy.glb  # noqa")
     r = _lint_imports(src_copy, "layers")
@@ -64,6 +65,7 @@ def test_view_and_deploy_are_siblings(src_copy: Path) -> None:
     assert "dynsurf.view is not allowed to import dynsurf.deploy" in r.stdout
 
 
+@pytest.mark.slow
 def test_a_new_top_level_module_must_be_placed_in_a_layer(src_copy: Path) -> None:
     (src_copy / "dynsurf" / "stray.py").write_text('"""Not in any layer."""\n')
     r = _lint_imports(src_copy, "layers")
@@ -71,6 +73,7 @@ def test_a_new_top_level_module_must_be_placed_in_a_layer(src_copy: Path) -> Non
     assert "stray" in r.stdout + r.stderr
 
 
+@pytest.mark.slow
 def test_a_cycle_inside_a_package_is_caught(src_copy: Path) -> None:
     # synth.blend <- synth.player today; the reverse arrow closes a cycle
     _append(src_copy / "dynsurf" / "synth" / "blend.py", "import dynsurf.synth.player  # noqa")
@@ -79,6 +82,7 @@ def test_a_cycle_inside_a_package_is_caught(src_copy: Path) -> None:
     assert "dynsurf.synth" in r.stdout
 
 
+@pytest.mark.slow
 def test_cli_verbs_do_not_import_each_other(src_copy: Path) -> None:
     _append(src_copy / "dynsurf" / "commands" / "info.py", "import dynsurf.commands.graph  # noqa")
     r = _lint_imports(src_copy, "verbs")
@@ -86,6 +90,7 @@ def test_cli_verbs_do_not_import_each_other(src_copy: Path) -> None:
     assert "dynsurf.commands.info is not allowed to import dynsurf.commands.graph" in r.stdout
 
 
+@pytest.mark.slow
 def test_a_private_module_stays_in_its_package(src_copy: Path) -> None:
     _append(src_copy / "dynsurf" / "demo.py", "import dynsurf.commands._options  # noqa")
     r = _lint_imports(src_copy, "private")
@@ -93,6 +98,7 @@ def test_a_private_module_stays_in_its_package(src_copy: Path) -> None:
     assert "dynsurf.commands._options" in r.stdout
 
 
+@pytest.mark.slow
 def test_codec_families_do_not_import_each_other(src_copy: Path) -> None:
     _append(src_copy / "dynsurf" / "codec" / "pca.py", "import dynsurf.codec.skin.linear  # noqa")
     r = _lint_imports(src_copy, "codecs")

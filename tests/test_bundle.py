@@ -15,6 +15,8 @@ from dynsurf.errors import FormatError, InputError
 from dynsurf.model.store import load_model
 from tests.synth import conftest as synth_fixtures
 
+pytestmark = pytest.mark.slow
+
 # the session fixtures of tests/synth/conftest.py, shared with this top-level test module
 sample_model_and_graph = synth_fixtures.sample_model_and_graph
 sample_character = synth_fixtures.sample_character

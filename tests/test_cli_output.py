@@ -59,6 +59,7 @@ def warned_npz(low_res_sample: Path, tmp_path_factory: pytest.TempPathFactory) -
     return p
 
 
+@pytest.mark.slow
 def test_results_on_stdout_warnings_on_stderr_and_no_escapes(
         warned_npz: Path, sample_character: Path, tmp_path: Path) -> None:
     r = cli("import", str(warned_npz), "-o", "ds", cwd=tmp_path)
@@ -82,6 +83,7 @@ def test_results_on_stdout_warnings_on_stderr_and_no_escapes(
                    "wrote a.mp4: 30 frames at 30 fps, 32x24, 0 transition(s)"]
 
 
+@pytest.mark.slow
 def test_graph_bundle_export_lines_go_to_stdout(sample_model_and_graph: tuple[Path, Path],
                                                 low_res_sample: Path, tmp_path: Path) -> None:
     runner = CliRunner()
@@ -102,6 +104,7 @@ def test_graph_bundle_export_lines_go_to_stdout(sample_model_and_graph: tuple[Pa
     assert len(out) == 1 and out[0].startswith("wrote 1 motion(s) to")
 
 
+@pytest.mark.slow
 def test_quiet_verbs_print_nothing_on_success(low_res_sample: Path, tmp_path: Path) -> None:
     runner = CliRunner()
 
@@ -153,6 +156,7 @@ def _run_with_tty_stderr(args: list[str], cwd: Path) -> tuple[int, str, str]:
     return proc.wait(timeout=30), out, err.decode(errors="replace")
 
 
+@pytest.mark.slow
 def test_progress_goes_to_a_terminal_stderr_only(sample_character: Path, tmp_path: Path) -> None:
     args = ["render", str(sample_character), "--script", "walk 2s, run 2s", "-o", "a.mp4",
             "--size", "64x48"]
@@ -199,6 +203,7 @@ def test_absurd_numbers_are_refused_before_any_work(tmp_path: Path, args: list[s
     assert sorted(tmp_path.iterdir()) == []  # nothing was made
 
 
+@pytest.mark.slow
 def test_errors_print_one_line_without_colour_under_no_color(tmp_path: Path) -> None:
     r = cli("train", "DS", "-o", "M", "--minutes", "-1", cwd=tmp_path)
     assert r.returncode == 2 and r.stdout == ""

@@ -66,6 +66,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_dask_runner_gives_the_serial_results(dask2: TaskRunner) -> None:
     items = [(seed, 1000 + seed) for seed in range(12)]
     serial = dict(SerialRunner().map_unordered(tasks.seeded_sum, items, label="toy"))
@@ -78,10 +79,12 @@ def test_dask_runner_gives_the_serial_results(dask2: TaskRunner) -> None:
     assert [d for d, _ in heard] == list(range(13))
 
 
+@pytest.mark.slow
 def test_an_empty_map_yields_nothing(dask2: TaskRunner) -> None:
     assert list(dask2.map_unordered(tasks.seeded_sum, [], label="none")) == []
 
 
+@pytest.mark.slow
 def test_share_reaches_tasks_inside_tuples_and_dicts(dask2: TaskRunner) -> None:
     data = np.arange(40 * 1000, dtype=np.float64).reshape(40, 1000)
     want = data.sum(axis=1)
@@ -103,6 +106,7 @@ def test_share_reaches_tasks_inside_tuples_and_dicts(dask2: TaskRunner) -> None:
     assert serial.share(data) is data
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_replaced_and_its_task_rerun(dask2: TaskRunner,
                                                         tmp_path: Path) -> None:
     marker = tmp_path / "killed"
@@ -121,6 +125,7 @@ def test_a_killed_worker_is_replaced_and_its_task_rerun(dask2: TaskRunner,
     assert dask2.workers == 2
 
 
+@pytest.mark.slow
 def test_a_raising_task_fails_the_map_cancels_the_rest_and_closes_the_cluster(
         tmp_path: Path) -> None:
     before = _children()
@@ -155,6 +160,7 @@ _CTRL_C_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("when", ["mid-map", "while the workers start"])
 def test_ctrl_c_stops_a_map_and_leaves_no_worker_processes(tmp_path: Path, when: str) -> None:
     """SIGINT to the whole process group (what a terminal's Ctrl-C does, so the workers get
@@ -187,6 +193,7 @@ def test_ctrl_c_stops_a_map_and_leaves_no_worker_processes(tmp_path: Path, when:
     assert not _gone(pids), "worker processes outlived Ctrl-C"
 
 
+@pytest.mark.slow
 def test_a_running_scheduler_is_used_and_left_running(dask2: TaskRunner) -> None:
     from dynsurf.cluster import DaskRunner
 
@@ -272,6 +279,7 @@ def test_a_runners_maps_draw_a_tasks_done_bar_with_the_expected_finish(
     assert re.search(r"eta \d+:\d\d:\d\d", text), text
 
 
+@pytest.mark.slow
 def test_a_task_that_kills_every_worker_fails_the_map_naming_it() -> None:
     from dynsurf.cluster import ClusterError
 
@@ -284,6 +292,7 @@ def test_a_task_that_kills_every_worker_fails_the_map_naming_it() -> None:
         list(runner.map_unordered(tasks.always_dies, list(range(4)), label="poison"))
 
 
+@pytest.mark.slow
 def test_workers_of_another_dynsurf_version_are_refused(dask2: TaskRunner,
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     from dynsurf import __version__
@@ -296,6 +305,7 @@ def test_workers_of_another_dynsurf_version_are_refused(dask2: TaskRunner,
         pass
 
 
+@pytest.mark.slow
 def test_a_scheduler_without_workers_is_one_error() -> None:
     import distributed
 
@@ -308,6 +318,7 @@ def test_a_scheduler_without_workers_is_one_error() -> None:
         pass
 
 
+@pytest.mark.slow
 def test_workers_end_with_a_parent_killed_outright(tmp_path: Path) -> None:
     """SIGKILL (no cleanup at all, like the OOM killer) of the process that started the
     cluster: its workers notice and exit, none is orphaned."""

@@ -201,6 +201,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_graph_build_on_workers_exits_130_leaving_no_workers(
         low_res_sample: Path, tmp_path: Path) -> None:
     """SIGINT to the process group (a terminal's Ctrl-C) mid-build of a tiled build on two
@@ -245,6 +246,7 @@ def test_ctrl_c_during_a_graph_build_on_workers_exits_130_leaving_no_workers(
 
 
 
+@pytest.mark.slow
 def test_only_the_cluster_module_imports_dask() -> None:
     """The extra is optional and the engine one choice: dask and distributed are imported in
     dynsurf/cluster.py alone (lazily), never by a stage or a verb."""

@@ -48,6 +48,7 @@ def test_budget_stops_before_a_sweep_and_the_tail_would_overrun() -> None:
     assert _sweeps_until_stop(600.0, [5.0] * 8) == 8
 
 
+@pytest.mark.slow
 def test_a_stop_at_the_budget_is_a_finished_model_not_an_interruption(
         low_res_sample: Path, tmp_path: Path) -> None:
     from dynsurf.demo import _training_interrupted
@@ -76,6 +77,7 @@ def test_a_stage_past_its_budget_says_so() -> None:
     assert not StageResult("graph", Path("g"), "built", 500.0).over_budget
 
 
+@pytest.mark.slow
 def test_a_budget_shorter_than_one_sweep_is_kept_by_the_codec(
         low_res_sample: Path, tmp_path: Path) -> None:
     """Regression (issue 16): the stage took 193 s of its 45 s budget on a loaded machine,

@@ -18,6 +18,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import pytest
+
 SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "dynsurf"
 
@@ -135,6 +137,7 @@ def test_the_scan_finds_array_functions(tmp_path: Path) -> None:
                      "C.other": False}
 
 
+@pytest.mark.slow
 def test_no_new_array_function_without_shapes() -> None:
     offenders = _offenders()
     new = {m: sorted(q - ALLOWED.get(m, set())) for m, q in offenders.items()}
@@ -146,6 +149,7 @@ def test_no_new_array_function_without_shapes() -> None:
     )
 
 
+@pytest.mark.slow
 def test_allow_list_only_holds_todays_offenders() -> None:
     offenders = _offenders()
     stale = {m: sorted(q - offenders.get(m, set())) for m, q in ALLOWED.items()}

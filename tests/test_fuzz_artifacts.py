@@ -16,6 +16,8 @@ from dynsurf.errors import DynsurfError, FormatError
 from tests._artifacts import Artifacts, build_artifacts, copy_artifact
 from tests.test_untrusted_artifacts import MANIFESTS, open_artifact
 
+pytestmark = pytest.mark.slow
+
 hypothesis = pytest.importorskip("hypothesis")
 st = hypothesis.strategies
 

@@ -113,6 +113,7 @@ def test_blocks_are_found() -> None:
     assert any(line.startswith("source .venv/bin/activate") for line in blocks[1])
 
 
+@pytest.mark.slow
 def test_readme_runs_top_to_bottom_in_a_new_shell(tmp_path: Path) -> None:
     venv = Path(sys.prefix)
     if not (venv / "bin" / "activate").is_file():

@@ -4,46 +4,45 @@ silently put a slow test in the fast tier (or the reverse), so an unknown one is
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
-
-import pytest
-
-pytest_plugins = ["pytester"]
 
 REPO = Path(__file__).resolve().parents[1]
 
-
-@pytest.fixture(autouse=True)
-def _no_plugin_scan(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The installed plugins have nothing to do with markers; finding them is most of the time."""
-    monkeypatch.setenv("PYTEST_DISABLE_PLUGIN_AUTOLOAD", "1")
-
-
-_TEST = """
+_TESTS = """
 import pytest
 
 @pytest.mark.{marker}
 def test_marked():
     pass
+
+def test_plain():
+    pass
 """
 
 
-def _run_with_repo_config(pytester: pytest.Pytester, marker: str, *args: str) -> pytest.RunResult:
-    """pytest (in this process) on one throwaway test marked `marker`, under the repository's
-    pytest config (its markers and addopts)."""
-    pytester.makepyfile(test_one=_TEST.format(marker=marker))
-    return pytester.runpytest_inprocess("-c", str(REPO / "pyproject.toml"),
-                                        "--rootdir", str(pytester.path), *args)
+def _run_with_repo_config(tmp_path: Path, marker: str,
+                          *args: str) -> subprocess.CompletedProcess[str]:
+    """pytest on a marked and a plain throwaway test under the repository's pytest config (its
+    markers and addopts), in a fresh process: in this one, whose heap holds the suite's
+    imports, an in-process run takes seconds instead of a fraction of one."""
+    (tmp_path / "test_two.py").write_text(_TESTS.format(marker=marker))
+    cmd = [sys.executable, "-m", "pytest", "-c", str(REPO / "pyproject.toml"),
+           "--rootdir", str(tmp_path), "-p", "no:cacheprovider", "-q", *args, str(tmp_path)]
+    # the installed plugins have nothing to do with markers; finding them is most of the time
+    env = {**os.environ, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
+    return subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
 
 
-def test_an_unknown_marker_is_an_error(pytester: pytest.Pytester) -> None:
-    r = _run_with_repo_config(pytester, "slwo")
-    assert r.ret != 0
-    assert "'slwo' not found in `markers` configuration option" in r.stdout.str() + r.stderr.str()
+def test_an_unknown_marker_is_an_error(tmp_path: Path) -> None:
+    r = _run_with_repo_config(tmp_path, "slwo")
+    assert r.returncode != 0
+    assert "'slwo' not found in `markers` configuration option" in r.stdout + r.stderr
 
 
-def test_the_slow_marker_is_known_and_left_out_of_the_fast_tier(pytester: pytest.Pytester) -> None:
-    _run_with_repo_config(pytester, "slow").assert_outcomes(passed=1)
-    fast = _run_with_repo_config(pytester, "slow", "-m", "not slow")
-    fast.assert_outcomes(deselected=1)
-    assert fast.ret == pytest.ExitCode.NO_TESTS_COLLECTED
+def test_the_fast_tier_leaves_out_exactly_the_slow_tests(tmp_path: Path) -> None:
+    r = _run_with_repo_config(tmp_path, "slow", "-m", "not slow")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "1 passed, 1 deselected" in r.stdout

@@ -130,6 +130,7 @@ def unwritable_dir(tmp_path: Path) -> Iterator[Path]:
 
 
 # ------------------------------------------------------------------ names that become paths
+@pytest.mark.slow
 def test_dataset_sequence_name_with_dotdot_is_refused_and_export_writes_nothing_outside(
         art: Artifacts, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from dynsurf.data.dataset import Dataset
@@ -347,6 +348,7 @@ def test_overwrite_refuses_another_artifact_kind_and_a_file(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "other"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("verb", ["train", "graph", "bundle", "export", "eval"])
 def test_overwrite_replaces_the_same_kind_and_leaves_nothing_behind(
         art: Artifacts, tmp_path: Path, verb: str, capsys: pytest.CaptureFixture[str]) -> None:
@@ -473,6 +475,7 @@ def test_cli_turns_a_stray_os_error_into_one_line(art: Artifacts, tmp_path: Path
 
 
 # ------------------------------------------------------------------ the viewer
+@pytest.mark.slow
 def test_viewer_refuses_a_foreign_websocket_origin(art: Artifacts) -> None:
     import viser
     from websockets.exceptions import ConnectionClosed

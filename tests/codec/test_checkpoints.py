@@ -26,6 +26,8 @@ from dynsurf.model.train import default_checkpoint, train_model
 from tests.codec._datasets import build_dataset
 from tests.synthetic import synthetic_capture
 
+pytestmark = pytest.mark.slow
+
 AE_OPTS = {"optimizer": "adam", "hidden": "16,8", "batch_size": 8}
 OURS_OPTS = {"bones": 8, "target": 0}
 NO_CHECKPOINT = "cannot resume: there is no checkpoint from an earlier run here"
@@ -76,7 +78,6 @@ def test_a_torch_checkpoint_carrying_a_pickle_payload_is_refused_and_runs_nothin
     assert not marker.exists()
 
 
-@pytest.mark.slow
 def test_an_ours_checkpoint_carrying_a_pickle_payload_is_refused_and_runs_nothing(
         frames, tmp_path: Path) -> None:
     ck = tmp_path / "ck.npz"
@@ -130,7 +131,6 @@ def train_cli(dataset, out: Path, *extra: str) -> subprocess.CompletedProcess[st
     )
 
 
-@pytest.mark.slow
 def test_train_cli_truncated_checkpoint_is_one_line_naming_the_file(dataset,
                                                                      tmp_path: Path) -> None:
     out = tmp_path / "model"
@@ -158,7 +158,6 @@ def test_train_removes_its_checkpoint_unless_asked_to_keep_it(dataset, tmp_path:
     assert not default_checkpoint(gone).exists() and (gone / "model.json").is_file()
 
 
-@pytest.mark.slow
 def test_train_without_resume_says_it_discards_an_earlier_checkpoint(dataset,
                                                                      tmp_path: Path) -> None:
     out = tmp_path / "model"
@@ -190,7 +189,6 @@ def test_an_interrupted_training_keeps_its_checkpoint_to_resume(dataset, tmp_pat
     assert not default_checkpoint(out).exists()  # done now: removed
 
 
-@pytest.mark.slow
 def test_ctrl_c_of_the_train_command_says_so_keeps_the_checkpoint_and_exits_130(
         dataset, tmp_path: Path) -> None:
     """It used to exit 0 with a plain "wrote" line (model.json says `stopped: interrupted`,

@@ -12,6 +12,8 @@ from dynsurf.errors import InputError, TopologyMismatchError
 from dynsurf.model.store import load_model
 from tests.codec._datasets import build_dataset
 
+pytestmark = pytest.mark.slow
+
 runner = CliRunner()
 
 
@@ -22,7 +24,6 @@ def dataset(tmp_path_factory, capture_source):
         pieces=(slice(0, 24), slice(24, 40)), names=("walk", "turn"))
 
 
-@pytest.mark.slow
 def test_train_then_eval_with_json_and_report(dataset, tmp_path):
     out = tmp_path / "model"
     r = runner.invoke(app, ["train", str(dataset.path), "-o", str(out), "--codec", "ae",

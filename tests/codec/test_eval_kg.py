@@ -14,6 +14,7 @@ from dynsurf.model.train import train_model
 from tests.codec._datasets import build_dataset
 
 
+@pytest.mark.slow
 def test_shipped_kg_is_metrics_kg_error(tmp_path, capture_source):
     # walk is longer than one decode block, so the per-block sums are pooled too
     ds = build_dataset(capture_source, tmp_path / "ds", pieces=(slice(0, BLOCK + 12),

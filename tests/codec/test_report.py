@@ -15,6 +15,7 @@ from dynsurf.model.train import train_model
 from tests.codec._datasets import build_dataset
 
 
+@pytest.mark.slow
 def test_report_with_a_sweep_of_latent_sizes(tmp_path, capture_source):
     ds = build_dataset(
         capture_source, tmp_path / "ds", pieces=(slice(0, 20), slice(20, 32)),

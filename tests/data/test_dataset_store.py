@@ -97,6 +97,7 @@ def test_import_export_round_trip(tmp_path: Path, fmt: str) -> None:
         np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
 
 
+@pytest.mark.slow
 def test_export_several_sequences_and_refusals(tmp_path: Path) -> None:
     v, f = mesh("pdance", 4)
     a = write_sequence(tmp_path / "a.npz", v, f, "npz")[0]
@@ -163,6 +164,7 @@ def test_centre_helpers_agree() -> None:
     np.testing.assert_allclose(c + r[:, None], v, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_usd_metadata_becomes_dataset_defaults(tmp_path: Path) -> None:
     v, f = mesh("pdance", 4)
     (p,) = write_sequence(tmp_path / "m.usda", v, f, "usd", fps=48.0, up_axis="z", units="cm")

@@ -38,6 +38,7 @@ def test_declared_formats() -> None:
         formats.get_format("mesh_folder", "write")
 
 
+@pytest.mark.slow
 def test_cli_help_lists_come_from_the_registry() -> None:
     exp = runner.invoke(app, ["export", "--help"], env={"COLUMNS": "400"})
     imp = runner.invoke(app, ["import", "--help"], env={"COLUMNS": "400"})

@@ -80,6 +80,7 @@ def test_installed_entry_point_exit_code_and_message(tmp_path: Path) -> None:
     assert snapshot(tmp_path / "ds") == before
 
 
+@pytest.mark.slow
 def test_export_names_the_file_it_wrote_when_it_added_the_suffix(tmp_path: Path) -> None:
     from tests._artifacts import build_artifacts
 
@@ -91,6 +92,7 @@ def test_export_names_the_file_it_wrote_when_it_added_the_suffix(tmp_path: Path)
     assert f"to {tmp_path / 'walk.pc2'} " in r.output.replace("\n", "")
 
 
+@pytest.mark.slow
 def test_import_names_a_sequence_from_a_unicode_or_long_file_name(tmp_path: Path) -> None:
     """`wälk data.npz` became sequence 'wälk_data', which the name check refuses, so the
     import failed unless --name was given; a 250-character stem failed the same way."""

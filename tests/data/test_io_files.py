@@ -77,6 +77,7 @@ def test_point_cache_template_vertex_count_mismatch(tmp_path: Path) -> None:
         read_sequence(p)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".usda", ".usdc", ".usd"])
 def test_usd_round_trip(tmp_path: Path, suffix: str) -> None:
     v, f = real("samba", 5, start=100)

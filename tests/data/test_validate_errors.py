@@ -31,6 +31,7 @@ def test_frame_with_other_vertex_count(tmp_path: Path) -> None:
             rf"the first frame \(mesh_0\.obj\) has {v.shape[1]}", err=TopologyMismatchError)
 
 
+@pytest.mark.slow
 def test_frame_with_other_connectivity_found_by_the_pool(tmp_path: Path) -> None:
     v, f = mesh("chickenCrossing", 60)
     write_obj_folder(tmp_path / "seq", v, f)
@@ -52,6 +53,7 @@ def test_nan_coordinates_name_file_and_frame(tmp_path: Path) -> None:
     refused(tmp_path, [tmp_path / "seq"], rf"{paths[4].name}, frame 4: vertex 123 has a NaN/Inf")
 
 
+@pytest.mark.slow
 def test_inf_in_point_cache(tmp_path: Path) -> None:
     v, f = mesh("pdance", 5)
     v[2, 0, 0] = np.inf

@@ -39,6 +39,7 @@ def test_synthetic_stand_ins_raise_no_motion_warning(name: str) -> None:
     assert motion_outliers(v) == ([], [])
 
 
+@pytest.mark.slow
 def test_scrambled_frame_is_named(clip: Clip, tmp_path: Path) -> None:
     v, f = clip("pdance", 20, start=60)
     rng = np.random.default_rng(0)

@@ -19,6 +19,8 @@ from dynsurf.bundle import load_character
 from dynsurf.deploy.glb import export_gltf
 from dynsurf.errors import OutputExistsError
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[2]
 
 #: the child exports the new pair over the old one and dies (os._exit, like kill -9: no
@@ -49,7 +51,6 @@ def _pair(gltf: Path) -> tuple[bytes, bytes]:
     return text, (gltf.parent / unquote(uri)).read_bytes()
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("kill_after", [1, 2])
 def test_a_gltf_export_killed_between_its_steps_leaves_the_old_pair_or_the_new(
         pca_character: Path, tmp_path: Path, kill_after: int) -> None:

@@ -63,6 +63,7 @@ def test_pruning_changes_no_shortest_path_distance(copy_case):
     assert after["step"] == before["step"] == g.num_nodes - 2
 
 
+@pytest.mark.slow
 def test_windowed_loop_returns_one_period_back(low_res_sample, tmp_path):
     """walk repeated twice: the loop jumps back exactly one walk cycle (38 frames)."""
     ds = Dataset.open(low_res_sample)

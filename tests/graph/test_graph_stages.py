@@ -111,6 +111,7 @@ def test_same_graph_as_before_the_stages_were_split(sample_builds, case):
     np.testing.assert_allclose(got["alpha"], want["alpha"], rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_the_stages_by_hand_are_build_graph(low_res_sample, sample_builds):
     """build_graph is only the pipeline: calling its stages in order gives the same graph."""
     src = open_input(low_res_sample)
@@ -206,6 +207,7 @@ def test_graph_modules_have_no_lazy_imports() -> None:
     assert lazy == []
 
 
+@pytest.mark.slow
 def test_loading_a_graph_needs_no_higher_module(sample_builds, tmp_path):
     """MotionGraph.load reads the file through the module below it, never through store."""
     path = sample_builds["default"].graph.save(tmp_path / "g")

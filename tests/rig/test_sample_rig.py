@@ -35,6 +35,7 @@ def _cat(poses: dict[str, Poses], names: list[str], step: int = 1) -> Poses:
                  np.concatenate([poses[n].root[::step] for n in names]))
 
 
+@pytest.mark.slow
 def test_true_skeleton_round_trip(low_res_sample: Path) -> None:
     ds = Dataset.open(low_res_sample)
     got = true_skeleton(ds)
@@ -68,6 +69,7 @@ def test_datasets_without_truth_load_and_say_none(low_res_sample: Path, tmp_path
     assert true_joint_positions(Dataset.open(tmp_path / "plain"), "walk") is None
 
 
+@pytest.mark.slow
 def test_a_motion_added_later_is_left_out(low_res_sample: Path, tmp_path: Path) -> None:
     import shutil
 
@@ -94,6 +96,7 @@ def test_a_corrupt_truth_file_is_a_format_error(low_res_sample: Path, tmp_path: 
         true_skeleton(Dataset.open(copy))
 
 
+@pytest.mark.slow
 def test_fitted_sample_is_a_labelled_humanoid_near_the_truth(low_res_sample: Path) -> None:
     ds = Dataset.open(low_res_sample)
     got = true_skeleton(ds)

@@ -16,6 +16,8 @@ from dynsurf.synth.blend import blend_frames, plan_edge
 from dynsurf.synth.player import Player
 from dynsurf.synth.root_motion import yaw_matrix
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def character(low_res_sample: Path, tmp_path_factory: pytest.TempPathFactory) -> Character:

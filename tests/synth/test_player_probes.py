@@ -10,6 +10,8 @@ from dynsurf.errors import InputError
 from dynsurf.synth.path_follow import Polyline
 from tests.view import test_render_probes as probes
 
+pytestmark = pytest.mark.slow
+
 idle_walk = probes.idle_walk
 
 

@@ -24,6 +24,8 @@ from dynsurf.view.render_job import (
 )
 from tests.synth import conftest as synth_fixtures
 
+pytestmark = pytest.mark.slow
+
 sample_model_and_graph = synth_fixtures.sample_model_and_graph
 sample_character = synth_fixtures.sample_character
 

@@ -14,6 +14,8 @@ from dynsurf.synth.script import parse_script
 from dynsurf.view.offline import interpolation_strip, render_run
 from tests.synth import conftest as synth_fixtures
 
+pytestmark = pytest.mark.slow
+
 sample_model_and_graph = synth_fixtures.sample_model_and_graph
 sample_character = synth_fixtures.sample_character
 

@@ -42,6 +42,7 @@ def render(character: Path, *args: str) -> tuple[int, str, BaseException | None]
     return res.exit_code, res.output, res.exception
 
 
+@pytest.mark.slow
 def test_path_defaults_to_the_first_travelling_motion(idle_walk, tmp_path):
     # --help: "--motion ... (default: the script's first, else the first travelling)"
     code, out, exc = render(idle_walk, "--path", "0,0; 2,0", "-o", str(tmp_path / "p.gif"),
@@ -82,6 +83,7 @@ def test_output_and_export_naming_one_path_are_refused_before_any_work(idle_walk
     assert not target.exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("args", "size"), [
     (["--size", "640x480"], (640, 480)),  # was silently 1400x420: taken for the default
     (["--size", "320x96"], (320, 96)),

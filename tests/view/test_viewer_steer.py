@@ -13,6 +13,7 @@ from dynsurf.view.viewer_source import PlayerSource, open_source
 from tests.view.conftest import free_port
 
 
+@pytest.mark.slow
 def test_steer_panel_drives_the_player(small_character: Path) -> None:
     source = open_source(small_character)
     assert isinstance(source, PlayerSource)
