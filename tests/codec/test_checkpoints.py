@@ -26,6 +26,8 @@ from dynsurf.model.train import default_checkpoint, train_model
 from tests.codec._datasets import build_dataset
 from tests.synthetic import synthetic_capture
 
+pytestmark = pytest.mark.slow
+
 AE_OPTS = {"optimizer": "adam", "hidden": "16,8", "batch_size": 8}
 OURS_OPTS = {"bones": 8, "target": 0}
 NO_CHECKPOINT = "cannot resume: there is no checkpoint from an earlier run here"

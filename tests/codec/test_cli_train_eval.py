@@ -12,6 +12,8 @@ from dynsurf.errors import InputError, TopologyMismatchError
 from dynsurf.model.store import load_model
 from tests.codec._datasets import build_dataset
 
+pytestmark = pytest.mark.slow
+
 runner = CliRunner()
 
 

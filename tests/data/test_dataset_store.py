@@ -73,7 +73,8 @@ def test_root_vertices_and_no_centre(tmp_path: Path) -> None:
     assert not seq.root.any() and seq.meta.root == "none"
 
 
-@pytest.mark.parametrize("fmt", ["npz", "pc2", "mdd", "usd", "obj", "ply"])
+@pytest.mark.parametrize(
+    "fmt", ["npz", "pc2", "mdd", pytest.param("usd", marks=pytest.mark.slow), "obj", "ply"])
 def test_import_export_round_trip(tmp_path: Path, fmt: str) -> None:
     v, f = mesh("pdance", 6, start=20)
     (p,) = write_sequence(tmp_path / "in.npz", v, f, "npz")
@@ -96,6 +97,7 @@ def test_import_export_round_trip(tmp_path: Path, fmt: str) -> None:
         np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
 
 
+@pytest.mark.slow
 def test_export_several_sequences_and_refusals(tmp_path: Path) -> None:
     v, f = mesh("pdance", 4)
     a = write_sequence(tmp_path / "a.npz", v, f, "npz")[0]
@@ -162,6 +164,7 @@ def test_centre_helpers_agree() -> None:
     np.testing.assert_allclose(c + r[:, None], v, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_usd_metadata_becomes_dataset_defaults(tmp_path: Path) -> None:
     v, f = mesh("pdance", 4)
     (p,) = write_sequence(tmp_path / "m.usda", v, f, "usd", fps=48.0, up_axis="z", units="cm")

@@ -20,12 +20,13 @@ from tests.synthetic import synthetic_capture
 Clip = Callable[..., tuple[np.ndarray, np.ndarray]]
 
 
-@pytest.fixture(params=["real", "synthetic"])
+@pytest.fixture(params=[pytest.param("real", marks=pytest.mark.slow), "synthetic"])
 def clip(request: pytest.FixtureRequest) -> Clip:
     """Slices of the real captures (skipped without them) or of their synthetic stand-ins."""
     return real if request.param == "real" else mesh
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["samba", "pdance", "chickenCrossing"])
 def test_real_captures_raise_no_motion_warning(shared_data: Path, name: str) -> None:
     v, _ = load_capture(name)
@@ -38,6 +39,7 @@ def test_synthetic_stand_ins_raise_no_motion_warning(name: str) -> None:
     assert motion_outliers(v) == ([], [])
 
 
+@pytest.mark.slow
 def test_scrambled_frame_is_named(clip: Clip, tmp_path: Path) -> None:
     v, f = clip("pdance", 20, start=60)
     rng = np.random.default_rng(0)

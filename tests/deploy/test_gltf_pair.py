@@ -19,6 +19,8 @@ from dynsurf.bundle import load_character
 from dynsurf.deploy.glb import export_gltf
 from dynsurf.errors import OutputExistsError
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[2]
 
 #: the child exports the new pair over the old one and dies (os._exit, like kill -9: no

@@ -17,6 +17,8 @@ from dynsurf.errors import InputError
 from dynsurf.values import OUTPUT_FPS
 from tests.deploy import test_web_page as _page
 
+pytestmark = pytest.mark.slow
+
 # test_web_page's fixtures: a site of the default codec's character, tabs on it
 ui_site = _page.ui_site
 open_ui_page = _page.open_ui_page

@@ -111,6 +111,7 @@ def test_same_graph_as_before_the_stages_were_split(sample_builds, case):
     np.testing.assert_allclose(got["alpha"], want["alpha"], rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_the_stages_by_hand_are_build_graph(low_res_sample, sample_builds):
     """build_graph is only the pipeline: calling its stages in order gives the same graph."""
     src = open_input(low_res_sample)
@@ -197,36 +198,16 @@ def _function_level_graph_imports(path: Path) -> list[str]:
     return found
 
 
-def _top_level_graph_imports(path: Path) -> set[str]:
-    out = set()
-    for node in ast.parse(path.read_text()).body:  # TYPE_CHECKING blocks are not run
-        module = node.module if isinstance(node, ast.ImportFrom) else None
-        if module is not None and module.startswith("dynsurf.graph."):
-            out.add(module.rsplit(".", 1)[1])
-    return out
-
-
-def test_graph_modules_import_one_way_with_no_lazy_imports() -> None:
+def test_graph_modules_have_no_lazy_imports() -> None:
     """No module of dynsurf.graph imports another inside a function (a lazy import dodging
-    a cycle), and the module-level imports form no cycle."""
+    a cycle). That the imports form no cycle is the `no-cycles` contract's, checked by
+    lint-imports; it does not tell a lazy import from a module-level one."""
     modules = sorted(GRAPH_SRC.glob("*.py"))
     lazy = [hit for p in modules for hit in _function_level_graph_imports(p)]
     assert lazy == []
-    deps = {p.stem: _top_level_graph_imports(p) for p in modules}
-    done: set[str] = set()
-
-    def visit(m: str, path: tuple[str, ...]) -> None:
-        assert m not in path, f"import cycle: {' -> '.join(path + (m,))}"
-        if m in done:
-            return
-        for d in deps.get(m, ()):
-            visit(d, path + (m,))
-        done.add(m)
-
-    for m in deps:
-        visit(m, ())
 
 
+@pytest.mark.slow
 def test_loading_a_graph_needs_no_higher_module(sample_builds, tmp_path):
     """MotionGraph.load reads the file through the module below it, never through store."""
     path = sample_builds["default"].graph.save(tmp_path / "g")
