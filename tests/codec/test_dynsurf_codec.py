@@ -289,7 +289,9 @@ def test_the_corrective_closes_the_max_error_gap(pdance, tmp_path):
     train, val, _, faces = pdance
     train, val = _with_thin_part(train[:, ::3]), _with_thin_part(val[:, ::3])
     both = np.concatenate([train, val])
-    opts = {"bones": 16, "target": 0.005, "max_error": 0.004, "min_ratio": 8.0, "corrective": 1}
+    # grow=0: no bones added at the thin part, so that the latent alone cannot reach it
+    opts = {"bones": 16, "target": 0.005, "max_error": 0.004, "min_ratio": 8.0, "corrective": 1,
+            "grow": 0}
     c = DynsurfCodec.fit(train, val, faces, FitConfig(latent_dim=31, epochs=1, seed=0,
                                                       options=opts))
     info = c.fit_info
@@ -321,6 +323,56 @@ def test_the_corrective_closes_the_max_error_gap(pdance, tmp_path):
     ref = c.decoder_structure().decode(z[:4])
     scale = float(np.abs(both).max())
     np.testing.assert_allclose(c.decode(z[:4]), ref, atol=1e-5 * scale)
+
+
+def test_bones_are_added_where_the_worst_vertices_are(pdance, request):
+    """Issue 20: where the skin itself (free per-frame bones) leaves the worst vertex above
+    the max-error target, the fit adds bones there (on the real capture: the thin part; the
+    243-vertex synthetic stand-in is worst elsewhere and gains less), and the worst vertex of
+    the codec comes down with them; `grow=0` keeps the bone count."""
+    train, _, _, faces = pdance
+    train = _with_thin_part(train[:, ::3])
+    tip = np.argsort(-train[0, :, 1])[: max(8, train.shape[1] // 100)]
+    opts = {"bones": 16, "target": 0.005, "max_error": 0.004, "min_ratio": 0}
+
+    def fit(**more: int) -> DynsurfCodec:
+        return DynsurfCodec.fit(train, None, faces, FitConfig(latent_dim=31, epochs=1, seed=0,
+                                                              options={**opts, **more}))
+
+    plain, grown = fit(grow=0), fit()
+    assert plain.num_bones == 16 and plain.fit_info["bones_added"] == 0
+    added = grown.fit_info["bones_added"]
+    assert added > 0 and grown.num_bones == 16 + added == grown.config()["bones"]
+    assert plain.fit_info["skin_max_error"] > 0.8 * 0.004  # the case needs it
+    assert _worst_pct(grown, train) < _worst_pct(plain, train)
+    if request.node.callspec.params["pdance"] == "synthetic":
+        assert grown.fit_info["skin_max_error"] < 0.9 * plain.fit_info["skin_max_error"]
+        return
+    assert grown.fit_info["skin_max_error"] < 0.5 * plain.fit_info["skin_max_error"]
+    # the new bones skin the thin part
+    stored = grown._stored.to_skin(grown.num_bones)
+    on_new = np.unique(np.nonzero((stored.index >= 16) & (stored.weight > 0.1))[0])
+    assert np.isin(tip, on_new).mean() > 0.5
+
+
+def test_the_max_error_latent_reaches_past_the_training_frames(pdance):
+    """Issue 20: with few training frames the plain PCA has F - 1 directions, and frames
+    outside their span (validation) keep a large error; with the max-error target the
+    latent takes directions of the independent-bones prior past them, and the worst
+    validation vertex comes down. Same skin (grow=0) in both fits."""
+    train, val, _, faces = pdance
+    train = train[:8]
+    opts = {"bones": 16, "grow": 0}
+
+    def fit(**more: float) -> DynsurfCodec:
+        return DynsurfCodec.fit(train, val, faces, FitConfig(latent_dim=96, epochs=1, seed=0,
+                                                             options={**opts, **more}))
+
+    plain = fit(max_error=0, target=0)
+    wide = fit(max_error=0.002, min_ratio=0)
+    assert plain.latent_dim == len(train) - 1
+    assert wide.latent_dim > len(train) - 1
+    assert _worst_pct(wide, val) < 0.8 * _worst_pct(plain, val)
 
 
 @pytest.mark.parametrize("opt", [{"max_error": -0.01}, {"max_error": 1.5},

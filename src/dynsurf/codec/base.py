@@ -105,6 +105,9 @@ class FitInfo(TypedDict, total=False):
     corrective_frames: int  # frames with stored residuals (codec/corrective.py)
     corrective_entries: int  # vertex residuals stored
     corrective_bytes: int
+    bones_start: int  # bones before the max-error insertion (codec/skin/codec.py)
+    bones_added: int  # bones it added where the skin's worst vertices were
+    skin_max_error: float  # the skin's worst vertex after it (fit frames, free bones)
 
 
 #: a `--opt` value as given (the CLI reads int, float, bool or str) and as parsed

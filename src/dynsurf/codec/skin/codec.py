@@ -70,22 +70,28 @@ from dynsurf.codec.mapped import reconstruction_errors_mapped
 from dynsurf.codec.skin.decompose import (
     BoneSolver,
     Skin,
+    bone_seeds,
     farthest_frames,
     feature_columns,
     init_skin,
+    insert_bones,
     select_frames,
     skin_error,
     solve_bones,
     update_rest,
     update_weights,
+    vertex_max_errors,
 )
 from dynsurf.codec.skin.kernel import SkinDecoder
 from dynsurf.codec.skin.linear import (
     StoredSkin,
+    bone_features,
     dense_basis,
+    moments_of,
     pca_from_moments,
     pca_metric,
     quantised_skin,
+    regularised_pca,
     weighted_pca,
 )
 from dynsurf.codec.skin.mapped import (
@@ -126,6 +132,8 @@ _OPTIONS: tuple[Option, ...] = (
            "max_error are stored (dynsurf_corrective.py) where that is cheaper than a larger "
            "latent (opt-in: glTF and the web player show the skin alone there); 0 = the "
            "latent alone", low=0, high=1),
+    Option("grow", int, None, "bones the fit may add where the skin's worst vertices are "
+           "above max_error (default: as many as it has; 0 = none)", low=0, auto=True),
     Option("chunk", int, CHUNK, "frames per task of the passes over all training and "
            "validation frames (with a task runner, or frames read from disk)", low=1),
 )
@@ -407,6 +415,7 @@ class DynsurfCodec(Codec):
             skin = init_skin(frames, opts["bones"], opts["weights"], config.seed)
             best, best_err, done, elapsed0, history = skin, math.inf, 0, 0.0, []
         stopped = "epochs"
+        grown: FitInfo = {}
         try:
             stalls = 0
             while done < sweeps:
@@ -455,10 +464,14 @@ class DynsurfCodec(Codec):
                 if stalls >= 2:
                     stopped = "early_stopping"
                     break
+            if opts["max_error"] > 0 and not _past(until):  # grow=0: the check alone
+                best, grown = _grow_bones(best, frames, data, opts, until,
+                                          _bones_progress(progress, done, sweeps, t0, elapsed0))
         except KeyboardInterrupt:
             stopped = "interrupted"
             interrupt_handled()  # it ends here: the best model is still written
         codec = cls._finalise(best, frames, data, opts, config.latent_dim, until)
+        codec.fit_info.update(grown)
         train_error, val_error = data.round_trip_errors(codec, opts["chunk"])
         final = {
             "epoch": done, "epochs": sweeps, "elapsed_s": elapsed0 + time.monotonic() - t0,
@@ -489,8 +502,12 @@ class DynsurfCodec(Codec):
         stored = quantised_skin(skin, frames)
         skin_q = stored.to_skin(skin.num_bones)
         F, N, _ = data.shape
-        max_dim = max(1, min(int(latent_dim), F - 1, 4 * skin.num_bones * 3))
-        x0, basis, sv, floor = data.bone_pca(skin_q, max_dim, opts["chunk"])
+        # with the max-error target, latent directions past the training frames' F - 1 (the
+        # independent-bones prior): frames outside their span (validation) need them
+        prior = _PRIOR if opts["max_error"] > 0 and opts["target"] > 0 else 0.0
+        K12 = 4 * skin.num_bones * 3
+        max_dim = max(1, min(int(latent_dim), K12 if prior > 0 else F - 1, K12))
+        x0, basis, sv, floor = data.bone_pca(skin_q, max_dim, opts["chunk"], prior)
         d = len(basis)
         if opts["target"] > 0:
             tail = np.concatenate([np.cumsum((sv**2)[::-1])[::-1], [0.0]])  # tail[j] = sum_{>=j}
@@ -551,9 +568,10 @@ class _Frames(ABC):
         """Mean skin error with free per-frame bones over the validation frames."""
 
     @abstractmethod
-    def bone_pca(self, skin: Skin, max_dim: int, chunk: int
+    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: float = 0.0
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Every training frame's bones for `skin` compressed by `weighted_pca`: `(x0 (4K,
+        """Every training frame's bones for `skin` compressed by `weighted_pca` (`prior` >
+        0: `regularised_pca` of that strength, directions past the frames' span): `(x0 (4K,
         3), basis (d, 4K, 3), singular values (d,), skin floor)`, the floor the sum over
         the frames of their squared vertex error with their own bones."""
 
@@ -602,12 +620,16 @@ class _Local(_Frames):
             return None
         return float(skin_error(skin, self.val, solve_bones(skin, self.val)).mean())
 
-    def bone_pca(self, skin: Skin, max_dim: int, chunk: int
+    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: float = 0.0
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         train = self.train
         X = solve_bones(skin, train)
         M = skin.matrix()
-        x0, basis, sv = weighted_pca(M, X, max_dim)
+        if prior > 0:
+            L = pca_metric(M)
+            x0, basis, sv = regularised_pca(L, moments_of(bone_features(L, X)), max_dim, prior)
+        else:
+            x0, basis, sv = weighted_pca(M, X, max_dim)
         floor = sum(float(np.sum((M @ X[t] - train[t]) ** 2)) for t in range(len(train)))
         return x0, basis, sv, floor
 
@@ -667,12 +689,13 @@ class _Mapped(_Frames):
         return float(skin_errors_mapped(self.runner, BoneSolver.of(skin), self.val,
                                         chunk).mean())
 
-    def bone_pca(self, skin: Skin, max_dim: int, chunk: int
+    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: float = 0.0
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         solver = BoneSolver.of(skin)
         L = pca_metric(solver.M)
         moments, floors = bone_moments_mapped(self.runner, solver, L, self.train, chunk)
-        x0, basis, sv = pca_from_moments(L, moments, max_dim)
+        x0, basis, sv = (regularised_pca(L, moments, max_dim, prior) if prior > 0
+                         else pca_from_moments(L, moments, max_dim))
         return x0, basis, sv, sum(floors.tolist())
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -902,6 +925,79 @@ def _close_with_corrective(codec: DynsurfCodec, data: _Frames, info: FitInfo,
     return out
 
 
+#: strength of the independent-bones prior of the latent (`regularised_pca`, a fraction of
+#: the training scatter's trace): small, so that the leading directions stay the PCA's
+_PRIOR = 0.01
+#: bones are added while the skin's worst vertex (free per-frame bones, fit frames) is above
+#: this fraction of the max-error limit: the latent adds its truncation on top
+_SKIN_MARGIN = 0.8
+#: rounds of bone insertion (each one weight update and two bone solves)
+_GROW_ROUNDS = 6
+#: vertices a new bone starts from (its seed's rest-pose neighbours): measured on samba[:48]
+#: and chickenCrossing, 16 lowered the worst vertex each round where ~N/2K (150) did not
+_SEED_VERTICES = 16
+
+
+def _grow_bones(skin: Skin, frames: np.ndarray, data: _Frames, opts: dict[str, Any],
+                until: float | None, progress: ProgressFn | None
+                ) -> tuple[Skin, FitInfo]:
+    """Bones added where the worst vertices are (SSDR's iterative bone insertion, Le & Deng
+    2012, driven by the largest vertex error instead of the total): while the skin's
+    largest vertex error over the fit frames `(F, N, 3)` with free per-frame bones is above
+    `_SKIN_MARGIN` x the max-error limit, a new bone at each of the worst regions (a
+    quarter of the bones so far a round, at most `grow` in all; each takes the
+    `_SEED_VERTICES` around its worst vertex), then a weight update and
+    the rest pose; a round that does not lower the worst vertex is dropped, and the rounds
+    after it add one bone each (at the worst vertex) until one of those does not pay.
+    Returns the skin and the record (`bones_added`, `skin_max_error` as a fraction of the
+    diagonal)."""
+    lo, hi = data.bounds()
+    diagonal = max(float(np.linalg.norm(hi.astype(np.float64) - lo)), 1e-30)
+    above = _SKIN_MARGIN * opts["max_error"] * diagonal
+    N = skin.rest.shape[0]
+    X = solve_bones(skin, frames)
+    err = vertex_max_errors(skin.matrix(), frames, X)
+    start, added, single = skin.num_bones, 0, False
+    for _ in range(_GROW_ROUNDS):
+        room = min(opts["grow"] - added, 65535 - skin.num_bones, N - skin.num_bones)
+        if err.max() <= above or room <= 0 or _past(until):
+            break
+        count = 1 if single else min(room, max(1, skin.num_bones // 4))
+        clusters = bone_seeds(skin.rest, err, count, above, min(_SEED_VERTICES, N))
+        cand = insert_bones(skin, clusters)
+        cand = update_weights(cand, frames, solve_bones(cand, frames), opts["candidates"])
+        Xc = solve_bones(cand, frames)
+        cand = Skin(update_rest(cand, frames, Xc), cand.index, cand.weight, cand.num_bones)
+        Xc = solve_bones(cand, frames)
+        err_c = vertex_max_errors(cand.matrix(), frames, Xc)
+        if err_c.max() >= err.max():
+            if single or len(clusters) == 1:
+                break
+            single = True  # a round of several that did not pay: one bone at the worst vertex
+            continue
+        skin, X, err, added = cand, Xc, err_c, added + len(clusters)
+        if progress is not None:
+            progress({"bones": skin.num_bones, "bones_added": added,
+                      "skin_max_error": float(err.max()) / diagonal})
+    return skin, {"bones_start": start, "bones_added": added,
+                  "skin_max_error": float(err.max()) / diagonal}
+
+
+def _bones_progress(progress: ProgressFn | None, done: int, sweeps: int, t0: float,
+                    elapsed0: float) -> ProgressFn | None:
+    """The fit's progress callback for the bone-insertion rounds: records of `stage: bones`
+    (each costs about one sweep) at the last sweep's epoch."""
+    if progress is None:
+        return None
+
+    def report(rec: dict[str, Any]) -> None:
+        progress({"epoch": done, "epochs": sweeps, "stage": "bones",
+                  "elapsed_s": elapsed0 + time.monotonic() - t0, "train_error": None,
+                  "val_error": None, **rec})
+
+    return report
+
+
 def _parse_options(options: dict[str, Any], num_vertices: int, num_frames: int) -> dict[str, Any]:
     """`_OPTIONS` parsed (`base.parse_options`), bones resolved, the limits that depend on
     the data checked."""
@@ -916,6 +1012,8 @@ def _parse_options(options: dict[str, Any], num_vertices: int, num_frames: int) 
         raise InputError(f"dynsurf: option weights must be between 1 and bones "
                          f"({out['bones']}), got {out['weights']}")
     out["candidates"] = max(out["weights"], min(out["candidates"], out["bones"]))
+    if out["grow"] is None:
+        out["grow"] = out["bones"]
     return out
 
 

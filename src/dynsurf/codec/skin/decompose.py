@@ -253,3 +253,50 @@ def skin_error(skin: Skin, frames: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Per-frame mean vertex distance of the skin with per-frame bones `X` (data units).
     `frames (F, N, 3)`, `X (F, 4K, 3)` -> `(F,)`."""
     return frame_errors(skin.matrix(), frames, X)
+
+
+def vertex_max_errors(M: sp.csr_matrix, frames: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Largest distance over the frames `(N,)` (data units) of each vertex of `frames (F, N,
+    3)` from `M (N, 4K)` applied to bones `X (F, 4K, 3)`: where the skin's worst vertices
+    are, which a mean error hides."""
+    out = np.zeros(M.shape[0])
+    for t in range(len(frames)):
+        np.maximum(out, np.linalg.norm(M @ X[t] - frames[t], axis=1), out=out)
+    return out
+
+
+def bone_seeds(rest: np.ndarray, err: np.ndarray, count: int, above: float, size: int
+               ) -> list[np.ndarray]:
+    """Vertex clusters `(size,)` int64 for up to `count` new bones, worst first: the `size`
+    rest-pose neighbours of the worst vertex whose error `err (N,)` exceeds `above`, then of
+    the worst one outside every cluster so far, and so on (each new bone goes to a distinct
+    region). `rest (N, 3)`."""
+    order = np.argsort(-err, kind="stable")
+    free = np.ones(len(rest), bool)
+    out: list[np.ndarray] = []
+    for i in order:
+        if len(out) >= count or err[i] <= above:
+            break
+        if not free[i]:
+            continue
+        dist = np.linalg.norm(rest - rest[i], axis=1)
+        cluster = np.argsort(dist, kind="stable")[:size]
+        out.append(np.sort(cluster))
+        # the region it covers: twice its radius, so the next seed lies in another region
+        free &= dist > 2.0 * dist[cluster[-1]]
+    return out
+
+
+def insert_bones(skin: Skin, clusters: list[np.ndarray]) -> Skin:
+    """SSDR-style bone insertion: one new bone per vertex cluster `(n,)`, the cluster's
+    vertices given to it whole (the others keep their weights), so the bone solve that
+    follows fits it to them and frees the old bones from them; the weight update after that
+    lets every vertex choose. Returns the skin with `K + len(clusters)` bones (index and
+    weight `(N, J)`)."""
+    K = skin.num_bones
+    index, weight = skin.index.copy(), skin.weight.copy()
+    for m, c in enumerate(clusters):
+        index[c, 0] = K + m  # the other slots keep their (distinct) old bones, weight 0
+        weight[c] = 0.0
+        weight[c, 0] = 1.0
+    return Skin(skin.rest, index, weight, K + len(clusters))

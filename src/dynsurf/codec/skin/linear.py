@@ -158,6 +158,40 @@ def pca_from_moments(L: np.ndarray, moments: Moments, max_dim: int
     return _components(L, y0, S, V[:, order].T, max_dim)
 
 
+def bone_prior(L: np.ndarray, scatter: np.ndarray) -> np.ndarray:
+    """The scatter `(12K, 12K)` of bone features (`bone_features` space) with each bone's own
+    12 x 12 block of the bone parameters kept and the couplings between bones dropped, mapped
+    back to the feature space: the bones' motion as if they moved independently, each within
+    what the frames showed it doing. `L (4K, 4K)` from `pca_metric`."""
+    K4 = len(L)
+    T = np.kron(L.T, np.eye(3))  # y = T x, x the bone parameters flattened as (4K, 3)
+    Tinv = np.kron(np.linalg.inv(L.T), np.eye(3))
+    Sx = Tinv @ scatter @ Tinv.T
+    P = np.zeros_like(Sx)
+    for k in range(K4 // 4):
+        b = slice(12 * k, 12 * k + 12)
+        P[b, b] = Sx[b, b]
+    return T @ P @ T.T
+
+
+def regularised_pca(L: np.ndarray, moments: Moments, max_dim: int, strength: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`pca_from_moments` of the scatter plus `strength` x the independent-bones prior
+    (`bone_prior`, scaled to the scatter's trace): a bone pose that couples the bones as no
+    training frame did (a frame the fit never saw) still has latent directions, past the
+    `F - 1` the frames span. Returns `(x0 (4K, 3), basis (dmax, 4K, 3), energies (dmax,))`,
+    the energies the square roots of the training scatter along each component (not sorted:
+    their tail sums are the training error left, as with singular values)."""
+    n, y0, scatter = moments
+    P = bone_prior(L, scatter)
+    scale = strength * np.trace(scatter) / max(float(np.trace(P)), 1e-300)
+    w, V = np.linalg.eigh(scatter + scale * P)
+    order = np.argsort(-w, kind="stable")
+    V = V[:, order]
+    energy = np.einsum("ij,ik,kj->j", V, scatter, V)
+    return _components(L, y0, np.sqrt(np.clip(energy, 0.0, None)), V.T, max_dim)
+
+
 def _components(L: np.ndarray, y0: np.ndarray, S: np.ndarray, Vt: np.ndarray, max_dim: int
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     K4 = len(L)
