@@ -5,6 +5,8 @@
     .venv/bin/python benchmarks/dynsurf_study.py --sample DIR       # + the anny sample dataset
     .venv/bin/python benchmarks/dynsurf_study.py --short 48         # + each capture's first 48
                                                                     #   frames (short captures)
+    .venv/bin/python benchmarks/dynsurf_study.py --max-error --short 48   # only the default
+                          # fit's worst-vertex table (and the unseen-frames fit), no baselines
 
 Protocol: frames centred on their centroid; 20% of the frames (seeded) held out from fitting
 and encoded afterwards; errors are per-vertex Euclidean distances in % of the bounding-box
@@ -352,6 +354,45 @@ def run_capture(name: str, v: np.ndarray, faces: np.ndarray, latent: int, study:
     results[name] = {"frames": T, "vertices": N, "diag": dg, "rows": rows}
 
 
+def run_max_error(name: str, v: np.ndarray, faces: np.ndarray, latent: int,
+                  results: dict[str, Any], options: dict[str, Any], unseen: bool) -> None:
+    """The worst-vertex table of issue 20: the default fit (plus `options`) on the study's
+    split, errors over all frames (validation included), the ratio and bpvf paid, the bones
+    it placed, and the floor under them (`free`: the same skin with every frame's own free
+    bones, no latent); with `unseen`, the same fit with half of the held-out frames never
+    seen."""
+    T, N, _ = v.shape
+    tr, va = split(T)
+    dg = diag(v)
+    rows: dict[str, Any] = {}
+    runs = [("default", va)] + ([("half val unseen", va[::2])] if unseen else [])
+    for label, seen in runs:
+        t0, c0 = time.perf_counter(), time.process_time()
+        codec = DynsurfCodec.fit(v[tr], v[seen], faces,
+                                 FitConfig(latent_dim=latent, options=dict(options)))
+        fit_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
+        r = evaluate(codec, v, faces, tr, va, dg, full=False)
+        info = codec.fit_info
+        r.update(fit_s=fit_s, fit_cpu_s=cpu_s, bones=codec.num_bones,
+                 bones_added=info.get("bones_added", 0), kept=info.get("kept"),
+                 skin_max_pct=100 * float(info.get("skin_max_error", float("nan"))))
+        free = free_bones_row(codec, v, va, dg)
+        r["free_max"], r["free_val_max"] = free["all_max"], free["val_max"]
+        if label != "default":
+            unseen = va[1::2]
+            r["unseen_mean"], r["unseen_max"] = errs(codec.decode(codec.encode(v[unseen])),
+                                                     v[unseen], dg)
+        rows[label] = r
+        extra = (f" unseen max {r['unseen_max']:.3f} %" if "unseen_max" in r else "")
+        print(f"{name:22s} {label:16s} K={codec.num_bones:3d} (+{r['bones_added']}) "
+              f"d={r['latent']:3d} ratio {r['ratio']:6.1f}:1 bpvf {r['bpvf']:.3f} "
+              f"KG {r['kg']:.3f} mean {r['all_mean']:.4f} % max {r['all_max']:.3f} % "
+              f"(val {r['val_max']:.3f}) skin {r['skin_max_pct']:.3f} % free "
+              f"{r['free_max']:.3f} % (val {r['free_val_max']:.3f}) kept {r['kept']} "
+              f"fit {fit_s:.0f} s (CPU {cpu_s:.0f} s){extra}", flush=True)
+    results[name] = {"frames": T, "vertices": N, "diag": dg, "options": options, "rows": rows}
+
+
 def run_sample(path: Path, latent: int, results: dict[str, Any]) -> None:
     """Sample dataset (metres): 20% random frames held out, and one whole clip held out."""
     from dynsurf.data.dataset import Dataset
@@ -410,10 +451,26 @@ def main() -> None:
     ap.add_argument("--no-full", action="store_true", help="only the short cuts")
     ap.add_argument("--no-before", action="store_true",
                     help="skip the fit with max_error=0 (the configuration before the target)")
+    ap.add_argument("--max-error", action="store_true",
+                    help="only the default fit's worst-vertex table (no PCA, Draco, speed)")
+    ap.add_argument("--unseen", action="store_true",
+                    help="--max-error: also the fit with half of the held-out frames unseen")
+    ap.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
+                    help="a dynsurf option for --max-error (repeatable), e.g. grow=0")
     args = ap.parse_args()
     results: dict[str, Any] = {}
+    opts = {k: float(x) if "." in x else int(x)
+            for k, x in (o.split("=", 1) for o in args.opt)}
     for name in [s for s in args.datasets.split(",") if s]:
         v, f = load_capture(name)
+        if args.max_error:
+            if not args.no_full:
+                run_max_error(name, v, f, args.latent, results, opts, args.unseen)
+            if args.short:
+                run_max_error(f"{name}[:{args.short}]",
+                              centre(v[: args.short])[0].astype(np.float32), f, args.latent,
+                              results, opts, args.unseen)
+            continue
         if not args.no_full:
             run_capture(name, v, f, args.latent, args.study, results,
                         before=not args.no_before)
@@ -423,7 +480,9 @@ def main() -> None:
     if args.sample is not None:
         run_sample(args.sample, args.latent, results)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    out = args.out or RESULTS / ("dynsurf_study_grid.json" if args.study else "dynsurf_study.json")
+    out = args.out or RESULTS / ("dynsurf_study_grid.json" if args.study else
+                                 "dynsurf_max_error.json" if args.max_error else
+                                 "dynsurf_study.json")
     out.write_text(json.dumps(results, indent=2))
     print(f"\nwrote {out}")
 
