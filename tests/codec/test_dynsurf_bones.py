@@ -20,7 +20,7 @@ from dynsurf.codec.skin.linear import (
     moments_of,
     pca_from_moments,
     pca_metric,
-    regularised_pca,
+    pca_past_the_frames,
 )
 
 
@@ -106,12 +106,17 @@ def test_the_prior_gives_directions_for_poses_no_frame_coupled():
     train = _bone_frames(True, 20, np.random.default_rng(5))  # the bones always move together
     moments = moments_of(bone_features(L, train))
     x0, basis, sv = pca_from_moments(L, moments, 36)
-    x0r, basis_r, energy = regularised_pca(L, moments, 36, 0.01)
+    x0r, basis_r, energy = pca_past_the_frames(L, moments, 36)
     assert basis_r.shape == (36, 12, 3) and energy.shape == (36,)
+    # within the frames' span it is the plain PCA (one direction: the bones move together)
+    assert np.all(sv[1:] < 1e-6 * sv[0])
+    np.testing.assert_allclose(basis_r[:1], basis[:1], atol=1e-9 * np.abs(basis[0]).max())
+    assert np.all(energy[1:] < 1e-6 * energy[0])
     # the training energy is the same in total (an orthonormal basis of the same space)
     assert np.isclose(np.sum(energy**2), np.sum(sv**2), rtol=1e-6)
     # a pose where the bones move apart: the plain PCA spans one direction, so it cannot
-    # reach it; with the prior the first three directions span each bone's own motion
+    # reach it; with the prior's two directions after it, the first three span each bone's
+    # own motion
     pose = train[0].copy()
     pose[:4] += 0.5 * (train[1, :4] - train[0, :4])
     y = (M @ (pose - train[0])).reshape(-1)  # train[0] - x0 is in every basis's span

@@ -28,6 +28,11 @@ Options (`--opt key=value`):
   corrective=C   0 (default) = the latent alone (up to `latent_dim`); 1 = the sparse
                  corrective may close the max-error gap (opt-in: the glTF skin and the web
                  player cannot carry it, so they would differ from Python at those frames)
+  grow=G         bones the max-error target may add after the sweeps where the skin's worst
+                 vertices (fit frames, free bones) are above 0.8 x max_error (default: as many
+                 as `bones`; 0 = none); with it, the latent may take directions past the
+                 training frames' span (an independent-bones prior), which frames outside it
+                 (validation) need
   chunk=C        frames per task of the passes over all training and validation frames when
                  they run on a task runner or from disk (default 256; results do not depend
                  on it beyond float rounding)
@@ -90,8 +95,8 @@ from dynsurf.codec.skin.linear import (
     moments_of,
     pca_from_moments,
     pca_metric,
+    pca_past_the_frames,
     quantised_skin,
-    regularised_pca,
     weighted_pca,
 )
 from dynsurf.codec.skin.mapped import (
@@ -464,7 +469,8 @@ class DynsurfCodec(Codec):
                 if stalls >= 2:
                     stopped = "early_stopping"
                     break
-            if opts["max_error"] > 0 and not _past(until):  # grow=0: the check alone
+            # with the max-error target on (as in `_finalise`); grow=0: the check alone
+            if opts["max_error"] > 0 and opts["target"] > 0 and not _past(until):
                 best, grown = _grow_bones(best, frames, data, opts, until,
                                           _bones_progress(progress, done, sweeps, t0, elapsed0))
         except KeyboardInterrupt:
@@ -504,9 +510,9 @@ class DynsurfCodec(Codec):
         F, N, _ = data.shape
         # with the max-error target, latent directions past the training frames' F - 1 (the
         # independent-bones prior): frames outside their span (validation) need them
-        prior = _PRIOR if opts["max_error"] > 0 and opts["target"] > 0 else 0.0
+        prior = bool(opts["max_error"] > 0 and opts["target"] > 0)
         K12 = 4 * skin.num_bones * 3
-        max_dim = max(1, min(int(latent_dim), K12 if prior > 0 else F - 1, K12))
+        max_dim = max(1, min(int(latent_dim), K12 if prior else F - 1, K12))
         x0, basis, sv, floor = data.bone_pca(skin_q, max_dim, opts["chunk"], prior)
         d = len(basis)
         if opts["target"] > 0:
@@ -568,10 +574,10 @@ class _Frames(ABC):
         """Mean skin error with free per-frame bones over the validation frames."""
 
     @abstractmethod
-    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: float = 0.0
+    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Every training frame's bones for `skin` compressed by `weighted_pca` (`prior` >
-        0: `regularised_pca` of that strength, directions past the frames' span): `(x0 (4K,
+        """Every training frame's bones for `skin` compressed by `weighted_pca` (`prior`:
+        `pca_past_the_frames`, directions past the frames' span too): `(x0 (4K,
         3), basis (d, 4K, 3), singular values (d,), skin floor)`, the floor the sum over
         the frames of their squared vertex error with their own bones."""
 
@@ -620,14 +626,14 @@ class _Local(_Frames):
             return None
         return float(skin_error(skin, self.val, solve_bones(skin, self.val)).mean())
 
-    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: float = 0.0
+    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         train = self.train
         X = solve_bones(skin, train)
         M = skin.matrix()
-        if prior > 0:
+        if prior:
             L = pca_metric(M)
-            x0, basis, sv = regularised_pca(L, moments_of(bone_features(L, X)), max_dim, prior)
+            x0, basis, sv = pca_past_the_frames(L, moments_of(bone_features(L, X)), max_dim)
         else:
             x0, basis, sv = weighted_pca(M, X, max_dim)
         floor = sum(float(np.sum((M @ X[t] - train[t]) ** 2)) for t in range(len(train)))
@@ -689,12 +695,12 @@ class _Mapped(_Frames):
         return float(skin_errors_mapped(self.runner, BoneSolver.of(skin), self.val,
                                         chunk).mean())
 
-    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: float = 0.0
+    def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         solver = BoneSolver.of(skin)
         L = pca_metric(solver.M)
         moments, floors = bone_moments_mapped(self.runner, solver, L, self.train, chunk)
-        x0, basis, sv = (regularised_pca(L, moments, max_dim, prior) if prior > 0
+        x0, basis, sv = (pca_past_the_frames(L, moments, max_dim) if prior
                          else pca_from_moments(L, moments, max_dim))
         return x0, basis, sv, sum(floors.tolist())
 
@@ -925,9 +931,6 @@ def _close_with_corrective(codec: DynsurfCodec, data: _Frames, info: FitInfo,
     return out
 
 
-#: strength of the independent-bones prior of the latent (`regularised_pca`, a fraction of
-#: the training scatter's trace): small, so that the leading directions stay the PCA's
-_PRIOR = 0.01
 #: bones are added while the skin's worst vertex (free per-frame bones, fit frames) is above
 #: this fraction of the max-error limit: the latent adds its truncation on top
 _SKIN_MARGIN = 0.8

@@ -174,22 +174,24 @@ def bone_prior(L: np.ndarray, scatter: np.ndarray) -> np.ndarray:
     return T @ P @ T.T
 
 
-def regularised_pca(L: np.ndarray, moments: Moments, max_dim: int, strength: float
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`pca_from_moments` of the scatter plus `strength` x the independent-bones prior
-    (`bone_prior`, scaled to the scatter's trace): a bone pose that couples the bones as no
-    training frame did (a frame the fit never saw) still has latent directions, past the
-    `F - 1` the frames span. Returns `(x0 (4K, 3), basis (dmax, 4K, 3), energies (dmax,))`,
-    the energies the square roots of the training scatter along each component (not sorted:
-    their tail sums are the training error left, as with singular values)."""
+def pca_past_the_frames(L: np.ndarray, moments: Moments, max_dim: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`pca_from_moments`, then past the frames' span (at most `F - 1` directions) the
+    directions of the independent-bones prior (`bone_prior`) in its complement, largest
+    first: a bone pose that couples the bones as no training frame did (a frame the fit
+    never saw) still has latent directions, and the first `F - 1` are the plain PCA's.
+    Returns `(x0 (4K, 3), basis (dmax, 4K, 3), energies (dmax,))`, the energies the square
+    roots of the training scatter along each component (0 past the span)."""
     n, y0, scatter = moments
-    P = bone_prior(L, scatter)
-    scale = strength * np.trace(scatter) / max(float(np.trace(P)), 1e-300)
-    w, V = np.linalg.eigh(scatter + scale * P)
+    w, V = np.linalg.eigh(scatter)
     order = np.argsort(-w, kind="stable")
-    V = V[:, order]
-    energy = np.einsum("ij,ik,kj->j", V, scatter, V)
-    return _components(L, y0, np.sqrt(np.clip(energy, 0.0, None)), V.T, max_dim)
+    w, V = w[order], V[:, order]
+    rank = min(n - 1, int(np.sum(w > 1e-12 * max(float(w[0]), 1e-300))))
+    rest = V[:, rank:]  # an orthonormal basis of the complement of the frames' span
+    wp, U = np.linalg.eigh(rest.T @ bone_prior(L, scatter) @ rest)
+    rest = rest @ U[:, np.argsort(-wp, kind="stable")]
+    S = np.r_[np.sqrt(np.clip(w[:rank], 0.0, None)), np.zeros(rest.shape[1])]
+    return _components(L, y0, S, np.concatenate([V[:, :rank], rest], axis=1).T, max_dim)
 
 
 def _components(L: np.ndarray, y0: np.ndarray, S: np.ndarray, Vt: np.ndarray, max_dim: int
