@@ -158,6 +158,42 @@ def pca_from_moments(L: np.ndarray, moments: Moments, max_dim: int
     return _components(L, y0, S, V[:, order].T, max_dim)
 
 
+def bone_prior(L: np.ndarray, scatter: np.ndarray) -> np.ndarray:
+    """The scatter `(12K, 12K)` of bone features (`bone_features` space) with each bone's own
+    12 x 12 block of the bone parameters kept and the couplings between bones dropped, mapped
+    back to the feature space: the bones' motion as if they moved independently, each within
+    what the frames showed it doing. `L (4K, 4K)` from `pca_metric`."""
+    K4 = len(L)
+    T = np.kron(L.T, np.eye(3))  # y = T x, x the bone parameters flattened as (4K, 3)
+    Tinv = np.kron(np.linalg.inv(L.T), np.eye(3))
+    Sx = Tinv @ scatter @ Tinv.T
+    P = np.zeros_like(Sx)
+    for k in range(K4 // 4):
+        b = slice(12 * k, 12 * k + 12)
+        P[b, b] = Sx[b, b]
+    return T @ P @ T.T
+
+
+def pca_past_the_frames(L: np.ndarray, moments: Moments, max_dim: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`pca_from_moments`, then past the frames' span (at most `F - 1` directions) the
+    directions of the independent-bones prior (`bone_prior`) in its complement, largest
+    first: a bone pose that couples the bones as no training frame did (a frame the fit
+    never saw) still has latent directions, and the first `F - 1` are the plain PCA's.
+    Returns `(x0 (4K, 3), basis (dmax, 4K, 3), energies (dmax,))`, the energies the square
+    roots of the training scatter along each component (0 past the span)."""
+    n, y0, scatter = moments
+    w, V = np.linalg.eigh(scatter)
+    order = np.argsort(-w, kind="stable")
+    w, V = w[order], V[:, order]
+    rank = min(n - 1, int(np.sum(w > 1e-12 * max(float(w[0]), 1e-300))))
+    rest = V[:, rank:]  # an orthonormal basis of the complement of the frames' span
+    wp, U = np.linalg.eigh(rest.T @ bone_prior(L, scatter) @ rest)
+    rest = rest @ U[:, np.argsort(-wp, kind="stable")]
+    S = np.r_[np.sqrt(np.clip(w[:rank], 0.0, None)), np.zeros(rest.shape[1])]
+    return _components(L, y0, S, np.concatenate([V[:, :rank], rest], axis=1).T, max_dim)
+
+
 def _components(L: np.ndarray, y0: np.ndarray, S: np.ndarray, Vt: np.ndarray, max_dim: int
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     K4 = len(L)
