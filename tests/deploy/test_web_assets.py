@@ -298,10 +298,10 @@ def test_javascript_reads_the_ui_rules_and_refuses_a_file_without_them(
     assert got["circle"]["lapFraction"] == ui["circle"]["lap_fraction"]
     assert got["circle"]["action"] == ui["circle"]["action"]
     assert got["pathMotion"] == ui["path_motion"] and got["fps"] == ui["fps"]
-    # the JavaScript Player's fps bound is the assets' (Python's Player.MAX_FPS)
+    # the JavaScript Player's fps range is the assets' (values.OUTPUT_FPS, the CLI's --fps)
     narrow = {**manifest, "ui": {**ui, "fps": {**ui["fps"], "max": 500}}}
     msg = load("ui-fps", narrow, 'M.script.runScript(ch, "walk 1s", 600).length')
-    assert str(msg).startswith("PlayerError: player fps must be in (0, 500]"), msg
+    assert str(msg).startswith("PlayerError: player fps must be between 1 and 500, got 600"), msg
     # a character without the rules, or an older file, is refused with one clear message
     msg = load("ui-none", {k: v for k, v in manifest.items() if k != "ui"})
     assert msg.startswith('CharacterError: ui-none/character.json: no "ui" rules'), msg
