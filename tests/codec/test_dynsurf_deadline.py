@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 
 import dynsurf.codec.skin.codec as dynsurf_mod
+import dynsurf.codec.skin.max_error as max_error_mod
 from dynsurf.codec.base import FitConfig
-from dynsurf.codec.skin.codec import DynsurfCodec, _cut_dim
+from dynsurf.codec.skin.codec import DynsurfCodec
+from dynsurf.codec.skin.max_error import cut_dim as _cut_dim
 from dynsurf.codec.skin.reserve import FinishReserve
 from tests.synthetic import synthetic_capture
 
@@ -86,7 +88,8 @@ def test_a_deadline_inside_a_sweep_drops_that_sweep(capture, monkeypatch):
         reads["n"] += 1  # sweep 2 (1-4: sweep 1's start and its three checks)
         return deadline is not None and reads["n"] >= 6
 
-    monkeypatch.setattr(dynsurf_mod, "_past", past)
+    monkeypatch.setattr(dynsurf_mod, "past", past)  # the finalising's check
+    monkeypatch.setattr(max_error_mod, "past", past)  # the max-error scan's
     # the sweeps ask the reserve whether a step and the finishing work still fit
     # (the finishing work's own check, no kinds, is left true: the rest refit runs)
     monkeypatch.setattr(FinishReserve, "may_start",
