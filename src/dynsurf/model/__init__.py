@@ -6,8 +6,9 @@ against a dataset, `report.py` writes the Markdown report of that measurement an
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from dynsurf.exports import lazy_exports
 
 if TYPE_CHECKING:
     from dynsurf.model.eval_job import EvalOptions, EvalResult, evaluate_to_files
@@ -33,15 +34,5 @@ __all__ = ["EvalOptions", "EvalResult", "Model", "TrainParams", "TrainResult", "
            "evaluate_to_files", "load_model", "train", "train_model"]
 
 
-def __getattr__(name: str) -> Any:
-    """An exported name, from its module on first use (then cached here)."""
-    home = _HOME.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(home), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+#: the names above, each imported from its module on first use (dynsurf/exports.py)
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, __all__)

@@ -3,8 +3,9 @@ the drive of a rigged character by a motion file."""
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from dynsurf.exports import lazy_exports
 
 if TYPE_CHECKING:
     from dynsurf.view.drive_job import DriveOptions, DriveResult, drive_to_files
@@ -34,15 +35,5 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    """An exported name, from its module on first use (then cached here)."""
-    home = _HOME.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(home), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+#: the names above, each imported from its module on first use (dynsurf/exports.py)
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, __all__)
