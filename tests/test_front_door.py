@@ -45,7 +45,7 @@ def test_import_dynsurf_loads_no_stage() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, env={**os.environ, "PYTHONPATH": str(SRC.parent)})
     loaded, player = out.stdout.splitlines()
-    assert loaded == "['dynsurf', 'dynsurf.version']"
+    assert loaded == "['dynsurf', 'dynsurf.exports', 'dynsurf.version']"  # no stage
     assert player == "True"
 
 
