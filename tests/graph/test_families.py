@@ -238,6 +238,7 @@ def test_declared_family_checks(built, low_res_sample):
     (["loco"], "expected NAME="), (["loco=walk"], "at least two"),
     (["loco=walk,walk"], "twice"), (["a=walk,run", "a=jump,run"], "given twice"),
     (["a=walk,run", "b=run,jump"], "already in another family"), (["../x=walk,run"], "NAME"),
+    (["loco=walk,run,"], "empty motion name"), (["loco=walk,,run"], "empty motion name"),
 ])
 def test_family_spec_errors(spec, needle):
     with pytest.raises(InputError, match=needle):

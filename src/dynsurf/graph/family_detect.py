@@ -285,10 +285,14 @@ def parse_family_spec(specs: Sequence[str]) -> dict[str, list[str]]:
     for s in specs:
         name, eq, rest = s.partition("=")
         name = name.strip()
-        members = [m.strip() for m in rest.split(",") if m.strip()]
+        members = [m.strip() for m in rest.split(",")]
         if not eq or not valid_name(name):
             raise InputError(f"--family {s!r}: expected NAME=motion1,motion2 (NAME letters, "
                              "digits, '_', '.', '-')")
+        if "" in members and rest.strip():  # `walk,run,` or `walk,,run`: a motion left out?
+            raise InputError(f"--family {s!r}: an empty motion name (a comma too many); "
+                             "give NAME=motion1,motion2")
+        members = [m for m in members if m]
         if len(members) < 2:
             raise InputError(f"--family {s!r}: a family needs at least two motions")
         if len(set(members)) != len(members):
