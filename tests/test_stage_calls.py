@@ -102,6 +102,8 @@ def test_rig_and_drive_options_are_checked_before_any_work(made: GraphResult,
         RigParams(skeleton="guessed").check()
     with pytest.raises(InputError, match="--dataset goes with --skeleton true"):
         RigParams(dataset=tmp_path).check()
+    with pytest.raises(InputError, match="--joints must be 1 to"):
+        RigParams(joints=100_000).check()
     with pytest.raises(FormatError):  # a graph is no model: refused before any fit
         make_rig(made.path, tmp_path / "rig")
     assert not (tmp_path / "rig").exists()

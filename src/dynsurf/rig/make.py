@@ -16,6 +16,7 @@ from dynsurf.errors import InputError
 from dynsurf.identity import identify
 from dynsurf.model.store import load_model
 from dynsurf.rig.build import ProgressFn, fit_rig, true_skeleton_rig
+from dynsurf.rig.fit import MAX_JOINTS
 from dynsurf.rig.labels import read_joint_map
 from dynsurf.rig.store import KIND, describe_rig, save_rig
 
@@ -45,6 +46,8 @@ class RigParams:
             raise InputError(f"--skeleton must be fitted or true, got {self.skeleton!r}")
         if self.dataset is not None and self.skeleton != "true":
             raise InputError("--dataset goes with --skeleton true")
+        if self.joints is not None and not 1 <= self.joints <= MAX_JOINTS:
+            raise InputError(f"--joints must be 1 to {MAX_JOINTS}, got {self.joints}")
 
 
 @dataclass(frozen=True)
