@@ -61,7 +61,8 @@ check import-linter .venv/bin/lint-imports --no-logo --cache-dir .import_linter_
 check eslint .tools/node/node_modules/.bin/eslint --config eslint.config.mjs src/dynsurf/deploy/web/js
 
 set +e
-.venv/bin/python -m pytest -q ${tier[@]+"${tier[@]}"} "$@"
+# the 25 slowest tests close the output: where the next cut of the suite's time should go
+.venv/bin/python -m pytest -q --durations=25 ${tier[@]+"${tier[@]}"} "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then

@@ -83,8 +83,9 @@ class FitFrames(ABC):
     @abstractmethod
     def worst_errors(self, codec: LatentSkin, dims: np.ndarray, chunk: int,
                      tau: float) -> np.ndarray:
-        """`worst_errors_block` over the training and validation frames, `(3, len(dims))`:
-        the largest error, the vertex-frames above `tau` and the frames with any."""
+        """`worst_errors_block` over the training and validation frames, `(3, D)` for the
+        latent sizes `dims (D,)`: the largest error, the vertex-frames above `tau` and the
+        frames with any."""
 
     @abstractmethod
     def residuals(self, codec: LatentSkin, tau: float, chunk: int
@@ -111,9 +112,11 @@ class LocalFrames(FitFrames):
         self._worst_basis: tuple[LatentSkin, np.ndarray, np.ndarray] | None = None
 
     def take(self, idx: np.ndarray) -> np.ndarray:
+        """As `FitFrames.take`: the training frames `idx (k,)` as `(k, N, 3)` float32."""
         return self.train[idx]
 
     def select(self, count: int, seed: int, chunk: int) -> np.ndarray:
+        """As `FitFrames.select`: the fit frames' indices `(count,)`."""
         return select_frames(self.train, count, seed)
 
     def val_skin_error(self, skin: Skin, chunk: int) -> float | None:
@@ -123,6 +126,8 @@ class LocalFrames(FitFrames):
 
     def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """As `FitFrames.bone_pca`: `(x0 (4K, 3), basis (d, 4K, 3), singular values (d,), skin
+        floor)`."""
         train = self.train
         X = solve_bones(skin, train)
         M = skin.matrix()
@@ -135,6 +140,7 @@ class LocalFrames(FitFrames):
         return x0, basis, sv, floor
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """As `FitFrames.bounds`: `(lo (3,), hi (3,))` float32."""
         pts = self.train.reshape(-1, 3)
         return pts.min(0), pts.max(0)
 
@@ -143,6 +149,7 @@ class LocalFrames(FitFrames):
 
     def worst_errors(self, codec: LatentSkin, dims: np.ndarray, chunk: int,
                      tau: float) -> np.ndarray:
+        """As `FitFrames.worst_errors`: `(3, D)` for the latent sizes `dims (D,)`."""
         if self._worst_basis is None or self._worst_basis[0] is not codec:
             self._worst_basis = (codec, *_worst_basis(codec))  # one QR for every step
         _, mean, q = self._worst_basis
@@ -150,6 +157,8 @@ class LocalFrames(FitFrames):
 
     def residuals(self, codec: LatentSkin, tau: float, chunk: int
                   ) -> tuple[np.ndarray, list[tuple[int, np.ndarray, np.ndarray]], float]:
+        """As `FitFrames.residuals`: latents `(T, d)`, per-frame residuals, the largest error
+        left."""
         return residual_entries(codec, self._all(), tau)
 
     def round_trip_errors(self, codec: LatentSkin, chunk: int
@@ -173,9 +182,11 @@ class MappedFrames(FitFrames):
         self._worst_basis: tuple[LatentSkin, np.ndarray, np.ndarray] | None = None
 
     def take(self, idx: np.ndarray) -> np.ndarray:
+        """As `FitFrames.take`: the training frames `idx (k,)` as `(k, N, 3)` float32."""
         return self.train[idx]
 
     def select(self, count: int, seed: int, chunk: int) -> np.ndarray:
+        """As `FitFrames.select`: the fit frames' indices `(count,)`."""
         F, N, _ = self.shape
         cols = feature_columns(N, seed) if count < F else None
         scan = scan_mapped(self.runner, self.train, cols, chunk)  # checks finite, too
@@ -192,6 +203,8 @@ class MappedFrames(FitFrames):
 
     def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """As `FitFrames.bone_pca`: `(x0 (4K, 3), basis (d, 4K, 3), singular values (d,), skin
+        floor)`."""
         solver = BoneSolver.of(skin)
         L = pca_metric(solver.M)
         moments, floors = bone_moments_mapped(self.runner, solver, L, self.train, chunk)
@@ -200,6 +213,7 @@ class MappedFrames(FitFrames):
         return x0, basis, sv, sum(floors.tolist())
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """As `FitFrames.bounds`: `(lo (3,), hi (3,))` float32."""
         if self._bounds is None:
             scan = scan_mapped(self.runner, self.train, None, CHUNK)
             self._bounds = (scan.lo, scan.hi)
@@ -207,6 +221,7 @@ class MappedFrames(FitFrames):
 
     def worst_errors(self, codec: LatentSkin, dims: np.ndarray, chunk: int,
                      tau: float) -> np.ndarray:
+        """As `FitFrames.worst_errors`: `(3, D)` for the latent sizes `dims (D,)`."""
         if self._worst_basis is None or self._worst_basis[0] is not codec:
             self._worst_basis = (codec, *_worst_basis(codec))
         _, mean, q = self._worst_basis
@@ -215,6 +230,8 @@ class MappedFrames(FitFrames):
 
     def residuals(self, codec: LatentSkin, tau: float, chunk: int
                   ) -> tuple[np.ndarray, list[tuple[int, np.ndarray, np.ndarray]], float]:
+        """As `FitFrames.residuals`: latents `(T, d)`, per-frame residuals, the largest error
+        left."""
         codec._projection()  # built once here, not on every worker
         views = [self.train] if self.val is None else [self.train, self.val]
         return residual_entries_mapped(self.runner, codec, views, chunk, tau)
