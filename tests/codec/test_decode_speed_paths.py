@@ -231,3 +231,26 @@ def test_a_forked_child_decodes_batches_with_its_own_threads() -> None:
             pytest.fail("the forked child hung on the parent's decode threads")
         time.sleep(0.05)
     assert os.waitstatus_to_exitcode(status) == 0
+
+
+def test_the_parallel_path_takes_a_threading_layer_other_than_tbb() -> None:
+    """With a system libtbb present (Debian's Blender brings one), numba's default order
+    picks TBB, whose finalizer at exit spins until its workers end: on a loaded machine the
+    demo's process hung for minutes after its work. The kernels ask for OpenMP or the
+    workqueue first; in a fresh interpreter the parallel one-frame path then runs on one
+    of them (and an explicit NUMBA_THREADING_LAYER* setting is left to the user)."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np, numba\n"
+            "from tests.codec.test_decode_speed_paths import _codec\n"
+            "from dynsurf.codec.skin import kernel\n"
+            "c = _codec(kernel.PARALLEL_MIN_VERTICES + 7, 30, 4, latent=5, seed=16)\n"
+            "c._decoder.threads = 2\n"
+            "c.decode(np.zeros(5, np.float32))\n"
+            "print(numba.config.THREADING_LAYER_PRIORITY, numba.threading_layer())\n")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_THREADING_LAYER")}
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=root, env=env, timeout=300).stdout.split()
+    assert out[-1] in ("omp", "workqueue") and "tbb" in out[-2], out

@@ -91,8 +91,19 @@ def kernels() -> Kernels:
     return _kernels
 
 
+#: numba's threading layers in the order we take them, unless NUMBA_THREADING_LAYER or
+#: NUMBA_THREADING_LAYER_PRIORITY says otherwise: TBB last, because its finalizer at
+#: interpreter exit spins until its workers end, which on a loaded machine hung the demo's
+#: process for minutes after its work was done (a system libtbb, e.g. Debian's Blender's,
+#: makes numba's default order pick it)
+THREADING_LAYERS = ("omp", "workqueue", "tbb")
+
+
 def _compile() -> Kernels:
     import numba
+
+    if not ({"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ)):
+        numba.config.THREADING_LAYER_PRIORITY = list(THREADING_LAYERS)
 
     def jit(fn: Callable[..., None], parallel: bool = False) -> tuple[KernelFn, bool]:
         try:
