@@ -103,7 +103,7 @@ def _compile() -> Kernels:
     import numba
 
     if not ({"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ)):
-        numba.config.THREADING_LAYER_PRIORITY = list(THREADING_LAYERS)
+        numba.config.THREADING_LAYER_PRIORITY = list(THREADING_LAYERS)  # type: ignore[attr-defined]
 
     def jit(fn: Callable[..., None], parallel: bool = False) -> tuple[KernelFn, bool]:
         try:
