@@ -233,23 +233,26 @@ def test_a_forked_child_decodes_batches_with_its_own_threads() -> None:
     assert os.waitstatus_to_exitcode(status) == 0
 
 
-def test_the_parallel_path_takes_a_threading_layer_other_than_tbb() -> None:
+def test_the_parallel_path_takes_a_threading_layer_other_than_tbb(tmp_path: Path) -> None:
     """With a system libtbb present (Debian's Blender brings one), numba's default order
     picks TBB, whose finalizer at exit spins until its workers end: on a loaded machine the
     demo's process hung for minutes after its work. The kernels ask for OpenMP or the
-    workqueue first; in a fresh interpreter the parallel one-frame path then runs on one
-    of them (and an explicit NUMBA_THREADING_LAYER* setting is left to the user)."""
+    workqueue first; in a fresh interpreter with an empty kernel cache, after a small mesh's
+    serial one-frame decode, the parallel path really runs in parallel (its own cache entry)
+    on one of them (an explicit NUMBA_THREADING_LAYER* setting is left to the user)."""
     import subprocess
     import sys
 
     code = ("import numpy as np, numba\n"
             "from tests.codec.test_decode_speed_paths import _codec\n"
             "from dynsurf.codec.skin import kernel\n"
+            "_codec(40, 6, 4, latent=5, seed=3).decode(np.zeros(5, np.float32))\n"
             "c = _codec(kernel.PARALLEL_MIN_VERTICES + 7, 30, 4, latent=5, seed=16)\n"
             "c._decoder.threads = 2\n"
             "c.decode(np.zeros(5, np.float32))\n"
             "print(numba.config.THREADING_LAYER_PRIORITY, numba.threading_layer())\n")
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_THREADING_LAYER")}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba-cache")
     root = Path(__file__).resolve().parents[2]
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=root, env=env, timeout=300).stdout.split()

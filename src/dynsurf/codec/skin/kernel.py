@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import os
 import threading
+import types
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -99,6 +100,17 @@ def kernels() -> Kernels:
 THREADING_LAYERS = ("omp", "workqueue", "tbb")
 
 
+def _parallel_twin(fn: Callable[..., None]) -> Callable[..., None]:
+    """`fn`'s code as a second function under its own name: numba's disk cache keys a
+    kernel by its function's qualified name, not by `parallel=True`, so the serial and the
+    parallel compile of one body would share one cache entry and the parallel dispatcher
+    could load the serial build (no parallel region at all on a fresh install)."""
+    twin = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_parallel",
+                              fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = fn.__qualname__ + "_parallel"
+    return twin
+
+
 def _compile() -> Kernels:
     import numba
 
@@ -121,7 +133,7 @@ def _compile() -> Kernels:
     # the same source with `prange` as numba's: its loop over vertex ranges runs in parallel
     global prange
     prange = numba.prange
-    fused_par, c6 = jit(_decode_frame_py, parallel=True)
+    fused_par, c6 = jit(_parallel_twin(_decode_frame_py), parallel=True)
     return Kernels(bones, bones_batch, frame, batch, fused, fused_par,
                    c1 and c2 and c3 and c4 and c5 and c6)
 
