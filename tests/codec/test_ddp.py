@@ -131,10 +131,11 @@ def test_resume_under_torchrun_continues_like_one_process(runs, dataset: Dataset
 def test_a_failure_is_one_error_line_and_a_non_zero_exit(case: str, dataset: Dataset,
                                                          tmp_path: Path) -> None:
     out = tmp_path / "model"
-    # torchrun looks at its workers every 5 s (and kills the rest once one has failed): both
+    # torchrun looks at its workers every 12 s (and kills the rest once one has failed): both
     # have exited on their own by then unless one is stuck (1 s was too short on a loaded
-    # machine for the rank that learns of rank 0's failure)
-    slow = ("--monitor-interval", "5")
+    # machine for the rank that learns of rank 0's failure, and 5 s once in a fresh venv's
+    # first run, where each rank also compiles its imports)
+    slow = ("--monitor-interval", "12")
     if case == "every rank":  # a bad codec option: every rank refuses it
         r = torchrun(dataset, out, "--opt", "hidden=wide", launcher=slow)
         expected = "option hidden must be"
