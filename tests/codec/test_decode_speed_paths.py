@@ -236,8 +236,8 @@ def test_a_forked_child_decodes_batches_with_its_own_threads() -> None:
 def test_the_parallel_path_takes_a_threading_layer_other_than_tbb(tmp_path: Path) -> None:
     """With a system libtbb present (Debian's Blender brings one), numba's default order
     picks TBB, whose finalizer at exit spins until its workers end: on a loaded machine the
-    demo's process hung for minutes after its work. The kernels ask for OpenMP or the
-    workqueue first; in a fresh interpreter with an empty kernel cache, after a small mesh's
+    demo's process hung for minutes after its work. The kernels ask for the workqueue
+    first; in a fresh interpreter with an empty kernel cache, after a small mesh's
     serial one-frame decode, the parallel path really runs in parallel (its own cache entry)
     on one of them (an explicit NUMBA_THREADING_LAYER* setting is left to the user)."""
     import subprocess
@@ -256,4 +256,4 @@ def test_the_parallel_path_takes_a_threading_layer_other_than_tbb(tmp_path: Path
     root = Path(__file__).resolve().parents[2]
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=root, env=env, timeout=300).stdout.split()
-    assert out[-1] in ("omp", "workqueue") and "tbb" in out[-2], out
+    assert out[-1] == "workqueue" and "tbb" in out[-2], out

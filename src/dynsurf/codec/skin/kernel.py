@@ -93,11 +93,14 @@ def kernels() -> Kernels:
 
 
 #: numba's threading layers in the order we take them, unless NUMBA_THREADING_LAYER or
-#: NUMBA_THREADING_LAYER_PRIORITY says otherwise: TBB last, because its finalizer at
-#: interpreter exit spins until its workers end, which on a loaded machine hung the demo's
-#: process for minutes after its work was done (a system libtbb, e.g. Debian's Blender's,
-#: makes numba's default order pick it)
-THREADING_LAYERS = ("omp", "workqueue", "tbb")
+#: NUMBA_THREADING_LAYER_PRIORITY says otherwise. The workqueue first: it is always there,
+#: its threads sleep between calls, and its one limit (not thread-safe) is what
+#: `_parallel_lock` serialises; OpenMP would load a second libgomp beside torch's and spin
+#: its workers after each call; TBB last, because its finalizer at interpreter exit spins
+#: until its workers end, which on a loaded machine hung the demo's process for minutes
+#: after its work was done (a system libtbb, e.g. Debian's Blender's, makes numba's
+#: default order pick it)
+THREADING_LAYERS = ("workqueue", "omp", "tbb")
 
 
 def _parallel_twin(fn: Callable[..., None]) -> Callable[..., None]:
