@@ -24,7 +24,8 @@ frame and a GEMM for a batch of `--batch`, BLAS with its default threads; the tw
 alternate round by round (`--repeats` rounds), the best of each kept, so load drifts hit
 both. numpy at its best: the script re-executes itself without OPENBLAS_CORETYPE and
 OPENBLAS_L2_SIZE (some machines set them, pinning OpenBLAS to an old kernel), for this
-command only, and prints the kernel threadpoolctl reports.
+command only, and prints the kernel threadpoolctl reports. Then the first decode's latency
+in a fresh interpreter, with an empty kernel cache and with the cache it left.
 Writes benchmarks/results/decode_speed.json."""
 
 from __future__ import annotations
@@ -247,6 +248,40 @@ def synthetic_dynsurf(num_vertices: int, bones: int, latent: int, weights: int =
     return DynsurfCodec(stored, K, x0.astype(np.float32), basis.astype(np.float16))
 
 
+#: a fresh interpreter's first decode: import, kernels (compiled or loaded), one frame
+_FIRST_CALL = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+t = time.perf_counter()
+import numpy as np
+from dynsurf.codec.skin.kernel import SkinDecoder
+d = SkinDecoder(np.zeros((64, 3), np.float32), np.zeros((64, 4), np.int64),
+                np.full((64, 4), 0.25, np.float32), np.zeros((8, 3, 4), np.float32),
+                np.zeros((5, 8, 3, 4), np.float32))
+d.decode(np.zeros(5, np.float32)); d.decode(np.zeros((40, 5), np.float32))
+print(time.perf_counter() - t)
+"""
+
+
+def first_call_seconds() -> dict:
+    """Seconds from a fresh interpreter's first import to its first decoded frame and
+    batch: with an empty numba cache (the kernels compiled: a fresh install's first
+    decode) and then with that cache (loaded)."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, NUMBA_CACHE_DIR=tmp)
+
+        def run() -> float:
+            return float(subprocess.run([sys.executable, "-c", _FIRST_CALL, str(ROOT / "src")],
+                                        env=env, check=True, capture_output=True,
+                                        text=True).stdout.split()[-1])
+
+        cold = run()
+        return {"cold_s": cold, "cached_s": min(run() for _ in range(3))}
+
+
 def head_to_head(codec, seconds: float, batch: int, repeats: int) -> dict:
     """The dynsurf decode against a PCA-32 float32 GEMV (one frame) and GEMM (`batch`
     frames) on the same vertex count, numpy/BLAS as they come; rounds alternate the sides,
@@ -300,7 +335,8 @@ def head_to_head(codec, seconds: float, batch: int, repeats: int) -> dict:
                  "single_vs_gemv": best["dynsurf_single"] / best["pca32_gemv_single"],
                  "batch_vs_gemm": best[f"dynsurf_batch{batch}"] / best[
                      f"pca32_gemm_batch{batch}"],
-                 "load_average": os.getloadavg()[0]}
+                 "load_average": os.getloadavg()[0],
+                 "first_call": first_call_seconds()}
     return out
 
 
@@ -341,6 +377,9 @@ def main() -> None:
           f"one thread each: single {f['dynsurf_single_1thr']:.0f} vs GEMV "
           f"{f['pca32_gemv_single_1thr']:.0f} = {h2h['single_1thr_vs_gemv_1thr']:.2f}x",
           flush=True)
+    fc = h2h["first_call"]
+    print(f"  first decode in a fresh interpreter: {fc['cold_s']:.2f} s with an empty kernel "
+          f"cache (compiled), {fc['cached_s']:.2f} s from the cache", flush=True)
     c = h2h["fps_per_thread_cpu_s"]
     print("  one thread, frames per CPU-second of that thread (steadier under load): " + ", ".join(
         f"{k} {v:.0f}" for k, v in c.items()), flush=True)

@@ -1,7 +1,8 @@
-"""The dynsurf decoder's compiled paths (codec/skin/kernel.py) against the float64 references:
-`SkinStructure.decode/skin` and the dense expansion the codec decoded with before; one-frame
-and batched paths (every batch-size branch), J = 1..5 weights, uint8 and uint16 bone indices
-up to K = 65535, NaN bones, and the kernel bodies run as plain Python."""
+"""The dynsurf decoder's compiled paths (codec/skin/kernel.py, simd.py) against the float64
+references: `SkinStructure.decode/skin` and the dense expansion the codec decoded with
+before; one-frame and batched paths, on one thread and split, J = 1..5 weights, uint8 and
+uint16 bone indices up to K = 65535, NaN bones, vertex ranges that never write outside
+themselves, the kernels' disk cache."""
 
 from __future__ import annotations
 
@@ -65,9 +66,7 @@ def test_decode_equals_the_references_for_every_weight_count(weights: int) -> No
     np.testing.assert_allclose(dense_ref, ref, rtol=0, atol=_tol(ref))
     _assert_close(codec.decode(z), ref)  # 70 frames: a 64-frame chunk and a 6-frame one
     _assert_close(codec.decode(z[3]), ref[3])
-    # batch-size branches: frame by frame below BATCH_MIN_FRAMES, the batch kernel above
-    m = skin_kernel.BATCH_MIN_FRAMES
-    for T in (1, 2, m - 1, m, m + 1, 64, 65):
+    for T in (1, 2, 3, 15, 16, 17, 64, 65):
         _assert_close(codec.decode(z[:T]), ref[:T])
     assert codec.decode(z[:0]).shape == (0, 500, 3)
 
@@ -88,21 +87,25 @@ def test_single_and_batched_paths_agree_frame_by_frame() -> None:
     np.testing.assert_allclose(codec.bones(z[5]), codec.bones(z)[5], rtol=0, atol=1e-5)
 
 
-def test_the_parallel_single_frame_matches_and_yields_when_busy() -> None:
-    """On a mesh large enough for the parallel one-frame path: the same frame as the
-    calling-thread kernel and the reference; with the parallel lock held elsewhere (another
-    thread decoding) a call runs on its own thread, it does not wait or fail."""
-    codec = _codec(skin_kernel.PARALLEL_MIN_VERTICES + 7, 30, 4, latent=5, seed=16)
+def test_a_call_is_split_over_threads_from_the_work_threshold(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """One frame of a mesh of at least PARALLEL_MIN_WORK vertices, and batches of that many
+    vertex-frames, run split over the pool (bones by frames, vertices by ranges): the same
+    frames as on one thread and as the reference, whatever the cut."""
+    codec = _codec(700, 30, 4, latent=5, seed=16)
     S = codec.decoder_structure()
-    z = np.random.default_rng(17).normal(size=(3, 5)).astype(np.float32)
-    codec._decoder.threads = 2
-    par = codec.decode(z[1])
-    _assert_close(par, S.decode(z[1])[0])
-    with skin_kernel._parallel_lock:
-        busy = codec.decode(z[1])
+    z = np.random.default_rng(17).normal(size=(9, 5)).astype(np.float32)
+    ref = S.decode(z)
     codec._decoder.threads = 1
-    np.testing.assert_allclose(busy, par, rtol=0, atol=_tol(par))
-    np.testing.assert_allclose(codec.decode(z[1]), par, rtol=0, atol=_tol(par))
+    serial = codec.decode(z)
+    monkeypatch.setattr(skin_kernel, "PARALLEL_MIN_WORK", 700)  # one frame is enough
+    for threads in (2, 3, 10):  # ranges cut at multiples of 64: 10 is the most for 700
+        codec._decoder.threads = threads
+        assert codec._decoder._parts(1) == threads
+        _assert_close(codec.decode(z[4]), ref[4])
+        _assert_close(codec.decode(z), ref)
+        np.testing.assert_allclose(codec.decode(z), serial, rtol=0, atol=_tol(ref))
+        np.testing.assert_allclose(codec.bones(z), S.bones(z), rtol=0, atol=1e-5)
 
 
 @pytest.mark.parametrize("num_bones", [256, 257, pytest.param(65535, marks=pytest.mark.slow)])
@@ -142,31 +145,34 @@ def test_a_nan_bone_reaches_only_the_vertices_it_skins(frames: int) -> None:
     _assert_close(out[:, ~uses], S.skin(bones)[:, ~uses])
 
 
-def test_kernel_bodies_as_plain_python_match_the_reference() -> None:
-    """The same source numba compiles, run by the interpreter (tiny sizes)."""
-    codec = _codec(40, 8, 5, latent=3, seed=8)
+@pytest.mark.parametrize("weights", [3, 4, 5])
+def test_a_vertex_range_writes_its_own_vertices_only(weights: int) -> None:
+    """A vertex stores four lanes, its zero fourth on the next vertex's x: the range's last
+    vertex must store three, so threads' ranges never touch (every cut, every frame)."""
+    codec = _codec(300, 12, weights, latent=4, seed=8)
     S = codec.decoder_structure()
     dec = codec._decoder
-    z = np.random.default_rng(9).normal(size=(5, 3)).astype(np.float32)
-    A = np.empty(dec.x0.shape, np.float32)
-    skin_kernel._bones_py(z[0], dec.x0, dec.basis, A)
-    np.testing.assert_allclose(A.reshape(8, 3, 4), S.bones(z[0]), rtol=0, atol=1e-5)
-    out1 = np.empty((40, 3), np.float32)
-    skin_kernel._skin_frame_py(A.reshape(8, 12), dec.rest, dec.index, dec.weight, out1)
-    _assert_close(out1, S.decode(z[0])[0])
-    for parts in (1, 3):  # the fused one-frame kernel, its vertex ranges in any number
-        fused = np.empty((40, 3), np.float32)
-        skin_kernel._decode_frame_py(z[0], dec.x0, dec.basis, np.empty_like(A), dec.rest,
-                                     dec.index, dec.weight, fused, parts)
-        _assert_close(fused, S.decode(z[0])[0])
-    XT = np.empty((96, 5), np.float32)
-    skin_kernel._bones_batch_py(np.ascontiguousarray(z.T), dec.x0, dec.basis, XT)
-    np.testing.assert_allclose(XT.T.reshape(5, 8, 3, 4), S.bones(z), rtol=0, atol=1e-5)
-    X = XT.reshape(8, 12, 5)
-    out = np.empty((5, 40, 3), np.float32)
-    skin_kernel._skin_batch_py(X, dec.rest, dec.index4, dec.weight4, out,
-                               np.empty((3, 16, 5), np.float32))
-    _assert_close(out, S.decode(z))
+    z = np.random.default_rng(9).normal(size=(3, 4)).astype(np.float32)
+    ref = S.decode(z).reshape(3, -1)
+    A = dec._bones_rows(z)
+    k = skin_kernel.kernels()
+    for lo, hi in ((0, 1), (0, 300), (5, 6), (17, 250), (299, 300), (40, 40)):
+        out = np.full((3, 900), 7.0, np.float32)
+        k.skin_frames(A, dec.rest, dec.index, dec.weight, out, lo, hi)
+        inside = np.zeros(900, bool)
+        inside[3 * lo:3 * hi] = True
+        assert (out[:, ~inside] == 7.0).all(), (lo, hi)
+        np.testing.assert_allclose(out[:, inside], ref[:, inside], rtol=0, atol=_tol(ref))
+
+
+def test_the_kernel_layout_round_trips_and_pads_with_zeros() -> None:
+    rng = np.random.default_rng(10)
+    A = rng.normal(size=(2, 5, 3, 4)).astype(np.float32)
+    A16 = skin_kernel.bones16(A)
+    assert A16.shape == (2, 5, 16)
+    assert (A16.reshape(2, 5, 4, 4)[..., 3] == 0).all()  # each column's fourth lane
+    np.testing.assert_array_equal(A16.reshape(2, 5, 4, 4)[:, :, 1, :3], A[..., 1])  # column 1
+    np.testing.assert_array_equal(skin_kernel.bones34(A16), A)
 
 
 def test_decode_does_not_build_the_encoder_and_bad_shapes_are_refused() -> None:
@@ -205,21 +211,20 @@ def test_a_damaged_decoder_file_is_refused_before_the_unchecked_kernels(
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="POSIX fork only")
-def test_a_forked_child_decodes_batches_with_its_own_threads() -> None:
+def test_a_forked_child_decodes_batches_with_its_own_threads(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """The parent's batch threads do not exist in a forked child (a dataset worker, say): the
     child must start its own instead of waiting forever on the parent's pool."""
     codec = _codec(600, 16, 4, latent=3, seed=13)
     codec._decoder.threads = 2
     z = np.random.default_rng(14).normal(size=(40, 3)).astype(np.float32)
+    monkeypatch.setattr(skin_kernel, "PARALLEL_MIN_WORK", 600)
+    assert codec._decoder._parts(len(z)) == 2
     parent = codec.decode(z)  # the parent's pool now exists
-    big = _codec(skin_kernel.PARALLEL_MIN_VERTICES, 16, 4, latent=3, seed=15)
-    big._decoder.threads = 2
-    one = big.decode(z[0])  # the parent's parallel region has run
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child's result is its exit code
         same = np.array_equal(codec.decode(z), parent)
-        same_one = np.allclose(big.decode(z[0]), one, rtol=0, atol=_tol(one))
-        os._exit(0 if same and same_one else 3)
+        os._exit(0 if same else 3)
     deadline = time.monotonic() + 60
     while True:
         done, status = os.waitpid(pid, os.WNOHANG)
@@ -233,27 +238,37 @@ def test_a_forked_child_decodes_batches_with_its_own_threads() -> None:
     assert os.waitstatus_to_exitcode(status) == 0
 
 
-def test_the_parallel_path_takes_a_threading_layer_other_than_tbb(tmp_path: Path) -> None:
-    """With a system libtbb present (Debian's Blender brings one), numba's default order
-    picks TBB, whose finalizer at exit spins until its workers end: on a loaded machine the
-    demo's process hung for minutes after its work. The kernels ask for the workqueue
-    first; in a fresh interpreter with an empty kernel cache, after a small mesh's
-    serial one-frame decode, the parallel path really runs in parallel (its own cache entry)
-    on one of them (an explicit NUMBA_THREADING_LAYER* setting is left to the user)."""
+def test_kernels_compile_into_the_disk_cache_and_load_from_it(tmp_path: Path) -> None:
+    """A fresh interpreter with an empty kernel cache compiles the kernels and writes them
+    there; the next one loads every kernel from it, compiling none. Neither starts one of
+    numba's threading layers (one frame runs on the calling thread, batches on a Python
+    pool: the layers' hazards, a TBB finalizer spinning at exit and a second libgomp beside
+    torch's, never arise)."""
     import subprocess
     import sys
 
     code = ("import numpy as np, numba\n"
             "from tests.codec.test_decode_speed_paths import _codec\n"
             "from dynsurf.codec.skin import kernel\n"
-            "_codec(40, 6, 4, latent=5, seed=3).decode(np.zeros(5, np.float32))\n"
-            "c = _codec(kernel.PARALLEL_MIN_VERTICES + 7, 30, 4, latent=5, seed=16)\n"
-            "c._decoder.threads = 2\n"
-            "c.decode(np.zeros(5, np.float32))\n"
-            "print(numba.config.THREADING_LAYER_PRIORITY, numba.threading_layer())\n")
-    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_THREADING_LAYER")}
-    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba-cache")
+            "c = _codec(200, 6, 4, latent=5, seed=3)\n"
+            "c.decode(np.zeros(5, np.float32)); c.decode(np.zeros((40, 5), np.float32))\n"
+            "k = kernel.kernels()\n"
+            "fns = (k.decode_frame, k.skin_frames, k.bones_rows)\n"
+            "print(k.cached, sum(len(f.stats.cache_hits) for f in fns),\n"
+            "      sum(len(f.stats.cache_misses) for f in fns))\n"
+            "try:\n"
+            "    print(numba.threading_layer())\n"
+            "except ValueError:\n"
+            "    print('no-threading-layer')\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
     root = Path(__file__).resolve().parents[2]
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=root, env=env, timeout=300).stdout.split()
-    assert out[-1] == "workqueue" and "tbb" in out[-2], out
+
+    def run() -> list[str]:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              check=True, cwd=root, env=env, timeout=300).stdout.split()
+
+    first = run()
+    assert first == ["True", "0", "3", "no-threading-layer"], first
+    assert any((tmp_path / "numba-cache").rglob("*.nbc"))
+    second = run()
+    assert second == ["True", "3", "0", "no-threading-layer"], second
