@@ -178,13 +178,13 @@ class SkinDecoder:
     def decode(self, latents: np.ndarray) -> np.ndarray:
         """Latents `(T, d)` / `(d,)` -> frames `(T, N, 3)` / `(N, 3)` float32."""
         z = np.ascontiguousarray(latents, np.float32)
-        n = self.num_vertices
-        if (z.ndim == 1 or len(z) == 1) and self._parts(1) == 1:
-            out = np.empty((n, 3) if z.ndim == 1 else (1, n, 3), np.float32)
-            A = np.empty(self.x0.shape, np.float32)
-            kernels().decode_frame(z.reshape(-1), self.x0, self.basis, A, self.rest,
-                                   self.index, self.weight, out.reshape(-1))
-            return out
+        n = self.rest.shape[0]
+        if z.ndim == 1 and n < PARALLEL_MIN_WORK:  # the common case: kept short
+            out = np.empty(3 * n, np.float32)
+            (_kernels or kernels()).decode_frame(z, self.x0, self.basis,
+                                                 np.empty(self.x0.shape, np.float32),
+                                                 self.rest, self.index, self.weight, out)
+            return out.reshape(n, 3)
         out = self._skin_rows(self._bones_rows(z.reshape(-1, z.shape[-1])))
         return out[0] if z.ndim == 1 else out
 
