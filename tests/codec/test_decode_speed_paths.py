@@ -87,25 +87,107 @@ def test_single_and_batched_paths_agree_frame_by_frame() -> None:
     np.testing.assert_allclose(codec.bones(z[5]), codec.bones(z)[5], rtol=0, atol=1e-5)
 
 
-def test_a_call_is_split_over_threads_from_the_work_threshold(
+def test_a_batch_is_split_over_threads_by_frames_from_the_work_threshold(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """One frame of a mesh of at least PARALLEL_MIN_WORK vertices, and batches of that many
-    vertex-frames, run split over the pool (bones by frames, vertices by ranges): the same
-    frames as on one thread and as the reference, whatever the cut."""
+    """Batches of at least PARALLEL_MIN_WORK vertex-frames run their frames split over the
+    pool (decode, skin and bones alike): the same frames as on one thread and as the
+    reference, whatever the cut."""
     codec = _codec(700, 30, 4, latent=5, seed=16)
     S = codec.decoder_structure()
     z = np.random.default_rng(17).normal(size=(9, 5)).astype(np.float32)
     ref = S.decode(z)
+    bones = S.bones(z)
     codec._decoder.threads = 1
     serial = codec.decode(z)
-    monkeypatch.setattr(skin_kernel, "PARALLEL_MIN_WORK", 700)  # one frame is enough
-    for threads in (2, 3, 10):  # ranges cut at multiples of 64: 10 is the most for 700
+    monkeypatch.setattr(skin_kernel, "PARALLEL_MIN_WORK", 700)  # two frames are enough
+    assert codec._decoder._parts(1) == 1
+    for threads in (2, 3, 9, 12):
         codec._decoder.threads = threads
-        assert codec._decoder._parts(1) == threads
-        _assert_close(codec.decode(z[4]), ref[4])
+        assert codec._decoder._parts(9) == min(threads, 9)
         _assert_close(codec.decode(z), ref)
         np.testing.assert_allclose(codec.decode(z), serial, rtol=0, atol=_tol(ref))
-        np.testing.assert_allclose(codec.bones(z), S.bones(z), rtol=0, atol=1e-5)
+        np.testing.assert_allclose(codec.bones(z), bones, rtol=0, atol=1e-5)
+        _assert_close(codec.skin(bones.astype(np.float32)), S.skin(bones))
+
+
+def _split_codec() -> DynsurfCodec:
+    return _codec(skin_kernel.SPLIT_MIN_VERTICES + 7, 30, 4, latent=5, seed=16)
+
+
+def test_one_frame_is_split_with_the_spinning_helper_and_equals_the_reference() -> None:
+    """On a mesh of SPLIT_MIN_VERTICES or more, a frame decoded while the helper spins is
+    split with it (the first frame wakes it); every frame equals the reference, split or
+    not, and the helper parks again once idle."""
+    from dynsurf.codec.skin import simd
+
+    codec = _split_codec()
+    S = codec.decoder_structure()
+    dec = codec._decoder
+    z = np.random.default_rng(17).normal(size=(4, 5)).astype(np.float32)
+    ref = S.decode(z)
+    k, h = skin_kernel.kernels(), skin_kernel._helper()
+    split = 0
+    deadline = time.monotonic() + 20
+    while split < 3 and time.monotonic() < deadline:
+        t = split % 4
+        _assert_close(codec.decode(z[t]), ref[t])
+        with h.lock:
+            out = np.empty(3 * dec.num_vertices, np.float32)
+            split += bool(k.decode_split(h.ctl, z[t], dec.x0, dec.basis,
+                                         np.empty_like(dec.x0), dec.rest, dec.index,
+                                         dec.weight, out))
+            h.wake()
+        _assert_close(out.reshape(-1, 3), ref[t])
+    assert split == 3, "the helper never took half of a frame"
+    while h.ctl[0] != simd.PARKED and time.monotonic() < deadline + 20:
+        time.sleep(0.01)  # it spins about a millisecond after its last job
+    assert h.ctl[0] == simd.PARKED
+
+
+def test_a_posted_half_no_helper_starts_is_taken_back() -> None:
+    """A helper that is marked spinning but never runs (descheduled, say) cannot hold a
+    frame up: the caller takes its half back and the frame is whole; a parked helper's
+    frame runs on the caller alone."""
+    from dynsurf.codec.skin import simd
+
+    codec = _split_codec()
+    dec = codec._decoder
+    z = np.random.default_rng(18).normal(size=5).astype(np.float32)
+    ref = codec.decoder_structure().decode(z[None])[0]
+    k = skin_kernel.kernels()
+    ctl = np.zeros(simd.CTL_SLOTS, np.int64)  # no thread serves this block
+    for state, was_split in ((simd.SPIN, True), (simd.PARKED, False)):
+        ctl[0] = state
+        out = np.full(3 * dec.num_vertices, np.nan, np.float32)
+        assert k.decode_split(ctl, z, dec.x0, dec.basis, np.empty_like(dec.x0), dec.rest,
+                              dec.index, dec.weight, out) is was_split
+        assert ctl[0] == state
+        _assert_close(out.reshape(-1, 3), ref)
+
+
+def test_threads_decoding_at_once_never_hang_on_the_helper() -> None:
+    """Three Python threads decoding single frames of one mesh at once, more threads than
+    cores: the helper may park while the caller that posted to it is descheduled, which
+    once left that caller waiting for a state that never came (hung within ~6,000 frames)."""
+    import threading
+
+    codec = _split_codec()
+    z = np.random.default_rng(19).normal(size=(8, 5)).astype(np.float32)
+    ref = codec.decoder_structure().decode(z)
+    bad: list[int] = []
+
+    def work() -> None:
+        for i in range(2500):
+            if np.abs(codec.decode(z[i % 8]) - ref[i % 8]).max() > _tol(ref):
+                bad.append(i)
+
+    threads = [threading.Thread(target=work, daemon=True) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not any(t.is_alive() for t in threads), "a decode hung on the split helper"
+    assert not bad
 
 
 @pytest.mark.parametrize("num_bones", [256, 257, pytest.param(65535, marks=pytest.mark.slow)])
@@ -148,21 +230,31 @@ def test_a_nan_bone_reaches_only_the_vertices_it_skins(frames: int) -> None:
 @pytest.mark.parametrize("weights", [3, 4, 5])
 def test_a_vertex_range_writes_its_own_vertices_only(weights: int) -> None:
     """A vertex stores four lanes, its zero fourth on the next vertex's x: the range's last
-    vertex must store three, so threads' ranges never touch (every cut, every frame)."""
+    vertex must store three, so the halves of a split frame never touch. Run as the
+    helper runs a job: posted to a control block, served on this thread (which then spins
+    about a millisecond and parks)."""
+    from dynsurf.codec.skin import simd
+
     codec = _codec(300, 12, weights, latent=4, seed=8)
-    S = codec.decoder_structure()
     dec = codec._decoder
-    z = np.random.default_rng(9).normal(size=(3, 4)).astype(np.float32)
-    ref = S.decode(z).reshape(3, -1)
-    A = dec._bones_rows(z)
+    z = np.random.default_rng(9).normal(size=4).astype(np.float32)
+    ref = codec.decoder_structure().decode(z[None])[0].reshape(-1)
+    A = dec.bones(z)
+    A16 = np.ascontiguousarray(skin_kernel.bones16(A).reshape(-1))
     k = skin_kernel.kernels()
     for lo, hi in ((0, 1), (0, 300), (5, 6), (17, 250), (299, 300), (40, 40)):
-        out = np.full((3, 900), 7.0, np.float32)
-        k.skin_frames(A, dec.rest, dec.index, dec.weight, out, lo, hi)
+        out = np.full(900, 7.0, np.float32)
+        ctl = np.zeros(simd.CTL_SLOTS, np.int64)
+        ctl[1:11] = (A16.ctypes.data, dec.rest.ctypes.data, dec.index.ctypes.data,
+                     dec.weight.ctypes.data, out.ctypes.data, 300, dec.index.shape[1], lo, hi,
+                     A16.shape[0])
+        ctl[0] = simd.JOB
+        k.serve(ctl)
+        assert ctl[0] == simd.PARKED
         inside = np.zeros(900, bool)
         inside[3 * lo:3 * hi] = True
-        assert (out[:, ~inside] == 7.0).all(), (lo, hi)
-        np.testing.assert_allclose(out[:, inside], ref[:, inside], rtol=0, atol=_tol(ref))
+        assert (out[~inside] == 7.0).all(), (lo, hi)
+        np.testing.assert_allclose(out[inside], ref[inside], rtol=0, atol=_tol(ref))
 
 
 def test_the_kernel_layout_round_trips_and_pads_with_zeros() -> None:
@@ -213,18 +305,25 @@ def test_a_damaged_decoder_file_is_refused_before_the_unchecked_kernels(
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="POSIX fork only")
 def test_a_forked_child_decodes_batches_with_its_own_threads(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The parent's batch threads do not exist in a forked child (a dataset worker, say): the
-    child must start its own instead of waiting forever on the parent's pool."""
+    """The parent's batch threads and split helper do not exist in a forked child (a dataset
+    worker, say): the child must start its own instead of waiting forever on the parent's."""
     codec = _codec(600, 16, 4, latent=3, seed=13)
     codec._decoder.threads = 2
     z = np.random.default_rng(14).normal(size=(40, 3)).astype(np.float32)
     monkeypatch.setattr(skin_kernel, "PARALLEL_MIN_WORK", 600)
     assert codec._decoder._parts(len(z)) == 2
     parent = codec.decode(z)  # the parent's pool now exists
+    big = _split_codec()
+    big._decoder.threads = 2
+    zb = np.random.default_rng(15).normal(size=5).astype(np.float32)
+    one = big.decode(zb)
+    big.decode(zb)  # the parent's split helper now spins
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child's result is its exit code
         same = np.array_equal(codec.decode(z), parent)
-        os._exit(0 if same else 3)
+        same_one = all(np.allclose(big.decode(zb), one, rtol=0, atol=_tol(one))
+                       for _ in range(50))
+        os._exit(0 if same and same_one else 3)
     deadline = time.monotonic() + 60
     while True:
         done, status = os.waitpid(pid, os.WNOHANG)
@@ -239,21 +338,28 @@ def test_a_forked_child_decodes_batches_with_its_own_threads(
 
 
 def test_kernels_compile_into_the_disk_cache_and_load_from_it(tmp_path: Path) -> None:
-    """A fresh interpreter with an empty kernel cache compiles the kernels and writes them
-    there; the next one loads every kernel from it, compiling none. Neither starts one of
-    numba's threading layers (one frame runs on the calling thread, batches on a Python
-    pool: the layers' hazards, a TBB finalizer spinning at exit and a second libgomp beside
-    torch's, never arise)."""
+    """A fresh interpreter with an empty kernel cache compiles the six kernels and writes
+    them there; the next one loads every kernel from it, compiling none. Neither starts
+    one of numba's threading layers (frames are split with our own helper thread, batches
+    on a Python pool: the layers' hazards, a TBB finalizer spinning at exit and a second
+    libgomp beside torch's, never arise)."""
     import subprocess
     import sys
 
-    code = ("import numpy as np, numba\n"
-            "from tests.codec.test_decode_speed_paths import _codec\n"
+    code = ("import time, numpy as np, numba\n"
+            "from tests.codec.test_decode_speed_paths import _codec, _split_codec\n"
             "from dynsurf.codec.skin import kernel\n"
             "c = _codec(200, 6, 4, latent=5, seed=3)\n"
             "c.decode(np.zeros(5, np.float32)); c.decode(np.zeros((40, 5), np.float32))\n"
+            "c.skin(c.bones(np.zeros((3, 5), np.float32)))\n"
+            "big = _split_codec()\n"
+            "big.decode(np.zeros(5, np.float32)); big.decode(np.zeros(5, np.float32))\n"
             "k = kernel.kernels()\n"
-            "fns = (k.decode_frame, k.skin_frames, k.bones_rows)\n"
+            "t = time.monotonic()\n"
+            "while not k.serve.signatures and time.monotonic() < t + 60:\n"
+            "    time.sleep(0.05)  # the helper thread compiles or loads its loop\n"
+            "fns = (k.decode_frame, k.decode_frames, k.skin_frames, k.bones_rows,\n"
+            "       k.decode_split, k.serve)\n"
             "print(k.cached, sum(len(f.stats.cache_hits) for f in fns),\n"
             "      sum(len(f.stats.cache_misses) for f in fns))\n"
             "try:\n"
@@ -268,7 +374,7 @@ def test_kernels_compile_into_the_disk_cache_and_load_from_it(tmp_path: Path) ->
                               check=True, cwd=root, env=env, timeout=300).stdout.split()
 
     first = run()
-    assert first == ["True", "0", "3", "no-threading-layer"], first
+    assert first == ["True", "0", "6", "no-threading-layer"], first
     assert any((tmp_path / "numba-cache").rglob("*.nbc"))
     second = run()
-    assert second == ["True", "3", "0", "no-threading-layer"], second
+    assert second == ["True", "6", "0", "no-threading-layer"], second

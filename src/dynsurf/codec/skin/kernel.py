@@ -7,25 +7,27 @@ costs `12Kd + 15JN` multiply-adds a frame instead of the `3Nd` of the expanded d
 per-vertex data instead of an 11 MB basis.
 
 The kernels (`simd.py`: the vertex body and the bones' GEMV as LLVM vector IR, compiled by
-numba at the first decode) never enter BLAS, so no BLAS thread setting matters to them:
+numba) never enter BLAS, so no BLAS thread setting matters to them:
 
-- one frame: one call on the calling thread, the bones GEMV then every vertex (a vertex is
-  two 8-lane blends of its bones' columns and a 4-lane transform). A Python thread pool
-  costs more to wake than a frame of a mesh this size takes, and numba's own threading
-  layers each bring a problem (the workqueue's wake-up cost more than the split saved,
-  OpenMP a second libgomp beside torch's, TBB a finalizer that spins at exit), so one
-  frame is never split, up to `PARALLEL_MIN_WORK` vertices;
-- a batch (and one frame of a larger mesh): the bones of the T frames as rows `(T, 16K)`,
-  frames split over `DEFAULT_THREADS` threads of a Python pool (the kernels release the
-  GIL), then the vertex range split over them, each thread taking its vertices in blocks
-  of `simd.VERTEX_BLOCK` through every frame.
+- one frame: the bones GEMV then every vertex (a vertex is two 8-lane blends of its bones'
+  columns and a 4-lane transform). On a mesh of `SPLIT_MIN_VERTICES` or more, half of the
+  vertices go to one helper thread when it is spinning (`_Helper`): it spins in compiled
+  code for about a millisecond after each job, then parks, so frames decoded back to back
+  are split and an idle process burns nothing. A Python pool costs more to wake than a
+  frame takes, and numba's threading layers each brought a problem (the workqueue's wake-up
+  cost more than the split saved, OpenMP a second libgomp beside torch's, TBB a finalizer
+  that spins at exit), so neither is used;
+- a batch (and `skin`, `bones` of several frames): its frames split over `DEFAULT_THREADS`
+  threads of a Python pool from `PARALLEL_MIN_WORK` vertex-frames (the kernels release the
+  GIL), each frame decoded whole (its bones stay in L1 while the vertices stream by).
 
-Compilation: the first call compiles the three kernels (about a second in all; numba is
-imported then, not when dynsurf is). With `cache=True` numba keeps the machine code next
-to `simd.py` in `__pycache__`, or, where the package directory is read-only (a system
-site-packages), in its user-wide cache (`NUMBA_CACHE_DIR`, default `~/.cache/numba`), and
-a later process loads it instead of compiling. Where no cache directory is writable the
-kernels are compiled without a cache (every process pays the compile once)."""
+Compilation: each kernel compiles at its first call (about a second for the first frame
+and batch; numba is imported then, not when dynsurf is). With `cache=True` numba keeps
+the machine code next to `simd.py` in `__pycache__`, or, where the package directory is
+read-only (a system site-packages), in its user-wide cache (`NUMBA_CACHE_DIR`, default
+`~/.cache/numba`), and a later process loads it instead of compiling. Where no cache
+directory is writable the kernels are compiled without a cache (every process pays the
+compile once)."""
 
 from __future__ import annotations
 
@@ -41,9 +43,12 @@ import numpy as np
 BONE_FLOATS = 16
 #: batch threads: both cores of the 2-core machine measured faster than one, even shared
 DEFAULT_THREADS = min(2, os.cpu_count() or 1)
-#: vertex-frames from which a call is split over `threads` (below, waking the pool costs
-#: more than the split saves: one frame of the 13.7k-vertex sample runs on one thread)
+#: vertex-frames from which a batch's frames are split over `threads` threads of the pool
+#: (below, waking the pool costs more than the split saves)
 PARALLEL_MIN_WORK = 65536
+#: one frame of a mesh this large is split with the helper thread when it is spinning (a
+#: few microseconds to hand over; below, the frame is too short for that to pay)
+SPLIT_MIN_VERTICES = 4096
 
 KernelFn = Callable[..., None]
 
@@ -53,8 +58,11 @@ class Kernels:
     """The compiled kernels (numba dispatchers, `simd.py`) and whether they are disk-cached."""
 
     decode_frame: KernelFn  # z, x0, basis, A, rest, index, weight, out
+    decode_frames: KernelFn  # Z (T, d), x0, basis, A (T, 16K), rest, ..., out (T, 3N), lo, hi
     skin_frames: KernelFn  # A (T, 16K), rest, index, weight, out (T, 3N), lo, hi
     bones_rows: KernelFn  # Z (T, d), x0, basis, A (T, 16K), lo, hi
+    decode_split: KernelFn  # ctl, then decode_frame's arguments -> whether it was split
+    serve: KernelFn  # ctl: the helper thread's loop
     cached: bool
 
 
@@ -76,9 +84,10 @@ def _compile() -> Kernels:
     from dynsurf.codec.skin import simd  # imports numba
 
     try:
-        return Kernels(*simd.compile_kernels(cache=True), cached=True)
+        fns, cached = simd.compile_kernels(cache=True), True
     except (RuntimeError, OSError):  # numba: "cannot cache function ...: no locator"
-        return Kernels(*simd.compile_kernels(cache=False), cached=False)
+        fns, cached = simd.compile_kernels(cache=False), False
+    return Kernels(*fns, cached=cached)
 
 
 def bones16(A: np.ndarray) -> np.ndarray:
@@ -148,72 +157,119 @@ class SkinDecoder:
         return int(self.rest.shape[0])
 
     def _parts(self, frames: int) -> int:
-        """Threads for a call of `frames` frames: 1 below PARALLEL_MIN_WORK vertex-frames."""
+        """Threads for a batch of `frames` frames: 1 below PARALLEL_MIN_WORK vertex-frames."""
         if frames * self.num_vertices < PARALLEL_MIN_WORK:
             return 1
-        return max(1, min(self.threads, self.num_vertices // 64))
+        return max(1, min(self.threads, frames))
+
+    def _by_frames(self, frames: int, run: Callable[[int, int], None]) -> None:
+        """`run(lo, hi)` over the frame ranges of a batch, on the pool when it is large."""
+        parts = self._parts(frames)
+        if parts == 1:
+            run(0, frames)
+            return
+        list(_pool(parts).map(lambda p: run(frames * p // parts, frames * (p + 1) // parts),
+                              range(parts)))
 
     def bones(self, latents: np.ndarray) -> np.ndarray:
         """Latents `(T, d)` / `(d,)` -> bones `(T, K, 3, 4)` / `(K, 3, 4)` float32 (the
         compiled GEMV, no BLAS)."""
         z = np.ascontiguousarray(latents, np.float32)
-        A = self._bones_rows(z.reshape(-1, z.shape[-1]))
+        Z = z.reshape(-1, z.shape[-1])
+        k = kernels()
+        A = np.empty((len(Z), self.x0.shape[0]), np.float32)
+        self._by_frames(len(Z), lambda lo, hi: k.bones_rows(Z, self.x0, self.basis, A, lo, hi))
         out = bones34(A.reshape(len(A), self.num_bones, BONE_FLOATS))
         return out[0] if z.ndim == 1 else out
 
-    def _bones_rows(self, z: np.ndarray) -> np.ndarray:
-        """Latents `(T, d)` -> bones `(T, 16K)` in the kernels' layout."""
-        k = kernels()
-        T = len(z)
-        A = np.empty((T, self.x0.shape[0]), np.float32)
-        parts = min(self._parts(T), T)
-        if parts <= 1:
-            k.bones_rows(z, self.x0, self.basis, A, 0, T)
-        else:
-            list(_pool(parts).map(
-                lambda p: k.bones_rows(z, self.x0, self.basis, A, T * p // parts,
-                                       T * (p + 1) // parts), range(parts)))
-        return A
-
     def decode(self, latents: np.ndarray) -> np.ndarray:
-        """Latents `(T, d)` / `(d,)` -> frames `(T, N, 3)` / `(N, 3)` float32."""
+        """Latents `(T, d)` / `(d,)` -> frames `(T, N, 3)` / `(N, 3)` float32: one frame on
+        this thread, split with the helper when it spins; a batch's frames over the pool."""
         z = np.ascontiguousarray(latents, np.float32)
         n = self.rest.shape[0]
-        if z.ndim == 1 and n < PARALLEL_MIN_WORK:  # the common case: kept short
+        k = _kernels or kernels()
+        if z.ndim == 1:  # the common case: kept short
             out = np.empty(3 * n, np.float32)
-            (_kernels or kernels()).decode_frame(z, self.x0, self.basis,
-                                                 np.empty(self.x0.shape, np.float32),
-                                                 self.rest, self.index, self.weight, out)
+            A = np.empty(self.x0.shape, np.float32)
+            if n >= SPLIT_MIN_VERTICES and self.threads > 1:
+                h = _helper()
+                if h.lock.acquire(blocking=False):  # one split frame at a time
+                    try:
+                        k.decode_split(h.ctl, z, self.x0, self.basis, A, self.rest,
+                                       self.index, self.weight, out)
+                        h.wake()  # it spins for the next frame
+                    finally:
+                        h.lock.release()
+                    return out.reshape(n, 3)
+            k.decode_frame(z, self.x0, self.basis, A, self.rest, self.index, self.weight,
+                           out)
             return out.reshape(n, 3)
-        out = self._skin_rows(self._bones_rows(z.reshape(-1, z.shape[-1])))
-        return out[0] if z.ndim == 1 else out
+        T = len(z)
+        out = np.empty((T, n, 3), np.float32)
+        flat = out.reshape(T, 3 * n)
+        A = np.empty((T, self.x0.shape[0]), np.float32)
+        self._by_frames(T, lambda lo, hi: k.decode_frames(
+            z, self.x0, self.basis, A, self.rest, self.index, self.weight, flat, lo, hi))
+        return out
 
     def skin(self, bones: np.ndarray) -> np.ndarray:
         """Bones `(T, K, 3, 4)` / `(K, 3, 4)` -> frames `(T, N, 3)` / `(N, 3)` float32."""
         A = np.asarray(bones, np.float32)
-        out = self._skin_rows(bones16(A.reshape(-1, self.num_bones, 3, 4)).reshape(
+        A16 = np.ascontiguousarray(bones16(A.reshape(-1, self.num_bones, 3, 4)).reshape(
             -1, self.num_bones * BONE_FLOATS))
-        return out[0] if A.ndim == 3 else out
-
-    def _skin_rows(self, A: np.ndarray) -> np.ndarray:
-        """Bones `(T, 16K)` in the kernels' layout -> frames `(T, N, 3)`, the vertex range
-        split over the pool's threads (block-aligned cuts) when the call is large enough."""
         k = kernels()
-        T, n = len(A), self.num_vertices
-        A = np.ascontiguousarray(A)
+        T, n = len(A16), self.num_vertices
         out = np.empty((T, n, 3), np.float32)
         flat = out.reshape(T, 3 * n)
-        if T == 0:
-            return out
-        parts = self._parts(T)
-        if parts == 1:
-            k.skin_frames(A, self.rest, self.index, self.weight, flat, 0, n)
-            return out
-        cuts = [n * p // parts // 64 * 64 for p in range(parts)] + [n]
-        list(_pool(parts).map(
-            lambda p: k.skin_frames(A, self.rest, self.index, self.weight, flat, cuts[p],
-                                    cuts[p + 1]), range(parts)))
-        return out
+        self._by_frames(T, lambda lo, hi: k.skin_frames(A16, self.rest, self.index,
+                                                        self.weight, flat, lo, hi))
+        return out[0] if A.ndim == 3 else out
+
+
+class _Helper:
+    """The one helper thread that takes half of a frame (`simd._decode_split`): it spins in
+    compiled code for about a millisecond after each job (`simd.SPIN_TICKS`), then parks on
+    an Event until the next caller wakes it; a caller that finds it parked decodes the
+    frame alone, so an idle process burns nothing and a first frame waits for no thread.
+    A daemon thread: at exit it is at most a millisecond from parking."""
+
+    def __init__(self) -> None:
+        from dynsurf.codec.skin import simd
+
+        self._simd = simd
+        self.ctl = np.zeros(simd.CTL_SLOTS, np.int64)
+        self.ctl[0] = simd.PARKED
+        self.lock = threading.Lock()  # held by the one caller splitting a frame
+        self._event = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def wake(self) -> None:
+        """Make a parked helper spin again (the caller holds `lock`)."""
+        if self.ctl[0] != self._simd.PARKED:
+            return
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="dynsurf-skin-helper",
+                                            daemon=True)
+            self._thread.start()
+        self.ctl[0] = self._simd.SPIN  # parked: the helper is not reading it
+        self._event.set()
+
+    def _run(self) -> None:
+        serve = kernels().serve
+        while True:
+            self._event.wait()
+            self._event.clear()
+            serve(self.ctl)
+
+
+_helpers: list[_Helper] = []
+
+
+def _helper() -> _Helper:
+    with _lock:
+        if not _helpers:
+            _helpers.append(_Helper())
+        return _helpers[0]
 
 
 _pools: dict[int, ThreadPoolExecutor] = {}
@@ -221,6 +277,7 @@ _pools: dict[int, ThreadPoolExecutor] = {}
 
 def _forget_pools() -> None:  # a forked child has none of the parent's threads
     _pools.clear()
+    _helpers.clear()
 
 
 if hasattr(os, "register_at_fork"):  # POSIX only (Windows has no fork)

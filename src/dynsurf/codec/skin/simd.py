@@ -19,6 +19,7 @@ bone reaches exactly the vertices it skins."""
 
 from __future__ import annotations
 
+import platform
 from typing import Any
 
 import numba
@@ -31,9 +32,6 @@ from numba.extending import intrinsic
 _FLAGS = ("reassoc", "contract")
 #: numba's flags for the kernels' own (scalar) code, the same promise
 FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
-#: vertices per block of the batch kernel: a block's rest, index and weight rows (48 B a
-#: vertex) stay in L1 while it runs through every frame's bones
-VERTEX_BLOCK = 256
 
 _I32 = ir.IntType(32)
 _I64 = ir.IntType(64)
@@ -85,31 +83,39 @@ def skin_range(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out: 
         acc_hi = cgutils.alloca_once(builder, _V8)
         zero = ir.Constant(_V8, [0.0] * 8)
 
-        def vertex(i: Any, last: bool) -> None:
-            builder.store(zero, acc_lo)
-            builder.store(zero, acc_hi)
+        def group(base: Any, lo8: Any, hi8: Any) -> tuple[Any, Any]:
+            """Four influences at `base` added to the two 8-lane sums."""
+            iv = _vload(builder, pix, base, _I4)
+            wv = _vload(builder, pw, base, _V4)
+            for j in range(4):
+                b = builder.shl(builder.sext(builder.extract_element(iv, _I32(j)), _I64),
+                                _I64(4))
+                w = builder.shuffle_vector(wv, wv, _mask([j] * 8))
+                lo8 = builder.fadd(lo8, builder.fmul(w, _vload(builder, pA, b, _V8),
+                                                     flags=_FLAGS), flags=_FLAGS)
+                hi8 = builder.fadd(hi8, builder.fmul(
+                    w, _vload(builder, pA, builder.add(b, _I64(8)), _V8), flags=_FLAGS),
+                    flags=_FLAGS)
+            return lo8, hi8
+
+        def vertex(i: Any, last: bool, one_group: bool) -> None:
             row = builder.mul(i, J)
-            with cgutils.for_range(builder, groups) as g:
-                base = builder.add(row, builder.mul(g.index, _I64(4)))
-                iv = _vload(builder, pix, base, _I4)
-                wv = _vload(builder, pw, base, _V4)
+            if one_group:  # J4 = 4, the common case: straight-line code
+                lo8, hi8 = group(row, zero, zero)
+            else:
+                builder.store(zero, acc_lo)
+                builder.store(zero, acc_hi)
+                with cgutils.for_range(builder, groups) as g:
+                    lo8, hi8 = group(builder.add(row, builder.mul(g.index, _I64(4))),
+                                     builder.load(acc_lo), builder.load(acc_hi))
+                    builder.store(lo8, acc_lo)
+                    builder.store(hi8, acc_hi)
                 lo8, hi8 = builder.load(acc_lo), builder.load(acc_hi)
-                for j in range(4):
-                    b = builder.shl(builder.sext(builder.extract_element(iv, _I32(j)), _I64),
-                                    _I64(4))
-                    w = builder.shuffle_vector(wv, wv, _mask([j] * 8))
-                    lo8 = builder.fadd(lo8, builder.fmul(w, _vload(builder, pA, b, _V8),
-                                                         flags=_FLAGS), flags=_FLAGS)
-                    hi8 = builder.fadd(hi8, builder.fmul(
-                        w, _vload(builder, pA, builder.add(b, _I64(8)), _V8), flags=_FLAGS),
-                        flags=_FLAGS)
-                builder.store(lo8, acc_lo)
-                builder.store(hi8, acc_hi)
             r = _vload(builder, pr, builder.mul(i, _I64(4)), _V4)
             xy = builder.shuffle_vector(r, r, _mask([0, 0, 0, 0, 1, 1, 1, 1]))
             zw = builder.shuffle_vector(r, r, _mask([2, 2, 2, 2, 3, 3, 3, 3]))
-            p = builder.fadd(builder.fmul(builder.load(acc_lo), xy, flags=_FLAGS),
-                             builder.fmul(builder.load(acc_hi), zw, flags=_FLAGS), flags=_FLAGS)
+            p = builder.fadd(builder.fmul(lo8, xy, flags=_FLAGS),
+                             builder.fmul(hi8, zw, flags=_FLAGS), flags=_FLAGS)
             o = builder.fadd(builder.shuffle_vector(p, p, _mask([0, 1, 2, 3])),
                              builder.shuffle_vector(p, p, _mask([4, 5, 6, 7])), flags=_FLAGS)
             dst = builder.gep(po, [builder.mul(i, _I64(3))])
@@ -121,10 +127,13 @@ def skin_range(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out: 
                 builder.store(o, builder.bitcast(dst, _V4.as_pointer()), align=4)
 
         end = builder.sub(hi_, _I64(1))
-        with cgutils.for_range(builder, end, start=lo_) as loop:
-            vertex(loop.index, False)
-        with builder.if_then(builder.icmp_signed("<", lo_, hi_)):
-            vertex(end, True)
+        with builder.if_else(builder.icmp_signed("==", groups, _I64(1))) as (one, many):
+            for block, one_group in ((one, True), (many, False)):
+                with block:
+                    with cgutils.for_range(builder, end, start=lo_) as loop:
+                        vertex(loop.index, False, one_group)
+                    with builder.if_then(builder.icmp_signed("<", lo_, hi_)):
+                        vertex(end, True, one_group)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -177,6 +186,118 @@ def bones_into(typingctx: Any, z: Any, x0: Any, basis: Any, A: Any) -> Any:
     return sig, codegen
 
 
+# ---------------------------------------------------------------------------- the helper
+# One frame split between the calling thread and one helper thread that spins, waiting for
+# work, for about a millisecond after each job, then parks in Python (`kernel._Helper`).
+# Its control block `ctl` (int64): the state at 0, a job's arrays and range after it.
+
+#: helper states (`ctl[0]`): spinning and free / a caller is writing a job / job posted /
+#: the helper runs it / the helper left its spin loop (parked in Python)
+SPIN, CLAIMED, JOB, RUNNING, PARKED = 0, 1, 2, 3, 4
+#: `ctl` slots of a job: bones, rest, index, weight, out (addresses), vertices, J4, range
+_A, _REST, _INDEX, _WEIGHT, _OUT, _N, _J, _LO, _HI, _M = range(1, 11)
+CTL_SLOTS = 11
+#: cycle-counter ticks the helper spins after its last job before it parks (about 1 ms
+#: at 2-3 GHz), and the iterations it spins where the counter reads 0 (no counter)
+SPIN_TICKS = 2_500_000
+SPIN_ITERATIONS = 1_000_000
+
+
+def _slot(builder: ir.IRBuilder, context: Any, ty: Any, arr: Any, i: Any) -> Any:
+    return builder.gep(context.make_array(ty)(context, builder, arr).data, [i])
+
+
+@intrinsic
+def _load_acquire(typingctx: Any, ctl: Any, i: Any) -> Any:
+    if not (_is(ctl, nt.int64, 1) and isinstance(i, nt.Integer)):
+        return None
+
+    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
+        return builder.load_atomic(_slot(builder, context, sig.args[0], args[0], args[1]),
+                                   "acquire", 8)
+
+    return nt.int64(ctl, nt.int64), codegen
+
+
+@intrinsic
+def _store_release(typingctx: Any, ctl: Any, i: Any, v: Any) -> Any:
+    if not (_is(ctl, nt.int64, 1) and isinstance(i, nt.Integer) and isinstance(v, nt.Integer)):
+        return None
+
+    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
+        builder.store_atomic(args[2], _slot(builder, context, sig.args[0], args[0], args[1]),
+                             "release", 8)
+        return context.get_dummy_value()
+
+    return nt.void(ctl, nt.int64, nt.int64), codegen
+
+
+@intrinsic
+def _swap(typingctx: Any, ctl: Any, i: Any, old: Any, new: Any) -> Any:
+    """Compare-and-swap `ctl[i]` from `old` to `new`; whether it did."""
+    if not (_is(ctl, nt.int64, 1) and all(isinstance(t, nt.Integer) for t in (i, old, new))):
+        return None
+
+    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
+        res = builder.cmpxchg(_slot(builder, context, sig.args[0], args[0], args[1]),
+                              args[2], args[3], "acq_rel", "acquire")
+        return builder.extract_value(res, 1)
+
+    return nt.boolean(ctl, nt.int64, nt.int64, nt.int64), codegen
+
+
+_X86 = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
+
+
+@intrinsic
+def _pause(typingctx: Any) -> Any:
+    """The spin-wait hint (x86 `pause`; nothing elsewhere)."""
+
+    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
+        if _X86:
+            fn = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause")
+            builder.call(fn, [])
+        return context.get_dummy_value()
+
+    return nt.void(), codegen
+
+
+@intrinsic
+def _ticks(typingctx: Any) -> Any:
+    """The CPU's cycle counter (`llvm.readcyclecounter`; 0 where there is none)."""
+
+    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I64, []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+
+    return nt.int64(), codegen
+
+
+@intrinsic
+def _f32_at(typingctx: Any, addr: Any) -> Any:
+    """The float32 pointer at an address (a job's array, `arr.ctypes.data`)."""
+    if not isinstance(addr, nt.Integer):
+        return None
+
+    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], _F32.as_pointer())
+
+    return nt.CPointer(nt.float32)(nt.int64), codegen
+
+
+@intrinsic
+def _i32_at(typingctx: Any, addr: Any) -> Any:
+    if not isinstance(addr, nt.Integer):
+        return None
+
+    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], _I32.as_pointer())
+
+    return nt.CPointer(nt.int32)(nt.int64), codegen
+
+
 # ---------------------------------------------------------------------------- the kernels
 # numba compiles these at their first call (`kernel.kernels`); they release the GIL.
 
@@ -185,28 +306,92 @@ def _decode_frame(z: Any, x0: Any, basis: Any, A: Any, rest: Any, index: Any, we
                   out: Any) -> None:
     """One frame: bones A `(16K,)` = x0 + z `(d,)` @ basis `(d, 16K)`, then the skin of
     every vertex -> out `(3N,)`."""
-    bones_into(z, x0, basis, A)  # type: ignore[call-arg]  # numba intrinsics: typingctx
+    bones_into(z, x0, basis, A)
     skin_range(A, rest, index, weight, out, 0, rest.shape[0])
+
+
+def _decode_frames(Z: Any, x0: Any, basis: Any, A: Any, rest: Any, index: Any, weight: Any,
+                   out: Any, lo: int, hi: int) -> None:
+    """Frames `lo..hi` of a batch, each as `_decode_frame`: latents Z `(T, d)`, bones
+    scratch A `(T, 16K)` -> out `(T, 3N)` (one frame's bones stay in L1 while its vertices
+    stream by)."""
+    for t in range(lo, hi):
+        bones_into(Z[t], x0, basis, A[t])
+        skin_range(A[t], rest, index, weight, out[t], 0, rest.shape[0])
 
 
 def _skin_frames(A: Any, rest: Any, index: Any, weight: Any, out: Any, lo: int,
                  hi: int) -> None:
-    """T frames of vertices `lo..hi`: bones A `(T, 16K)` -> out `(T, 3N)` at `3lo..3hi`, in
-    blocks of `VERTEX_BLOCK` vertices, each through every frame."""
-    for b0 in range(lo, hi, VERTEX_BLOCK):
-        b1 = min(hi, b0 + VERTEX_BLOCK)
-        for t in range(A.shape[0]):
-            skin_range(A[t], rest, index, weight, out[t], b0, b1)  # type: ignore[call-arg]
+    """Frames `lo..hi` of given bones A `(T, 16K)` -> out `(T, 3N)`."""
+    for t in range(lo, hi):
+        skin_range(A[t], rest, index, weight, out[t], 0, rest.shape[0])
 
 
 def _bones_rows(Z: Any, x0: Any, basis: Any, A: Any, lo: int, hi: int) -> None:
     """Frames `lo..hi` of a batch's bones: A `(T, 16K)` rows = x0 + Z `(T, d)` @ basis."""
     for t in range(lo, hi):
-        bones_into(Z[t], x0, basis, A[t])  # type: ignore[call-arg]
+        bones_into(Z[t], x0, basis, A[t])
 
 
-def compile_kernels(cache: bool) -> tuple[Any, Any, Any]:
-    """(decode_frame, skin_frames, bones_rows) numba dispatchers; `cache`: numba's disk
-    cache (RuntimeError/OSError where it has nowhere to write)."""
+def _serve(ctl: Any) -> None:
+    """The helper thread's loop: run each posted job, spin while free, and return (parked)
+    once free for `SPIN_TICKS` cycle-counter ticks (or `SPIN_ITERATIONS` spins)."""
+    spins = 0
+    t0: int = _ticks()
+    while True:
+        state = _load_acquire(ctl, 0)
+        if state == JOB and _swap(ctl, 0, JOB, RUNNING):
+            n, J, m = ctl[_N], ctl[_J], ctl[_M]
+            skin_range(numba.carray(_f32_at(ctl[_A]), m),
+                       numba.carray(_f32_at(ctl[_REST]), (n, 4)),
+                       numba.carray(_i32_at(ctl[_INDEX]), (n, J)),
+                       numba.carray(_f32_at(ctl[_WEIGHT]), (n, J)),
+                       numba.carray(_f32_at(ctl[_OUT]), 3 * n),
+                       ctl[_LO], ctl[_HI])
+            _store_release(ctl, 0, SPIN)
+            spins = 0
+            t0 = _ticks()
+        elif state == SPIN:
+            spins += 1
+            t = _ticks()
+            if ((t - t0 > SPIN_TICKS if t != 0 else spins > SPIN_ITERATIONS)
+                    and _swap(ctl, 0, SPIN, PARKED)):
+                return
+        elif state == PARKED:
+            return
+        _pause()
+
+
+def _decode_split(ctl: Any, z: Any, x0: Any, basis: Any, A: Any, rest: Any, index: Any,
+                  weight: Any, out: Any) -> bool:
+    """`_decode_frame` with the second half of the vertices posted to the helper when it is
+    spinning (else all on this thread); whether it was. A job the helper has not started
+    when this thread is done with its half is taken back, so a descheduled helper never
+    holds the frame up."""
+    bones_into(z, x0, basis, A)
+    n = rest.shape[0]
+    if not _swap(ctl, 0, SPIN, CLAIMED):
+        skin_range(A, rest, index, weight, out, 0, n)
+        return False
+    half = n // 2
+    ctl[_A], ctl[_REST], ctl[_INDEX] = A.ctypes.data, rest.ctypes.data, index.ctypes.data
+    ctl[_WEIGHT], ctl[_OUT] = weight.ctypes.data, out.ctypes.data
+    ctl[_N], ctl[_J], ctl[_LO], ctl[_HI], ctl[_M] = n, index.shape[1], half, n, A.shape[0]
+    _store_release(ctl, 0, JOB)
+    skin_range(A, rest, index, weight, out, 0, half)
+    if _swap(ctl, 0, JOB, CLAIMED):  # not started: take it back
+        skin_range(A, rest, index, weight, out, half, n)
+        _store_release(ctl, 0, SPIN)
+    else:  # running: wait for it to end (then SPIN, or PARKED if this thread was away long)
+        while _load_acquire(ctl, 0) == RUNNING:
+            _pause()
+    return True
+
+
+def compile_kernels(cache: bool) -> tuple[Any, Any, Any, Any, Any, Any]:
+    """(decode_frame, decode_frames, skin_frames, bones_rows, decode_split, serve) numba
+    dispatchers; `cache`: numba's disk cache (RuntimeError/OSError where it has nowhere
+    to write)."""
     jit = numba.njit(fastmath=FASTMATH, nogil=True, cache=cache)
-    return jit(_decode_frame), jit(_skin_frames), jit(_bones_rows)
+    return (jit(_decode_frame), jit(_decode_frames), jit(_skin_frames), jit(_bones_rows),
+            jit(_decode_split), jit(_serve))
