@@ -11,7 +11,8 @@ exact interpolation, exact least-squares encoding and PCA-speed decoding.
 Options (`--opt key=value`):
   bones=N        number of bones (default: from the vertex and frame counts, 16..64)
   weights=J      bones per vertex (default 4)
-  fit_frames=N   frames used for the skin fit (farthest-point sampled; default 256)
+  fit_frames=N   frames used for the skin fit (farthest-point sampled from the training and
+                 validation frames alike; default 256)
   target=F       RMS-error target as a fraction of the bounding-box diagonal used to pick the
                  latent size up to `latent_dim` (default 0.00025); 0 = use `latent_dim` exactly
   slack=S        ...or stop once within S times the skin's own floor (default 2)
@@ -99,8 +100,8 @@ _OPTIONS: tuple[Option, ...] = (
     Option("bones", int, None, "number of bones (default: from the vertex and frame counts, "
            "16..64)", low=1, high=65535, auto=True),
     Option("weights", int, 4, "bones per vertex", low=1),
-    Option("fit_frames", int, 256, "frames used for the skin fit (farthest-point sampled)",
-           low=2),
+    Option("fit_frames", int, 256, "frames used for the skin fit (farthest-point sampled "
+           "from the training and validation frames)", low=2),
     Option("target", float, 0.00025, "RMS-error target as a fraction of the bounding-box "
            "diagonal that picks the latent size up to latent_dim; 0 = latent_dim exactly",
            low=0.0),
@@ -152,9 +153,11 @@ class DynsurfCodec(LatentSkin):
         config: FitConfig,
         progress: ProgressFn | None = None,
     ) -> DynsurfCodec:
-        """Fit the skin on centred frames `train (F, N, 3)` float32 (`val (V, N, 3)` picks the
-        best sweep and joins the max-error check), then compress the bones to the latent; see
-        `Codec.fit`.
+        """Fit the skin on centred frames `train (F, N, 3)` float32 and `val (V, N, 3)`: the
+        fit frames are sampled from both (`fit_info["fit_includes_validation"]`: the
+        validation frames are then not out-of-sample), `val` also picks the best sweep and
+        joins the max-error check; then compress the training frames' bones to the latent;
+        see `Codec.fit`.
 
         Arrays and no `config.runner`: every pass in this process over the arrays. A
         `config.runner`, or frames given as `FrameView`s (read from disk, chunk by chunk):
@@ -191,15 +194,18 @@ class DynsurfCodec(LatentSkin):
         deadline = None if config.minutes is None else float(config.minutes) * 60.0
         until = config.deadline  # read inside the sweeps and the max-error scan too
 
+        T = F + data.val_frames
         reserve = FinishReserve(until, train_frames=F, val_frames=data.val_frames,
-                                all_frames=F + data.val_frames,
-                                fit_frames=min(F, opts["fit_frames"]))
+                                all_frames=T, fit_frames=min(T, opts["fit_frames"]))
         t_read = time.monotonic()
+        # the fit frames come from the training and validation frames alike: the model
+        # stores every one's latent and the max-error target covers them all
         fit_idx = data.select(opts["fit_frames"], config.seed, opts["chunk"])
-        reserve.read_per_frame = (time.monotonic() - t_read) / F  # the scan read every frame
+        reserve.read_per_frame = (time.monotonic() - t_read) / T  # the scan read every frame
         frames = data.take(fit_idx)
         fingerprint = {
-            "frames": F, "vertices": N, "seed": int(config.seed), "fit_frames": len(fit_idx),
+            "frames": F, "val_frames": data.val_frames, "vertices": N,
+            "seed": int(config.seed), "fit_frames": len(fit_idx),
             "bones": opts["bones"], "weights": opts["weights"], "candidates": opts["candidates"],
         }
         t0 = time.monotonic()
@@ -286,6 +292,7 @@ class DynsurfCodec(LatentSkin):
         }
         codec.fit_info = {
             "sweeps": done, "stopped": stopped, "fit_frames": int(len(fit_idx)),
+            "fit_includes_validation": bool((fit_idx >= F).any()),
             "target": opts["target"], "slack": opts["slack"],
             "max_error": opts["max_error"], "min_ratio": opts["min_ratio"],
             **codec.fit_info,

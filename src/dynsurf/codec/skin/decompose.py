@@ -18,6 +18,7 @@ Arrays over frames are processed in blocks so memory stays bounded for long capt
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,16 +86,19 @@ def farthest_frames(feat: np.ndarray, count: int) -> np.ndarray:
     return np.sort(np.array(chosen))
 
 
-def select_frames(frames: np.ndarray, count: int, seed: int) -> np.ndarray:
+def select_frames(parts: Sequence[np.ndarray], count: int, seed: int) -> np.ndarray:
     """Indices of `count` frames spread over the pose space (farthest-point sampling on a
-    random subset of vertices), sorted. All frames when there are not more than `count`.
-    `frames (T, N, 3)` -> indices `(count,)` int64."""
-    T, N, _ = frames.shape
+    random subset of vertices), sorted, into the concatenation of `parts` (each `(T_i, N,
+    3)`: the training frames, then the validation frames). All of them when there are not
+    more than `count`. -> indices `(count,)` int64."""
+    T = sum(len(p) for p in parts)
     if count >= T:
         return np.arange(T)
-    cols = feature_columns(N, seed)
+    cols = feature_columns(parts[0].shape[1], seed)
     # float32 features (the frames' own values; distances are taken in float64)
-    return farthest_frames(np.asarray(frames[:, cols], np.float32).reshape(T, -1), count)
+    feat = np.concatenate([np.asarray(p[:, cols], np.float32).reshape(len(p), -1)
+                           for p in parts])
+    return farthest_frames(feat, count)
 
 
 def init_skin(frames: np.ndarray, num_bones: int, joints: int, seed: int) -> Skin:

@@ -30,8 +30,8 @@ from dynsurf.codec.structure import SkinStructure
 from dynsurf.errors import FormatError, InputError
 
 #: fit settings recorded in config() (model.json)
-_RECORDED = ("fit_frames", "target", "slack", "sweeps", "max_error", "min_ratio", "kept",
-             "ratio_fit")
+_RECORDED = ("fit_frames", "fit_includes_validation", "target", "slack", "sweeps",
+             "max_error", "min_ratio", "kept", "ratio_fit")
 
 
 class LatentSkin(Codec):

@@ -4,8 +4,8 @@ items, shared handles, partials combined in chunk order).
 
 What is distributed (each pass reads every frame of a view once, a chunk per task):
 
-- `scan_mapped`: the finite check, the bounding box and the frame features that
-  `select_frames` samples the fit frames from;
+- `scan_mapped`: the finite check, the bounding box and the frame features that the fit
+  frames are farthest-point sampled from (training and validation frames alike);
 - `skin_errors_mapped`: the skin's error with free per-frame bones (validation, each sweep);
 - `bone_moments_mapped`: every training frame's bones solved (`BoneSolver`) and reduced to
   the moments of the bone PCA, plus the skin floor per frame;
@@ -32,7 +32,7 @@ from dynsurf.errors import InputError
 # ---------------------------------------------------------------------- scan
 @dataclass(frozen=True)
 class Scan:
-    """What one pass over the training frames finds: `lo`, `hi (3,)` float32 the bounding
+    """What one pass over a view's frames finds: `lo`, `hi (3,)` float32 the bounding
     box of every vertex of every frame, `features (F, 3 * len(cols))` float32 the positions of
     the feature vertices (`dynsurf_skin.feature_columns`; None when none were asked)."""
 
@@ -53,11 +53,11 @@ def _scan_task(item: tuple[FrameView, np.ndarray | None, int, int]
     return -1, pts.min(axis=0), pts.max(axis=0), feat
 
 
-def scan_mapped(runner: TaskRunner, view: FrameView, cols: np.ndarray | None, size: int
-                ) -> Scan:
+def scan_mapped(runner: TaskRunner, view: FrameView, cols: np.ndarray | None, size: int,
+                what: str = "training") -> Scan:
     """One pass over `view`'s frames `(F, N, 3)` in chunks of `size`: an InputError naming the
-    first frame with a NaN or infinite value, else the bounding box and (for feature vertices
-    `cols (c,)`) the features `(F, 3c)` float32."""
+    first frame with a NaN or infinite value (of the `what` frames), else the bounding box
+    and (for feature vertices `cols (c,)`) the features `(F, 3c)` float32."""
     shared = runner.share(view)
     ranges = chunk_ranges([len(view)], size)
     items = [(shared, cols, a, b) for _, a, b in ranges]
@@ -67,7 +67,7 @@ def scan_mapped(runner: TaskRunner, view: FrameView, cols: np.ndarray | None, si
     for (_, a, b), (bad, blo, bhi, bfeat) in zip(
             ranges, in_order(runner, _scan_task, items, label="scan"), strict=True):
         if bad >= 0:
-            raise InputError("training frames contain NaN or infinite values", frame=bad)
+            raise InputError(f"{what} frames contain NaN or infinite values", frame=bad)
         lo, hi = np.minimum(lo, blo), np.maximum(hi, bhi)
         if feat is not None and bfeat is not None:
             feat[a:b] = bfeat

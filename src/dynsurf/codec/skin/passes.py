@@ -58,11 +58,15 @@ class FitFrames(ABC):
 
     @abstractmethod
     def take(self, idx: np.ndarray) -> np.ndarray:
-        """The training frames `idx (k,)` as an array `(k, N, 3)` float32."""
+        """The frames `idx (k,)` (sorted, into the training then validation frames: index
+        F + j is validation frame j) as an array `(k, N, 3)` float32."""
 
     @abstractmethod
     def select(self, count: int, seed: int, chunk: int) -> np.ndarray:
-        """The fit frames' indices `(count,)` (`select_frames`), the frames checked finite."""
+        """The fit frames' indices `(count,)`, sorted, drawn from the training and validation
+        frames alike (`select_frames`; index F + j is validation frame j): the codec stores
+        a latent for every one of them and its max-error target covers them all, so its
+        skin is fitted on all of them. Every frame is checked finite."""
 
     @abstractmethod
     def val_skin_error(self, skin: Skin, chunk: int) -> float | None:
@@ -108,16 +112,20 @@ class LocalFrames(FitFrames):
         self.shape = self.train.shape
         v = _checked_val(val, self.shape)
         self.val = None if v is None else np.asarray(v, np.float32)
+        if self.val is not None and not np.isfinite(self.val).all():
+            bad = int(np.argwhere(~np.isfinite(self.val).all(axis=(1, 2)))[0, 0])
+            raise InputError("validation frames contain NaN or infinite values", frame=bad)
         self.val_frames = 0 if self.val is None else len(self.val)
         self._worst_basis: tuple[LatentSkin, np.ndarray, np.ndarray] | None = None
 
     def take(self, idx: np.ndarray) -> np.ndarray:
-        """As `FitFrames.take`: the training frames `idx (k,)` as `(k, N, 3)` float32."""
-        return self.train[idx]
+        """As `FitFrames.take`: the frames `idx (k,)` as `(k, N, 3)` float32."""
+        return _take(self.train, self.val, idx)
 
     def select(self, count: int, seed: int, chunk: int) -> np.ndarray:
         """As `FitFrames.select`: the fit frames' indices `(count,)`."""
-        return select_frames(self.train, count, seed)
+        parts = [self.train] if self.val is None else [self.train, self.val]
+        return select_frames(parts, count, seed)
 
     def val_skin_error(self, skin: Skin, chunk: int) -> float | None:
         if self.val is None:
@@ -182,18 +190,22 @@ class MappedFrames(FitFrames):
         self._worst_basis: tuple[LatentSkin, np.ndarray, np.ndarray] | None = None
 
     def take(self, idx: np.ndarray) -> np.ndarray:
-        """As `FitFrames.take`: the training frames `idx (k,)` as `(k, N, 3)` float32."""
-        return self.train[idx]
+        """As `FitFrames.take`: the frames `idx (k,)` as `(k, N, 3)` float32."""
+        return _take(self.train, self.val, idx)
 
     def select(self, count: int, seed: int, chunk: int) -> np.ndarray:
         """As `FitFrames.select`: the fit frames' indices `(count,)`."""
         F, N, _ = self.shape
-        cols = feature_columns(N, seed) if count < F else None
+        T = F + self.val_frames
+        cols = feature_columns(N, seed) if count < T else None
         scan = scan_mapped(self.runner, self.train, cols, chunk)  # checks finite, too
-        self._bounds = (scan.lo, scan.hi)
-        if scan.features is None:
-            return np.arange(F)
-        return farthest_frames(scan.features, count)
+        self._bounds = (scan.lo, scan.hi)  # of the training frames (`bounds`)
+        feats = [scan.features]
+        if self.val is not None:
+            feats.append(scan_mapped(self.runner, self.val, cols, chunk, "validation").features)
+        if cols is None:
+            return np.arange(T)
+        return farthest_frames(np.concatenate([f for f in feats if f is not None]), count)
 
     def val_skin_error(self, skin: Skin, chunk: int) -> float | None:
         if self.val is None:
@@ -254,6 +266,19 @@ def _checked_val(val: np.ndarray | FrameView | None, shape: tuple[int, int, int]
         raise InputError(f"validation frames {tuple(val.shape)} do not match training "
                          f"{tuple(shape)}")
     return val
+
+
+def _take(train: np.ndarray | FrameView, val: np.ndarray | FrameView | None,
+          idx: np.ndarray) -> np.ndarray:
+    """The frames `idx (k,)` (sorted; F + j is `val`'s frame j) of `train (F, N, 3)` then
+    `val (V, N, 3)`, as `(k, N, 3)` float32."""
+    idx = np.asarray(idx, np.int64)
+    F = len(train)
+    inner = idx[idx < F]
+    if val is None or len(inner) == len(idx):
+        return np.asarray(train[inner], np.float32)
+    return np.concatenate([np.asarray(train[inner], np.float32),
+                           np.asarray(val[idx[idx >= F] - F], np.float32)])
 
 
 def _worst_basis(codec: LatentSkin) -> tuple[np.ndarray, np.ndarray]:
