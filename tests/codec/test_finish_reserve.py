@@ -37,8 +37,9 @@ def test_the_finishing_work_is_scaled_from_this_runs_own_measurements() -> None:
     _run(r, clock, "rest", 3.0)
     r.read_per_frame, r.pca_s, r.projection_s = 0.001, 0.5, 0.7
     r.encode_per_frame, r.decode_per_frame = 0.002, 0.004
-    # the bone PCA: 400 frames x (0.02 + 0.001) plus the rehearsed PCA scaled to 400 frames
-    assert r.pca_estimate() == pytest.approx(400 * 0.021 + 0.5 * 4)
+    # the bone PCA of the 400 training and 100 validation frames: 500 x (0.02 + 0.001) plus
+    # the rehearsed PCA scaled to 500 frames
+    assert r.pca_estimate() == pytest.approx(500 * 0.021 + 0.5 * 5)
     # the errors of 500 frames (read, encode, decode), then encoding 500 (read, encode)
     assert r.post_estimate() == pytest.approx(0.7 + 500 * 0.007 + 500 * 0.003)
     quantise = 2.0 + 3.0

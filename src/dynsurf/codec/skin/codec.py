@@ -32,8 +32,8 @@ Options (`--opt key=value`):
   grow=G         bones the max-error target may add after the sweeps where the skin's worst
                  vertices (fit frames, free bones) are above 0.8 x max_error (default: as many
                  as `bones`; 0 = none); with it, the latent may take directions past the
-                 training frames' span (an independent-bones prior), which frames outside it
-                 (validation) need
+                 given frames' span (an independent-bones prior), which frames outside it
+                 (never given to the fit) need
   chunk=C        frames per task of the passes over all training and validation frames when
                  they run on a task runner or from disk (default 256; results do not depend
                  on it beyond float rounding)
@@ -156,7 +156,7 @@ class DynsurfCodec(LatentSkin):
         """Fit the skin on centred frames `train (F, N, 3)` float32 and `val (V, N, 3)`: the
         fit frames are sampled from both (`fit_info["fit_includes_validation"]`: the
         validation frames are then not out-of-sample), `val` also picks the best sweep and
-        joins the max-error check; then compress the training frames' bones to the latent;
+        joins the max-error check; then compress every given frame's bones to the latent;
         see `Codec.fit`.
 
         Arrays and no `config.runner`: every pass in this process over the arrays. A
@@ -309,7 +309,8 @@ class DynsurfCodec(LatentSkin):
     @classmethod
     def _finalise(cls, skin: Skin, frames: np.ndarray, data: FitFrames, opts: dict[str, Any],
                   latent_dim: int, reserve: FinishReserve | None = None) -> DynsurfCodec:
-        """Quantise the skin, solve every training frame's bones, compress them to the latent;
+        """Quantise the skin, solve every training and validation frame's bones, compress
+        them to the latent;
         the latent size from the RMS target, then grown toward the max-error target (checked
         on the training and validation frames) within the `min_ratio` byte budget, that
         growth cut where the fit's deadline less the errors' and encoding's estimate is
@@ -321,20 +322,22 @@ class DynsurfCodec(LatentSkin):
                   else StoredSkin.from_skin(skin, quantise_weights(skin.weight)))
         skin_q = stored.to_skin(skin.num_bones)
         F, N, _ = data.shape
-        # with the max-error target, latent directions past the training frames' F - 1 (the
-        # independent-bones prior): frames outside their span (validation) need them
+        T = F + data.val_frames  # the bone PCA is of every training and validation frame
+        # with the max-error target, latent directions past the frames' T - 1 (the
+        # independent-bones prior): frames outside their span (never given to the fit) need
+        # them
         prior = bool(opts["max_error"] > 0 and opts["target"] > 0)
         K12 = 4 * skin.num_bones * 3
-        max_dim = max(1, min(int(latent_dim), K12 if prior else F - 1, K12))
+        max_dim = max(1, min(int(latent_dim), K12 if prior else T - 1, K12))
         x0, basis, sv, floor = data.bone_pca(skin_q, max_dim, opts["chunk"], prior)
         d = len(basis)
         if opts["target"] > 0:
             tail = np.concatenate([np.cumsum((sv**2)[::-1])[::-1], [0.0]])  # tail[j] = sum_{>=j}
-            rms = np.sqrt((floor + tail) / (F * N))  # rms[j]: error with j components
+            rms = np.sqrt((floor + tail) / (T * N))  # rms[j]: error with j components
             lo, hi = data.bounds()
             # the target, unless the skin cannot get there: then near its own floor
             goal = max(opts["target"] * float(np.linalg.norm(hi - lo)),
-                       opts["slack"] * float(np.sqrt(floor / (F * N))))
+                       opts["slack"] * float(np.sqrt(floor / (T * N))))
             ok = np.nonzero(rms[1:] <= goal)[0]
             d = int(ok[0]) + 1 if len(ok) else d
         full = cls(stored, skin.num_bones, x0.astype(np.float32), basis.astype(np.float16))

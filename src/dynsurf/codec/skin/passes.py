@@ -30,6 +30,7 @@ from dynsurf.codec.skin.decompose import (
 from dynsurf.codec.skin.latent_skin import LatentSkin
 from dynsurf.codec.skin.linear import (
     bone_features,
+    combine_moments,
     moments_of,
     pca_from_moments,
     pca_metric,
@@ -75,10 +76,11 @@ class FitFrames(ABC):
     @abstractmethod
     def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Every training frame's bones for `skin` compressed by `weighted_pca` (`prior`:
-        `pca_past_the_frames`, directions past the frames' span too): `(x0 (4K,
-        3), basis (d, 4K, 3), singular values (d,), skin floor)`, the floor the sum over
-        the frames of their squared vertex error with their own bones."""
+        """Every training and validation frame's bones for `skin` (the latents the model
+        stores) compressed by `weighted_pca` (`prior`: `pca_past_the_frames`, directions
+        past the frames' span too): `(x0 (4K, 3), basis (d, 4K, 3), singular values (d,),
+        skin floor)`, the floor the sum over the frames of their squared vertex error with
+        their own bones."""
 
     @abstractmethod
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -136,7 +138,7 @@ class LocalFrames(FitFrames):
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """As `FitFrames.bone_pca`: `(x0 (4K, 3), basis (d, 4K, 3), singular values (d,), skin
         floor)`."""
-        train = self.train
+        train = self._all()
         X = solve_bones(skin, train)
         M = skin.matrix()
         if prior:
@@ -220,6 +222,11 @@ class MappedFrames(FitFrames):
         solver = BoneSolver.of(skin)
         L = pca_metric(solver.M)
         moments, floors = bone_moments_mapped(self.runner, solver, L, self.train, chunk)
+        if self.val is not None:
+            val_moments, val_floors = bone_moments_mapped(self.runner, solver, L, self.val,
+                                                          chunk)
+            moments = combine_moments(moments, val_moments)
+            floors = np.concatenate([floors, val_floors])
         x0, basis, sv = (pca_past_the_frames(L, moments, max_dim) if prior
                          else pca_from_moments(L, moments, max_dim))
         return x0, basis, sv, sum(floors.tolist())

@@ -3,7 +3,7 @@
 A fit with a deadline (`FitConfig.deadline`) reads its clock between steps, and whatever
 follows the last step it starts runs to its end: that step, then the finishing work --
 quantising the skin (one bone solve and one rest update over the fit frames), every
-training frame's bones and their PCA, the round-trip errors of the training and validation
+training and validation frame's bones and their PCA, the round-trip errors of those
 frames, encoding every frame of the dataset and writing. So a step starts only when it and
 the finishing work both end by the deadline, each estimated from this run's own measured
 durations on this machine now, never from constants measured elsewhere:
@@ -12,7 +12,7 @@ durations on this machine now, never from constants measured elsewhere:
   runs (a growing load is seen); a step not yet run: the longest step measured so far;
 - quantising: the last bone solve plus the last rest update (what `quantised_skin` runs);
 - the bone PCA: the last solve's time per fit frame, plus reading a frame, times the
-  training frames, plus the PCA itself as rehearsed on the fit frames (`rehearsed`);
+  training and validation frames, plus the PCA itself as rehearsed on the fit frames (`rehearsed`);
 - errors and encoding: the encoder's set-up and the per-frame encode and decode times,
   rehearsed once on a few fit frames with a provisional codec of the largest latent size,
   plus reading each frame (the per-frame time of the fit's first scan of the frames);
@@ -79,10 +79,12 @@ class FinishReserve:
         return max((max(r) for r in self.steps.values() if r), default=0.0)
 
     def pca_estimate(self) -> float:
-        """Seconds of the bone PCA: every training frame's bones, then the PCA."""
+        """Seconds of the bone PCA: every training and validation frame's bones, then the
+        PCA."""
         solve = self.step_s("solve") / self.fit_frames
-        scale = max(1.0, self.train_frames / self.fit_frames)
-        return self.train_frames * (solve + self.read_per_frame) + self.pca_s * scale
+        frames = self.train_frames + self.val_frames
+        scale = max(1.0, frames / self.fit_frames)
+        return frames * (solve + self.read_per_frame) + self.pca_s * scale
 
     def post_estimate(self) -> float:
         """Seconds of the round-trip errors, encoding every frame and writing."""
