@@ -28,8 +28,12 @@ from dynsurf.codec.skin.reserve import FinishReserve
 #: bones are added while the skin's worst vertex (free per-frame bones, fit frames) is above
 #: this fraction of the max-error limit: the latent adds its truncation on top
 _SKIN_MARGIN = 0.8
-#: rounds of bone insertion (each one weight update and two bone solves)
+#: rounds of bone insertion (each `_GROW_SWEEPS` sweeps)
 _GROW_ROUNDS = 6
+#: sweeps (weight update, rest pose) after an insertion before the round is judged: on samba
+#: (all frames) one sweep left the worst vertex above where it started (1.14 -> 1.28 %), a
+#: second brought it to 0.93 %, as the new bone's neighbours settle
+_GROW_SWEEPS = 2
 #: vertices a new bone starts from (its seed's rest-pose neighbours): measured on samba[:48]
 #: and chickenCrossing, 16 lowered the worst vertex each round where ~N/2K (150) did not
 _SEED_VERTICES = 16
@@ -43,8 +47,8 @@ def grow_bones(skin: Skin, frames: np.ndarray, data: FitFrames, opts: dict[str, 
     largest vertex error over the fit frames `(F, N, 3)` with free per-frame bones is above
     `_SKIN_MARGIN` x the max-error limit, a new bone at each of the worst regions (a
     quarter of the bones so far a round, at most `grow` in all; each takes the
-    `_SEED_VERTICES` around its worst vertex), then a weight update and
-    the rest pose; a round that does not lower the worst vertex is dropped, and the rounds
+    `_SEED_VERTICES` around its worst vertex), then `_GROW_SWEEPS` weight updates and
+    rest poses; a round that does not lower the worst vertex is dropped, and the rounds
     after it add one bone each (at the worst vertex) until one of those does not pay.
     A round starts only when it and the finishing work after it end by the fit's deadline
     (`reserve`; its solves are timed as the sweeps' are); a round the deadline leaves out is
@@ -61,7 +65,8 @@ def grow_bones(skin: Skin, frames: np.ndarray, data: FitFrames, opts: dict[str, 
         room = min(opts["grow"] - added, 65535 - skin.num_bones, N - skin.num_bones)
         if err.max() <= above or room <= 0:
             break
-        if not reserve.may_start("solve", "weights", "solve", "rest", "solve", "solve"):
+        if not reserve.may_start("solve", *("weights", "solve", "rest", "solve") * _GROW_SWEEPS,
+                                 "solve"):
             cut = True
             break
         count = 1 if single else min(room, max(1, skin.num_bones // 4))
@@ -69,14 +74,16 @@ def grow_bones(skin: Skin, frames: np.ndarray, data: FitFrames, opts: dict[str, 
         cand = insert_bones(skin, clusters)
         with reserve.timed("solve"):
             Xc = solve_bones(cand, frames)
-        with reserve.timed("weights"):
-            cand = update_weights(cand, frames, Xc, opts["candidates"])
-        with reserve.timed("solve"):
-            Xc = solve_bones(cand, frames)
-        with reserve.timed("rest"):
-            cand = Skin(update_rest(cand, frames, Xc), cand.index, cand.weight, cand.num_bones)
-        with reserve.timed("solve"):
-            Xc = solve_bones(cand, frames)
+        for _ in range(_GROW_SWEEPS):
+            with reserve.timed("weights"):
+                cand = update_weights(cand, frames, Xc, opts["candidates"])
+            with reserve.timed("solve"):
+                Xc = solve_bones(cand, frames)
+            with reserve.timed("rest"):
+                cand = Skin(update_rest(cand, frames, Xc), cand.index, cand.weight,
+                            cand.num_bones)
+            with reserve.timed("solve"):
+                Xc = solve_bones(cand, frames)
         err_c = vertex_max_errors(cand.matrix(), frames, Xc)
         if err_c.max() >= err.max():
             if single or len(clusters) == 1:
