@@ -5,10 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dynsurf.cluster import SerialRunner
 from dynsurf.codec.arrays import OVERHEAD_PER_ARRAY
 from dynsurf.codec.base import FitConfig
+from dynsurf.codec.frames import FrameView
 from dynsurf.codec.skin.codec import DynsurfCodec, auto_bones
+from dynsurf.codec.skin.decompose import solve_bones, vertex_max_errors
 from dynsurf.codec.skin.linear import quantise_weights
+from dynsurf.codec.skin.passes import LocalFrames, MappedFrames
 from dynsurf.errors import InputError
 from tests.conftest import load_capture
 from tests.synthetic import synthetic_capture
@@ -363,24 +367,61 @@ def test_bones_are_added_where_the_worst_vertices_are(pdance, request):
     assert np.isin(tip, on_new).mean() > 0.5
 
 
-def test_the_max_error_latent_reaches_past_the_training_frames(pdance):
-    """Issue 20: with few training frames the plain PCA has F - 1 directions, and frames
-    outside their span (validation) keep a large error; with the max-error target the
-    latent takes directions of the independent-bones prior past them, and the worst
-    validation vertex comes down. Same skin (grow=0) in both fits."""
+def test_the_latent_spans_the_validation_frames_too(pdance):
+    """Issue 20: the model stores a latent for every frame given to the fit, so the bone PCA
+    is of the training and the validation frames' bones: with 8 training frames the latent
+    has T - 1 = 15 directions, not F - 1 = 7, and the validation frames decode at the skin's
+    own floor (their free per-frame bones), float16 basis rounding aside."""
     train, val, _, faces = pdance
     train = train[:8]
-    opts = {"bones": 16, "grow": 0}
+    cfg = FitConfig(latent_dim=96, epochs=1, seed=0,
+                    options={"bones": 16, "grow": 0, "max_error": 0, "target": 0})
+    codec = DynsurfCodec.fit(train, val, faces, cfg)
+    assert codec.latent_dim == len(train) + len(val) - 1
+    skin = codec._stored.to_skin(codec.num_bones)
+    diag = float(np.linalg.norm(val.reshape(-1, 3).max(0) - val.reshape(-1, 3).min(0)))
+    floor = float(vertex_max_errors(skin.matrix(), val, solve_bones(skin, val)).max()) / diag
+    assert _worst_pct(codec, val) <= 1.05 * floor + 1e-4
 
-    def fit(**more: float) -> DynsurfCodec:
-        return DynsurfCodec.fit(train, val, faces, FitConfig(latent_dim=96, epochs=1, seed=0,
-                                                             options={**opts, **more}))
 
-    plain = fit(max_error=0, target=0)
-    wide = fit(max_error=0.002, min_ratio=0)
-    assert plain.latent_dim == len(train) - 1
-    assert wide.latent_dim > len(train) - 1
-    assert _worst_pct(wide, val) < 0.8 * _worst_pct(plain, val)
+@pytest.mark.parametrize("mapped", [False, True])
+def test_the_fit_frames_are_drawn_from_the_validation_frames_too(pdance, mapped):
+    """Issue 20: the skin is fitted on the frames it must reproduce, the validation frames
+    included (index F + j is validation frame j), arrays or frames from disk alike: here
+    the validation frames are the only large poses, so farthest-point sampling takes them;
+    `fit_info` says the validation frames were fitted."""
+    train, val, _, faces = pdance
+    far = 3.0 * val  # poses no training frame is near
+    local = LocalFrames(train, far)
+    data = MappedFrames(FrameView.of(train), FrameView.of(far), SerialRunner()) if mapped \
+        else local
+    idx = data.select(len(val) + 2, 0, 5)
+    np.testing.assert_array_equal(idx, local.select(len(val) + 2, 0, 5))
+    assert np.all(idx[2:] >= len(train)) and len(np.unique(idx)) == len(idx)
+    every = np.concatenate([train, far])
+    np.testing.assert_array_equal(data.take(idx), every[idx])
+    np.testing.assert_array_equal(data.select(10_000, 0, 5), np.arange(len(every)))
+    cfg = FitConfig(latent_dim=8, epochs=1, seed=0,
+                    options={"bones": 8, "fit_frames": 6, "target": 0, "max_error": 0})
+    fitted = DynsurfCodec.fit(train, far, faces, cfg)
+    assert fitted.fit_info["fit_includes_validation"] is True
+    assert fitted.config()["fit_includes_validation"] is True
+    alone = DynsurfCodec.fit(train, None, faces, cfg)
+    assert alone.fit_info["fit_includes_validation"] is False
+
+
+def test_validation_frames_with_nan_are_named(pdance):
+    """The validation frames enter the skin fit, so a NaN there is an input error naming
+    the frame (as in the training frames), arrays or frames from disk."""
+    train, val, _, faces = pdance
+    bad = val.copy()
+    bad[3, 5, 1] = np.nan
+    cfg = FitConfig(latent_dim=4, epochs=1, options={"bones": 8})
+    with pytest.raises(InputError, match="validation frames contain NaN") as e:
+        DynsurfCodec.fit(train, bad, faces, cfg)
+    assert "3" in str(e.value)
+    with pytest.raises(InputError, match="validation frames contain NaN"):
+        DynsurfCodec.fit_view(FrameView.of(train), FrameView.of(bad), faces, cfg)
 
 
 @pytest.mark.parametrize("opt", [{"max_error": -0.01}, {"max_error": 1.5},

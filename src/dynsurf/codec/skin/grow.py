@@ -29,11 +29,16 @@ from dynsurf.codec.skin.reserve import FinishReserve
 #: this fraction of the max-error limit: the latent adds its truncation on top
 _SKIN_MARGIN = 0.8
 #: rounds of bone insertion (each `_GROW_SWEEPS` sweeps)
-_GROW_ROUNDS = 6
+_GROW_ROUNDS = 8
 #: sweeps (weight update, rest pose) after an insertion before the round is judged: on samba
 #: (all frames) one sweep left the worst vertex above where it started (1.14 -> 1.28 %), a
 #: second brought it to 0.93 %, as the new bone's neighbours settle
 _GROW_SWEEPS = 2
+#: rounds in a row that may leave the worst vertex above the best so far before growth
+#: stops: a round's least-squares sweeps can push another vertex up (samba: 0.93 -> 1.06 %,
+#: chickenCrossing: 1.43 -> 1.67 %), and the next round, seeded there, brought it down
+#: (0.81 %, 0.89 %), where stopping at the first such round kept 0.93 % and 1.43 %
+_PATIENCE = 2
 #: vertices a new bone starts from (its seed's rest-pose neighbours): measured on samba[:48]
 #: and chickenCrossing, 16 lowered the worst vertex each round where ~N/2K (150) did not
 _SEED_VERTICES = 16
@@ -44,12 +49,13 @@ def grow_bones(skin: Skin, frames: np.ndarray, data: FitFrames, opts: dict[str, 
                 ) -> tuple[Skin, FitInfo]:
     """Bones added where the worst vertices are (SSDR's iterative bone insertion, Le & Deng
     2012, driven by the largest vertex error instead of the total): while the skin's
-    largest vertex error over the fit frames `(F, N, 3)` with free per-frame bones is above
-    `_SKIN_MARGIN` x the max-error limit, a new bone at each of the worst regions (a
-    quarter of the bones so far a round, at most `grow` in all; each takes the
-    `_SEED_VERTICES` around its worst vertex), then `_GROW_SWEEPS` weight updates and
-    rest poses; a round that does not lower the worst vertex is dropped, and the rounds
-    after it add one bone each (at the worst vertex) until one of those does not pay.
+    largest vertex error over the fit frames `(F, N, 3)` (training and validation frames)
+    with free per-frame bones is above `_SKIN_MARGIN` x the max-error limit, a new bone at
+    each of the worst regions of the last round's skin (a quarter of its bones a round, at
+    most `grow` in all; each takes the `_SEED_VERTICES` around its worst vertex), then
+    `_GROW_SWEEPS` weight updates and rest poses. Each round builds on the last one, and
+    the skin kept is the one with the lowest worst vertex (the start included): growth
+    stops after `_PATIENCE` rounds in a row that do not lower it, or `_GROW_ROUNDS`.
     A round starts only when it and the finishing work after it end by the fit's deadline
     (`reserve`; its solves are timed as the sweeps' are); a round the deadline leaves out is
     recorded as `bones_cut`. Returns the skin and the record (`bones_added`,
@@ -60,45 +66,49 @@ def grow_bones(skin: Skin, frames: np.ndarray, data: FitFrames, opts: dict[str, 
     N = skin.rest.shape[0]
     X = solve_bones(skin, frames)
     err = vertex_max_errors(skin.matrix(), frames, X)
-    start, added, single, cut = skin.num_bones, 0, False, False
+    start, cut, misses = skin.num_bones, False, 0
+    best, best_err = skin, float(err.max())
     for _ in range(_GROW_ROUNDS):
-        room = min(opts["grow"] - added, 65535 - skin.num_bones, N - skin.num_bones)
-        if err.max() <= above or room <= 0:
+        room = min(opts["grow"] - (skin.num_bones - start), 65535 - skin.num_bones,
+                   N - skin.num_bones)
+        if best_err <= above or room <= 0:
             break
         if not reserve.may_start("solve", *("weights", "solve", "rest", "solve") * _GROW_SWEEPS,
                                  "solve"):
             cut = True
             break
-        count = 1 if single else min(room, max(1, skin.num_bones // 4))
-        clusters = bone_seeds(skin.rest, err, count, above, min(_SEED_VERTICES, N))
-        cand = insert_bones(skin, clusters)
+        clusters = bone_seeds(skin.rest, err, min(room, max(1, skin.num_bones // 4)), above,
+                              min(_SEED_VERTICES, N))
+        if not clusters:  # the last round's skin is below the margin everywhere
+            break
+        skin = insert_bones(skin, clusters)
         with reserve.timed("solve"):
-            Xc = solve_bones(cand, frames)
+            X = solve_bones(skin, frames)
         for _ in range(_GROW_SWEEPS):
             with reserve.timed("weights"):
-                cand = update_weights(cand, frames, Xc, opts["candidates"])
+                skin = update_weights(skin, frames, X, opts["candidates"])
             with reserve.timed("solve"):
-                Xc = solve_bones(cand, frames)
+                X = solve_bones(skin, frames)
             with reserve.timed("rest"):
-                cand = Skin(update_rest(cand, frames, Xc), cand.index, cand.weight,
-                            cand.num_bones)
+                skin = Skin(update_rest(skin, frames, X), skin.index, skin.weight,
+                            skin.num_bones)
             with reserve.timed("solve"):
-                Xc = solve_bones(cand, frames)
-        err_c = vertex_max_errors(cand.matrix(), frames, Xc)
-        if err_c.max() >= err.max():
-            if single or len(clusters) == 1:
+                X = solve_bones(skin, frames)
+        err = vertex_max_errors(skin.matrix(), frames, X)
+        if float(err.max()) >= best_err:
+            misses += 1
+            if misses >= _PATIENCE:
                 break
-            single = True  # a round of several that did not pay: one bone at the worst vertex
             continue
-        skin, X, err, added = cand, Xc, err_c, added + len(clusters)
+        best, best_err, misses = skin, float(err.max()), 0
         if progress is not None:
-            progress({"bones": skin.num_bones, "bones_added": added,
-                      "skin_max_error": float(err.max()) / diagonal})
-    info: FitInfo = {"bones_start": start, "bones_added": added,
-                     "skin_max_error": float(err.max()) / diagonal}
+            progress({"bones": best.num_bones, "bones_added": best.num_bones - start,
+                      "skin_max_error": best_err / diagonal})
+    info: FitInfo = {"bones_start": start, "bones_added": best.num_bones - start,
+                     "skin_max_error": best_err / diagonal}
     if cut:
         info["bones_cut"] = True
-    return skin, info
+    return best, info
 
 
 def bones_progress(progress: ProgressFn | None, done: int, sweeps: int, t0: float,
