@@ -28,6 +28,8 @@ from dynsurf.codec.skin.reserve import FinishReserve
 #: bones are added while the skin's worst vertex (free per-frame bones, fit frames) is above
 #: this fraction of the max-error limit: the latent adds its truncation on top
 _SKIN_MARGIN = 0.8
+#: a round adds at most one bone per this many bones so far
+_GROW_SHARE = 4
 #: rounds of bone insertion (each `_GROW_SWEEPS` sweeps)
 _GROW_ROUNDS = 8
 #: sweeps (weight update, rest pose) after an insertion before the round is judged: on samba
@@ -35,10 +37,11 @@ _GROW_ROUNDS = 8
 #: second brought it to 0.93 %, as the new bone's neighbours settle
 _GROW_SWEEPS = 2
 #: rounds in a row that may leave the worst vertex above the best so far before growth
-#: stops: a round's least-squares sweeps can push another vertex up (samba: 0.93 -> 1.06 %,
-#: chickenCrossing: 1.43 -> 1.67 %), and the next round, seeded there, brought it down
-#: (0.81 %, 0.89 %), where stopping at the first such round kept 0.93 % and 1.43 %
-_PATIENCE = 2
+#: stops: a round's least-squares sweeps can push another vertex up, and a later round,
+#: seeded there, brings it down. samba: 0.93 -> 1.06 -> 0.81 %; chickenCrossing (all
+#: frames given): 1.53 -> 2.25 -> 1.64 -> then down to 0.86 % at +27 bones, where stopping
+#: after two such rounds kept 1.53 % (1.52 % with the latent, d = 128)
+_PATIENCE = 3
 #: vertices a new bone starts from (its seed's rest-pose neighbours): measured on samba[:48]
 #: and chickenCrossing, 16 lowered the worst vertex each round where ~N/2K (150) did not
 _SEED_VERTICES = 16
@@ -77,8 +80,8 @@ def grow_bones(skin: Skin, frames: np.ndarray, data: FitFrames, opts: dict[str, 
                                  "solve"):
             cut = True
             break
-        clusters = bone_seeds(skin.rest, err, min(room, max(1, skin.num_bones // 4)), above,
-                              min(_SEED_VERTICES, N))
+        count = min(room, max(1, skin.num_bones // _GROW_SHARE))
+        clusters = bone_seeds(skin.rest, err, count, above, min(_SEED_VERTICES, N))
         if not clusters:  # the last round's skin is below the margin everywhere
             break
         skin = insert_bones(skin, clusters)
