@@ -8,8 +8,10 @@
     .venv/bin/python benchmarks/dynsurf_study.py --max-error --short 48   # only the default
                           # fit's worst-vertex table (and the unseen-frames fit), no baselines
 
-Protocol: frames centred on their centroid; 20% of the frames (seeded) held out from fitting
-and encoded afterwards; errors are per-vertex Euclidean distances in % of the bounding-box
+Protocol: frames centred on their centroid; 20% of the frames (seeded) held out from the
+training frames and passed as validation (the dynsurf fit samples its fit frames from them
+too, `fit_includes_validation`: for it they are fitted, not out-of-sample; PCA and Draco
+never see them); errors are per-vertex Euclidean distances in % of the bounding-box
 diagonal of the centred sequence; compressed bytes = decoder bytes as stored + float32
 latents (+ the corrective where the fit stored one); ratio against raw float32 vertices (T x
 N x 3 x 4); bpvf = all stored bits / (T x N) (faces counted apart, as in the animated-mesh
