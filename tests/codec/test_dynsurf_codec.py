@@ -387,23 +387,24 @@ def test_the_latent_spans_the_validation_frames_too(pdance):
 @pytest.mark.parametrize("mapped", [False, True])
 def test_the_fit_frames_are_drawn_from_the_validation_frames_too(pdance, mapped):
     """Issue 20: the skin is fitted on the frames it must reproduce, the validation frames
-    included (index F + j is validation frame j), arrays or frames from disk alike: here
-    the validation frames are the only large poses, so farthest-point sampling takes them;
-    `fit_info` says the validation frames were fitted."""
+    included (index F + j is validation frame j), arrays or frames from disk alike: with
+    every training frame the same pose, farthest-point sampling takes one of them and then
+    only validation frames; with room for all, all of them; `fit_info` says so."""
     train, val, _, faces = pdance
-    far = 3.0 * val  # poses no training frame is near
-    local = LocalFrames(train, far)
-    data = MappedFrames(FrameView.of(train), FrameView.of(far), SerialRunner()) if mapped \
+    still = np.repeat(train[:1], len(train), axis=0)
+    local = LocalFrames(still, val)
+    data = MappedFrames(FrameView.of(still), FrameView.of(val), SerialRunner()) if mapped \
         else local
-    idx = data.select(len(val) + 2, 0, 5)
-    np.testing.assert_array_equal(idx, local.select(len(val) + 2, 0, 5))
-    assert np.all(idx[2:] >= len(train)) and len(np.unique(idx)) == len(idx)
-    every = np.concatenate([train, far])
+    idx = data.select(len(val) + 1, 0, 5)
+    np.testing.assert_array_equal(idx, local.select(len(val) + 1, 0, 5))
+    assert idx[0] < len(train) and np.all(idx[1:] >= len(train))
+    every = np.concatenate([still, val])
     np.testing.assert_array_equal(data.take(idx), every[idx])
     np.testing.assert_array_equal(data.select(10_000, 0, 5), np.arange(len(every)))
     cfg = FitConfig(latent_dim=8, epochs=1, seed=0,
-                    options={"bones": 8, "fit_frames": 6, "target": 0, "max_error": 0})
-    fitted = DynsurfCodec.fit(train, far, faces, cfg)
+                    options={"bones": 8, "target": 0, "max_error": 0})
+    fitted = DynsurfCodec.fit(train, val, faces, cfg)
+    assert fitted.fit_info["fit_frames"] == len(every)
     assert fitted.fit_info["fit_includes_validation"] is True
     assert fitted.config()["fit_includes_validation"] is True
     alone = DynsurfCodec.fit(train, None, faces, cfg)
