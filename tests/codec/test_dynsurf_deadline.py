@@ -74,8 +74,14 @@ def test_a_deadline_never_reached_changes_nothing(capture):
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
     drop = ("elapsed_s", "history")
-    assert ({k: v for k, v in plain.fit_info.items() if k not in drop}
-            == {k: v for k, v in late.fit_info.items() if k not in drop})
+    fa = {k: v for k, v in plain.fit_info.items() if k not in drop}
+    fb = {k: v for k, v in late.fit_info.items() if k not in drop}
+    assert fa.keys() == fb.keys()
+    # a deadline also runs BLAS on one thread (`reserve.deadline_threads`), so the errors'
+    # float reductions may differ in the last bits (max_error_fit did, by one ulp)
+    for k in fa:
+        assert fa[k] == (pytest.approx(fb[k], rel=1e-12) if isinstance(fb[k], float)
+                         else fb[k]), k
 
 
 @pytest.mark.slow
