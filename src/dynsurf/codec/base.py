@@ -89,6 +89,7 @@ class FitInfo(TypedDict, total=False):
     # dynsurf
     sweeps: int
     fit_frames: int
+    fit_includes_validation: bool  # some fit frames are validation frames: not held out
     target: float
     slack: float
     max_error: float
