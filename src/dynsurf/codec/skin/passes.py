@@ -30,6 +30,7 @@ from dynsurf.codec.skin.decompose import (
 from dynsurf.codec.skin.latent_skin import LatentSkin
 from dynsurf.codec.skin.linear import (
     bone_features,
+    combine_moments,
     moments_of,
     pca_from_moments,
     pca_metric,
@@ -58,11 +59,15 @@ class FitFrames(ABC):
 
     @abstractmethod
     def take(self, idx: np.ndarray) -> np.ndarray:
-        """The training frames `idx (k,)` as an array `(k, N, 3)` float32."""
+        """The frames `idx (k,)` (sorted, into the training then validation frames: index
+        F + j is validation frame j) as an array `(k, N, 3)` float32."""
 
     @abstractmethod
     def select(self, count: int, seed: int, chunk: int) -> np.ndarray:
-        """The fit frames' indices `(count,)` (`select_frames`), the frames checked finite."""
+        """The fit frames' indices `(count,)`, sorted, drawn from the training and validation
+        frames alike (`select_frames`; index F + j is validation frame j): the codec stores
+        a latent for every one of them and its max-error target covers them all, so its
+        skin is fitted on all of them. Every frame is checked finite."""
 
     @abstractmethod
     def val_skin_error(self, skin: Skin, chunk: int) -> float | None:
@@ -71,10 +76,11 @@ class FitFrames(ABC):
     @abstractmethod
     def bone_pca(self, skin: Skin, max_dim: int, chunk: int, prior: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Every training frame's bones for `skin` compressed by `weighted_pca` (`prior`:
-        `pca_past_the_frames`, directions past the frames' span too): `(x0 (4K,
-        3), basis (d, 4K, 3), singular values (d,), skin floor)`, the floor the sum over
-        the frames of their squared vertex error with their own bones."""
+        """Every training and validation frame's bones for `skin` (the latents the model
+        stores) compressed by `weighted_pca` (`prior`: `pca_past_the_frames`, directions
+        past the frames' span too): `(x0 (4K, 3), basis (d, 4K, 3), singular values (d,),
+        skin floor)`, the floor the sum over the frames of their squared vertex error with
+        their own bones."""
 
     @abstractmethod
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -108,16 +114,20 @@ class LocalFrames(FitFrames):
         self.shape = self.train.shape
         v = _checked_val(val, self.shape)
         self.val = None if v is None else np.asarray(v, np.float32)
+        if self.val is not None and not np.isfinite(self.val).all():
+            bad = int(np.argwhere(~np.isfinite(self.val).all(axis=(1, 2)))[0, 0])
+            raise InputError("validation frames contain NaN or infinite values", frame=bad)
         self.val_frames = 0 if self.val is None else len(self.val)
         self._worst_basis: tuple[LatentSkin, np.ndarray, np.ndarray] | None = None
 
     def take(self, idx: np.ndarray) -> np.ndarray:
-        """As `FitFrames.take`: the training frames `idx (k,)` as `(k, N, 3)` float32."""
-        return self.train[idx]
+        """As `FitFrames.take`: the frames `idx (k,)` as `(k, N, 3)` float32."""
+        return _take(self.train, self.val, idx)
 
     def select(self, count: int, seed: int, chunk: int) -> np.ndarray:
         """As `FitFrames.select`: the fit frames' indices `(count,)`."""
-        return select_frames(self.train, count, seed)
+        parts = [self.train] if self.val is None else [self.train, self.val]
+        return select_frames(parts, count, seed)
 
     def val_skin_error(self, skin: Skin, chunk: int) -> float | None:
         if self.val is None:
@@ -128,7 +138,7 @@ class LocalFrames(FitFrames):
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """As `FitFrames.bone_pca`: `(x0 (4K, 3), basis (d, 4K, 3), singular values (d,), skin
         floor)`."""
-        train = self.train
+        train = self._all()
         X = solve_bones(skin, train)
         M = skin.matrix()
         if prior:
@@ -182,18 +192,22 @@ class MappedFrames(FitFrames):
         self._worst_basis: tuple[LatentSkin, np.ndarray, np.ndarray] | None = None
 
     def take(self, idx: np.ndarray) -> np.ndarray:
-        """As `FitFrames.take`: the training frames `idx (k,)` as `(k, N, 3)` float32."""
-        return self.train[idx]
+        """As `FitFrames.take`: the frames `idx (k,)` as `(k, N, 3)` float32."""
+        return _take(self.train, self.val, idx)
 
     def select(self, count: int, seed: int, chunk: int) -> np.ndarray:
         """As `FitFrames.select`: the fit frames' indices `(count,)`."""
         F, N, _ = self.shape
-        cols = feature_columns(N, seed) if count < F else None
+        T = F + self.val_frames
+        cols = feature_columns(N, seed) if count < T else None
         scan = scan_mapped(self.runner, self.train, cols, chunk)  # checks finite, too
-        self._bounds = (scan.lo, scan.hi)
-        if scan.features is None:
-            return np.arange(F)
-        return farthest_frames(scan.features, count)
+        self._bounds = (scan.lo, scan.hi)  # of the training frames (`bounds`)
+        feats = [scan.features]
+        if self.val is not None:
+            feats.append(scan_mapped(self.runner, self.val, cols, chunk, "validation").features)
+        if cols is None:
+            return np.arange(T)
+        return farthest_frames(np.concatenate([f for f in feats if f is not None]), count)
 
     def val_skin_error(self, skin: Skin, chunk: int) -> float | None:
         if self.val is None:
@@ -208,6 +222,11 @@ class MappedFrames(FitFrames):
         solver = BoneSolver.of(skin)
         L = pca_metric(solver.M)
         moments, floors = bone_moments_mapped(self.runner, solver, L, self.train, chunk)
+        if self.val is not None:
+            val_moments, val_floors = bone_moments_mapped(self.runner, solver, L, self.val,
+                                                          chunk)
+            moments = combine_moments(moments, val_moments)
+            floors = np.concatenate([floors, val_floors])
         x0, basis, sv = (pca_past_the_frames(L, moments, max_dim) if prior
                          else pca_from_moments(L, moments, max_dim))
         return x0, basis, sv, sum(floors.tolist())
@@ -254,6 +273,19 @@ def _checked_val(val: np.ndarray | FrameView | None, shape: tuple[int, int, int]
         raise InputError(f"validation frames {tuple(val.shape)} do not match training "
                          f"{tuple(shape)}")
     return val
+
+
+def _take(train: np.ndarray | FrameView, val: np.ndarray | FrameView | None,
+          idx: np.ndarray) -> np.ndarray:
+    """The frames `idx (k,)` (sorted; F + j is `val`'s frame j) of `train (F, N, 3)` then
+    `val (V, N, 3)`, as `(k, N, 3)` float32."""
+    idx = np.asarray(idx, np.int64)
+    F = len(train)
+    inner = idx[idx < F]
+    if val is None or len(inner) == len(idx):
+        return np.asarray(train[inner], np.float32)
+    return np.concatenate([np.asarray(train[inner], np.float32),
+                           np.asarray(val[idx[idx >= F] - F], np.float32)])
 
 
 def _worst_basis(codec: LatentSkin) -> tuple[np.ndarray, np.ndarray]:
