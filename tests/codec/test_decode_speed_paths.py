@@ -346,7 +346,7 @@ def test_kernels_compile_into_the_disk_cache_and_load_from_it(tmp_path: Path) ->
     import subprocess
     import sys
 
-    code = ("import time, numpy as np, numba\n"
+    code = ("import numpy as np, numba\n"
             "from tests.codec.test_decode_speed_paths import _codec, _split_codec\n"
             "from dynsurf.codec.skin import kernel\n"
             "c = _codec(200, 6, 4, latent=5, seed=3)\n"
@@ -355,9 +355,6 @@ def test_kernels_compile_into_the_disk_cache_and_load_from_it(tmp_path: Path) ->
             "big = _split_codec()\n"
             "big.decode(np.zeros(5, np.float32)); big.decode(np.zeros(5, np.float32))\n"
             "k = kernel.kernels()\n"
-            "t = time.monotonic()\n"
-            "while not k.serve.signatures and time.monotonic() < t + 60:\n"
-            "    time.sleep(0.05)  # the helper thread compiles or loads its loop\n"
             "fns = (k.decode_frame, k.decode_frames, k.skin_frames, k.bones_rows,\n"
             "       k.decode_split, k.serve)\n"
             "print(k.cached, sum(len(f.stats.cache_hits) for f in fns),\n"

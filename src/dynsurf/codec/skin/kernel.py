@@ -237,6 +237,9 @@ class _Helper:
         from dynsurf.codec.skin import simd
 
         self._simd = simd
+        # compiled (or loaded) here, not in the helper thread, whose compile would hold the
+        # GIL while frames wait and might not reach the disk cache before a short process ends
+        kernels().serve.compile(simd.SERVE_SIGNATURE)  # type: ignore[attr-defined]
         self.ctl = np.zeros(simd.CTL_SLOTS, np.int64)
         self.ctl[0] = simd.PARKED
         self.lock = threading.Lock()  # held by the one caller splitting a frame

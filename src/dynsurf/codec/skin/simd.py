@@ -26,7 +26,7 @@ import numba
 from llvmlite import ir
 from numba import types as nt
 from numba.core import cgutils
-from numba.extending import intrinsic
+from numba.extending import intrinsic, register_jitable
 
 #: the fast-math flags of every vector operation (no nnan/ninf: NaN bones propagate)
 _FLAGS = ("reassoc", "contract")
@@ -139,6 +139,75 @@ def skin_range(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out: 
     return sig, codegen
 
 
+#: frames a vertex is taken through at once in batches (`skin_frames4`)
+FRAMES_AT_ONCE = 4
+
+
+@intrinsic
+def skin_frames4(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out: Any,
+                 t0: Any, lo: Any, hi: Any) -> Any:
+    """`skin_range` of frames `t0..t0+4` at once, J4 = 4 only: bones A `(T, 16K)`, out
+    `(T, 3N)`. A vertex's index, weights and rest position are loaded once for the four
+    frames (17 loads a vertex-frame become 10), each frame's bones stay in L1."""
+    f32 = nt.float32
+    if not (_is(A, f32, 2) and _is(rest, f32, 2) and _is(index, nt.int32, 2)
+            and _is(weight, f32, 2) and _is(out, f32, 2)
+            and all(isinstance(t, nt.Integer) for t in (t0, lo, hi))):
+        return None
+    sig = nt.void(A, rest, index, weight, out, nt.int64, nt.int64, nt.int64)
+
+    def codegen(context: Any, builder: ir.IRBuilder, signature: Any, args: Any) -> Any:
+        tys = signature.args
+        arrays = [context.make_array(tys[k])(context, builder, args[k]) for k in range(5)]
+        pA, pr, pix, pw, po = (a.data for a in arrays)
+        m = builder.extract_value(arrays[0].shape, 1)  # 16K
+        row_out = builder.extract_value(arrays[4].shape, 1)  # 3N
+        t0_, lo_, hi_ = args[5], args[6], args[7]
+        bases = [builder.mul(builder.add(t0_, _I64(f)), m) for f in range(FRAMES_AT_ONCE)]
+        outs = [builder.mul(builder.add(t0_, _I64(f)), row_out) for f in range(FRAMES_AT_ONCE)]
+
+        def vertex(i: Any, last: bool) -> None:
+            row = builder.mul(i, _I64(4))
+            iv = _vload(builder, pix, row, _I4)
+            wv = _vload(builder, pw, row, _V4)
+            bs = [builder.shl(builder.sext(builder.extract_element(iv, _I32(j)), _I64), _I64(4))
+                  for j in range(4)]
+            ws = [builder.shuffle_vector(wv, wv, _mask([j] * 8)) for j in range(4)]
+            r = _vload(builder, pr, row, _V4)
+            xy = builder.shuffle_vector(r, r, _mask([0, 0, 0, 0, 1, 1, 1, 1]))
+            zw = builder.shuffle_vector(r, r, _mask([2, 2, 2, 2, 3, 3, 3, 3]))
+            for f in range(FRAMES_AT_ONCE):
+                lo8 = hi8 = None
+                for j in range(4):
+                    b = builder.add(bases[f], bs[j])
+                    a = builder.fmul(ws[j], _vload(builder, pA, b, _V8), flags=_FLAGS)
+                    c = builder.fmul(ws[j], _vload(builder, pA, builder.add(b, _I64(8)), _V8),
+                                     flags=_FLAGS)
+                    lo8 = a if lo8 is None else builder.fadd(lo8, a, flags=_FLAGS)
+                    hi8 = c if hi8 is None else builder.fadd(hi8, c, flags=_FLAGS)
+                p = builder.fadd(builder.fmul(lo8, xy, flags=_FLAGS),
+                                 builder.fmul(hi8, zw, flags=_FLAGS), flags=_FLAGS)
+                o = builder.fadd(builder.shuffle_vector(p, p, _mask([0, 1, 2, 3])),
+                                 builder.shuffle_vector(p, p, _mask([4, 5, 6, 7])),
+                                 flags=_FLAGS)
+                dst = builder.gep(po, [builder.add(outs[f], builder.mul(i, _I64(3)))])
+                if last:
+                    for k in range(3):
+                        builder.store(builder.extract_element(o, _I32(k)),
+                                      builder.gep(dst, [_I64(k)]))
+                else:
+                    builder.store(o, builder.bitcast(dst, _V4.as_pointer()), align=4)
+
+        end = builder.sub(hi_, _I64(1))
+        with cgutils.for_range(builder, end, start=lo_) as loop:
+            vertex(loop.index, False)
+        with builder.if_then(builder.icmp_signed("<", lo_, hi_)):
+            vertex(end, True)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @intrinsic
 def bones_into(typingctx: Any, z: Any, x0: Any, basis: Any, A: Any) -> Any:
     """A `(m,)` = x0 `(m,)` + z `(d,)` @ basis `(d, m)`, m a multiple of 16: the bones'
@@ -197,6 +266,9 @@ SPIN, CLAIMED, JOB, RUNNING, PARKED = 0, 1, 2, 3, 4
 #: `ctl` slots of a job: bones, rest, index, weight, out (addresses), vertices, J4, range
 _A, _REST, _INDEX, _WEIGHT, _OUT, _N, _J, _LO, _HI, _M = range(1, 11)
 CTL_SLOTS = 11
+#: the helper loop's one signature (a C-contiguous int64 control block), compiled on the
+#: caller's thread before the helper starts
+SERVE_SIGNATURE = (nt.int64[::1],)
 #: cycle-counter ticks the helper spins after its last job before it parks (about 1 ms
 #: at 2-3 GHz), and the iterations it spins where the counter reads 0 (no counter)
 SPIN_TICKS = 2_500_000
@@ -312,19 +384,32 @@ def _decode_frame(z: Any, x0: Any, basis: Any, A: Any, rest: Any, index: Any, we
 
 def _decode_frames(Z: Any, x0: Any, basis: Any, A: Any, rest: Any, index: Any, weight: Any,
                    out: Any, lo: int, hi: int) -> None:
-    """Frames `lo..hi` of a batch, each as `_decode_frame`: latents Z `(T, d)`, bones
-    scratch A `(T, 16K)` -> out `(T, 3N)` (one frame's bones stay in L1 while its vertices
-    stream by)."""
+    """Frames `lo..hi` of a batch: latents Z `(T, d)` -> bones A `(T, 16K)` (scratch), then
+    `_skin_frames` -> out `(T, 3N)`."""
     for t in range(lo, hi):
         bones_into(Z[t], x0, basis, A[t])
-        skin_range(A[t], rest, index, weight, out[t], 0, rest.shape[0])
+    _skin_rows(A, rest, index, weight, out, lo, hi)
 
 
 def _skin_frames(A: Any, rest: Any, index: Any, weight: Any, out: Any, lo: int,
                  hi: int) -> None:
     """Frames `lo..hi` of given bones A `(T, 16K)` -> out `(T, 3N)`."""
-    for t in range(lo, hi):
-        skin_range(A[t], rest, index, weight, out[t], 0, rest.shape[0])
+    _skin_rows(A, rest, index, weight, out, lo, hi)
+
+
+@register_jitable
+def _skin_rows(A: Any, rest: Any, index: Any, weight: Any, out: Any, lo: int,
+               hi: int) -> None:
+    """Frames `lo..hi` of bones A `(T, 16K)` -> out `(T, 3N)`: four at a time where J4 = 4
+    (`skin_frames4`), the rest one by one (inlined into the kernels that call it)."""
+    n = rest.shape[0]
+    t = lo
+    if index.shape[1] == 4:
+        while t + FRAMES_AT_ONCE <= hi:
+            skin_frames4(A, rest, index, weight, out, t, 0, n)
+            t += FRAMES_AT_ONCE
+    for u in range(t, hi):
+        skin_range(A[u], rest, index, weight, out[u], 0, n)
 
 
 def _bones_rows(Z: Any, x0: Any, basis: Any, A: Any, lo: int, hi: int) -> None:
