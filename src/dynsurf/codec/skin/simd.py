@@ -54,6 +54,29 @@ def _is(ty: Any, dtype: Any, ndim: int) -> bool:
     return isinstance(ty, nt.Array) and ty.dtype == dtype and ty.ndim == ndim and ty.layout == "C"
 
 
+def _rest_lanes(builder: ir.IRBuilder, pr: Any, i: Any) -> tuple[Any, Any]:
+    """Vertex i's rest `(x, y, z, 1)` as the two 8-lane factors `(x x x x y y y y)` and
+    `(z z z z 1 1 1 1)` of its blended columns."""
+    r = _vload(builder, pr, builder.mul(i, _I64(4)), _V4)
+    return (builder.shuffle_vector(r, r, _mask([0, 0, 0, 0, 1, 1, 1, 1])),
+            builder.shuffle_vector(r, r, _mask([2, 2, 2, 2, 3, 3, 3, 3])))
+
+
+def _transform_store(builder: ir.IRBuilder, lo8: Any, hi8: Any, xy: Any, zw: Any, dst: Any,
+                     last: bool) -> None:
+    """The blended columns `lo8 | hi8` applied to the rest lanes, stored at `dst`: four
+    lanes (the fourth, zero, on the next vertex's x), or three for a range's last vertex."""
+    p = builder.fadd(builder.fmul(lo8, xy, flags=_FLAGS), builder.fmul(hi8, zw, flags=_FLAGS),
+                     flags=_FLAGS)
+    o = builder.fadd(builder.shuffle_vector(p, p, _mask([0, 1, 2, 3])),
+                     builder.shuffle_vector(p, p, _mask([4, 5, 6, 7])), flags=_FLAGS)
+    if last:
+        for c in range(3):
+            builder.store(builder.extract_element(o, _I32(c)), builder.gep(dst, [_I64(c)]))
+    else:
+        builder.store(o, builder.bitcast(dst, _V4.as_pointer()), align=4)
+
+
 @intrinsic
 def skin_range(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out: Any,
                lo: Any, hi: Any) -> Any:
@@ -111,20 +134,9 @@ def skin_range(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out: 
                     builder.store(lo8, acc_lo)
                     builder.store(hi8, acc_hi)
                 lo8, hi8 = builder.load(acc_lo), builder.load(acc_hi)
-            r = _vload(builder, pr, builder.mul(i, _I64(4)), _V4)
-            xy = builder.shuffle_vector(r, r, _mask([0, 0, 0, 0, 1, 1, 1, 1]))
-            zw = builder.shuffle_vector(r, r, _mask([2, 2, 2, 2, 3, 3, 3, 3]))
-            p = builder.fadd(builder.fmul(lo8, xy, flags=_FLAGS),
-                             builder.fmul(hi8, zw, flags=_FLAGS), flags=_FLAGS)
-            o = builder.fadd(builder.shuffle_vector(p, p, _mask([0, 1, 2, 3])),
-                             builder.shuffle_vector(p, p, _mask([4, 5, 6, 7])), flags=_FLAGS)
-            dst = builder.gep(po, [builder.mul(i, _I64(3))])
-            if last:
-                for c in range(3):
-                    builder.store(builder.extract_element(o, _I32(c)),
-                                  builder.gep(dst, [_I64(c)]))
-            else:
-                builder.store(o, builder.bitcast(dst, _V4.as_pointer()), align=4)
+            xy, zw = _rest_lanes(builder, pr, i)
+            _transform_store(builder, lo8, hi8, xy, zw,
+                             builder.gep(po, [builder.mul(i, _I64(3))]), last)
 
         end = builder.sub(hi_, _I64(1))
         with builder.if_else(builder.icmp_signed("==", groups, _I64(1))) as (one, many):
@@ -173,9 +185,7 @@ def skin_frames4(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out
             bs = [builder.shl(builder.sext(builder.extract_element(iv, _I32(j)), _I64), _I64(4))
                   for j in range(4)]
             ws = [builder.shuffle_vector(wv, wv, _mask([j] * 8)) for j in range(4)]
-            r = _vload(builder, pr, row, _V4)
-            xy = builder.shuffle_vector(r, r, _mask([0, 0, 0, 0, 1, 1, 1, 1]))
-            zw = builder.shuffle_vector(r, r, _mask([2, 2, 2, 2, 3, 3, 3, 3]))
+            xy, zw = _rest_lanes(builder, pr, i)
             for f in range(FRAMES_AT_ONCE):
                 lo8 = hi8 = None
                 for j in range(4):
@@ -185,18 +195,8 @@ def skin_frames4(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out
                                      flags=_FLAGS)
                     lo8 = a if lo8 is None else builder.fadd(lo8, a, flags=_FLAGS)
                     hi8 = c if hi8 is None else builder.fadd(hi8, c, flags=_FLAGS)
-                p = builder.fadd(builder.fmul(lo8, xy, flags=_FLAGS),
-                                 builder.fmul(hi8, zw, flags=_FLAGS), flags=_FLAGS)
-                o = builder.fadd(builder.shuffle_vector(p, p, _mask([0, 1, 2, 3])),
-                                 builder.shuffle_vector(p, p, _mask([4, 5, 6, 7])),
-                                 flags=_FLAGS)
-                dst = builder.gep(po, [builder.add(outs[f], builder.mul(i, _I64(3)))])
-                if last:
-                    for k in range(3):
-                        builder.store(builder.extract_element(o, _I32(k)),
-                                      builder.gep(dst, [_I64(k)]))
-                else:
-                    builder.store(o, builder.bitcast(dst, _V4.as_pointer()), align=4)
+                _transform_store(builder, lo8, hi8, xy, zw, builder.gep(
+                    po, [builder.add(outs[f], builder.mul(i, _I64(3)))]), last)
 
         end = builder.sub(hi_, _I64(1))
         with cgutils.for_range(builder, end, start=lo_) as loop:
@@ -347,27 +347,24 @@ def _ticks(typingctx: Any) -> Any:
     return nt.int64(), codegen
 
 
-@intrinsic
-def _f32_at(typingctx: Any, addr: Any) -> Any:
-    """The float32 pointer at an address (a job's array, `arr.ctypes.data`)."""
-    if not isinstance(addr, nt.Integer):
-        return None
+def _pointer_at(dtype: Any, lltype: ir.Type) -> Any:
+    """An intrinsic: the `dtype` pointer at an address (a job's array, `arr.ctypes.data`)."""
 
-    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
-        return builder.inttoptr(args[0], _F32.as_pointer())
+    def typer(typingctx: Any, addr: Any) -> Any:
+        if not isinstance(addr, nt.Integer):
+            return None
 
-    return nt.CPointer(nt.float32)(nt.int64), codegen
+        def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
+            return builder.inttoptr(args[0], lltype.as_pointer())
+
+        return nt.CPointer(dtype)(nt.int64), codegen
+
+    typer.__name__ = f"_{dtype}_at"
+    return intrinsic(typer)
 
 
-@intrinsic
-def _i32_at(typingctx: Any, addr: Any) -> Any:
-    if not isinstance(addr, nt.Integer):
-        return None
-
-    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
-        return builder.inttoptr(args[0], _I32.as_pointer())
-
-    return nt.CPointer(nt.int32)(nt.int64), codegen
+_f32_at = _pointer_at(nt.float32, _F32)
+_i32_at = _pointer_at(nt.int32, _I32)
 
 
 # ---------------------------------------------------------------------------- the kernels
