@@ -269,6 +269,7 @@ _helpers: list[_Helper] = []
 
 
 def _helper() -> _Helper:
+    kernels()  # before the lock: `_Helper` reads them, and `_lock` is not re-entrant
     with _lock:
         if not _helpers:
             _helpers.append(_Helper())
