@@ -54,6 +54,32 @@ def _is(ty: Any, dtype: Any, ndim: int) -> bool:
     return isinstance(ty, nt.Array) and ty.dtype == dtype and ty.ndim == ndim and ty.layout == "C"
 
 
+def _influences(builder: ir.IRBuilder, pix: Any, pw: Any, base: Any) -> tuple[list, list]:
+    """Four influences at `base` of index/weight: the bones' offsets `16 b_j` and the
+    weights broadcast to 8 lanes (one 4-lane load of each)."""
+    iv = _vload(builder, pix, base, _I4)
+    wv = _vload(builder, pw, base, _V4)
+    return ([builder.shl(builder.sext(builder.extract_element(iv, _I32(j)), _I64), _I64(4))
+             for j in range(4)],
+            [builder.shuffle_vector(wv, wv, _mask([j] * 8)) for j in range(4)])
+
+
+def _blend(builder: ir.IRBuilder, pA: Any, frame: Any, bs: list, ws: list, lo8: Any,
+           hi8: Any) -> tuple[Any, Any]:
+    """`lo8 | hi8` plus `sum_j w_j A_bj`, the bones of the frame at offset `frame` of A."""
+    for b, w in zip(bs, ws, strict=True):
+        at = builder.add(frame, b)
+        lo8 = builder.fadd(lo8, builder.fmul(w, _vload(builder, pA, at, _V8), flags=_FLAGS),
+                           flags=_FLAGS)
+        hi8 = builder.fadd(hi8, builder.fmul(
+            w, _vload(builder, pA, builder.add(at, _I64(8)), _V8), flags=_FLAGS), flags=_FLAGS)
+    return lo8, hi8
+
+
+#: the sums' start: -0.0, so that `-0.0 + x` folds to x (exact, no `nsz` needed)
+_ZERO8 = ir.Constant(_V8, [-0.0] * 8)
+
+
 def _rest_lanes(builder: ir.IRBuilder, pr: Any, i: Any) -> tuple[Any, Any]:
     """Vertex i's rest `(x, y, z, 1)` as the two 8-lane factors `(x x x x y y y y)` and
     `(z z z z 1 1 1 1)` of its blended columns."""
@@ -104,33 +130,19 @@ def skin_range(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out: 
         lo_, hi_ = args[5], args[6]
         acc_lo = cgutils.alloca_once(builder, _V8)
         acc_hi = cgutils.alloca_once(builder, _V8)
-        zero = ir.Constant(_V8, [0.0] * 8)
-
-        def group(base: Any, lo8: Any, hi8: Any) -> tuple[Any, Any]:
-            """Four influences at `base` added to the two 8-lane sums."""
-            iv = _vload(builder, pix, base, _I4)
-            wv = _vload(builder, pw, base, _V4)
-            for j in range(4):
-                b = builder.shl(builder.sext(builder.extract_element(iv, _I32(j)), _I64),
-                                _I64(4))
-                w = builder.shuffle_vector(wv, wv, _mask([j] * 8))
-                lo8 = builder.fadd(lo8, builder.fmul(w, _vload(builder, pA, b, _V8),
-                                                     flags=_FLAGS), flags=_FLAGS)
-                hi8 = builder.fadd(hi8, builder.fmul(
-                    w, _vload(builder, pA, builder.add(b, _I64(8)), _V8), flags=_FLAGS),
-                    flags=_FLAGS)
-            return lo8, hi8
-
         def vertex(i: Any, last: bool, one_group: bool) -> None:
             row = builder.mul(i, J)
             if one_group:  # J4 = 4, the common case: straight-line code
-                lo8, hi8 = group(row, zero, zero)
+                lo8, hi8 = _blend(builder, pA, _I64(0), *_influences(builder, pix, pw, row),
+                                  _ZERO8, _ZERO8)
             else:
-                builder.store(zero, acc_lo)
-                builder.store(zero, acc_hi)
+                builder.store(_ZERO8, acc_lo)
+                builder.store(_ZERO8, acc_hi)
                 with cgutils.for_range(builder, groups) as g:
-                    lo8, hi8 = group(builder.add(row, builder.mul(g.index, _I64(4))),
-                                     builder.load(acc_lo), builder.load(acc_hi))
+                    base = builder.add(row, builder.mul(g.index, _I64(4)))
+                    lo8, hi8 = _blend(builder, pA, _I64(0),
+                                      *_influences(builder, pix, pw, base),
+                                      builder.load(acc_lo), builder.load(acc_hi))
                     builder.store(lo8, acc_lo)
                     builder.store(hi8, acc_hi)
                 lo8, hi8 = builder.load(acc_lo), builder.load(acc_hi)
@@ -179,22 +191,10 @@ def skin_frames4(typingctx: Any, A: Any, rest: Any, index: Any, weight: Any, out
         outs = [builder.mul(builder.add(t0_, _I64(f)), row_out) for f in range(FRAMES_AT_ONCE)]
 
         def vertex(i: Any, last: bool) -> None:
-            row = builder.mul(i, _I64(4))
-            iv = _vload(builder, pix, row, _I4)
-            wv = _vload(builder, pw, row, _V4)
-            bs = [builder.shl(builder.sext(builder.extract_element(iv, _I32(j)), _I64), _I64(4))
-                  for j in range(4)]
-            ws = [builder.shuffle_vector(wv, wv, _mask([j] * 8)) for j in range(4)]
+            bs, ws = _influences(builder, pix, pw, builder.mul(i, _I64(4)))
             xy, zw = _rest_lanes(builder, pr, i)
             for f in range(FRAMES_AT_ONCE):
-                lo8 = hi8 = None
-                for j in range(4):
-                    b = builder.add(bases[f], bs[j])
-                    a = builder.fmul(ws[j], _vload(builder, pA, b, _V8), flags=_FLAGS)
-                    c = builder.fmul(ws[j], _vload(builder, pA, builder.add(b, _I64(8)), _V8),
-                                     flags=_FLAGS)
-                    lo8 = a if lo8 is None else builder.fadd(lo8, a, flags=_FLAGS)
-                    hi8 = c if hi8 is None else builder.fadd(hi8, c, flags=_FLAGS)
+                lo8, hi8 = _blend(builder, pA, bases[f], bs, ws, _ZERO8, _ZERO8)
                 _transform_store(builder, lo8, hi8, xy, zw, builder.gep(
                     po, [builder.add(outs[f], builder.mul(i, _I64(3)))]), last)
 
